@@ -1,0 +1,3 @@
+"""The g1stack release version (one place; pyproject reads it)."""
+
+__version__ = "0.1.0"
