@@ -1,0 +1,60 @@
+"""The single ``g1stack`` command. Each area contributes its subcommands through ``register``.
+
+Area CLI modules must stay light at import time (no mujoco, torch or onnxruntime at module level) so that
+``g1stack --help`` is instant and ``g1stack ctl`` on the robot never loads training code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from g1stack.contract.errors import G1StackError
+from g1stack.version import __version__
+
+# area name → module with `register(subparsers)`; order is the order of `g1stack --help`.
+AREAS: dict[str, str] = {
+    "assets": "g1stack.assets_cli",
+    "robot": "g1stack.sim.cli",
+}
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the hand-wrapped descriptions and examples as written."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="g1stack",
+        formatter_class=HelpFormatter,
+        description=(
+            "g1stack: train motion-imitation policies for the Unitree G1 in MuJoCo, export them to ONNX with\n"
+            "their observation/action contract, and run them on the robot through one controller daemon.\n\n"
+            "Run `g1stack COMMAND --help` for the options of each command."
+        ),
+        epilog="First time here? `g1stack assets install` fetches the official G1 model (~19 MB).",
+    )
+    parser.add_argument("--version", action="version", version=f"g1stack {__version__}")
+    subparsers = parser.add_subparsers(dest="area", metavar="COMMAND", required=True)
+    for module_name in AREAS.values():
+        importlib.import_module(module_name).register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except G1StackError as exc:
+        print(f"g1stack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("g1stack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
