@@ -331,9 +331,7 @@ def install_g1_assets(
 # -- resolution ------------------------------------------------------------------------------------------
 
 
-def resolve_g1_mjcf(
-    mjcf: str | os.PathLike[str] | None = None, cache: str | os.PathLike[str] | None = None
-) -> Path:
+def resolve_g1_mjcf(mjcf: str | os.PathLike[str] | None = None, cache: str | os.PathLike[str] | None = None) -> Path:
     """The MJCF file the simulator should load.
 
     Order: the ``mjcf`` argument, ``$G1STACK_MJCF``, the ``mjcf`` of the user config, the installed
@@ -356,9 +354,7 @@ def resolve_g1_mjcf(
             what = f"the G1 model is not installed (looked in {assets.root})"
         else:
             what = f"the G1 model at {assets.root} is damaged ({'; '.join(problems[:3])})"
-        raise AssetsMissingError(
-            f"{what}. Run `g1stack assets install` (or set G1STACK_MJCF to your own g1.xml)."
-        )
+        raise AssetsMissingError(f"{what}. Run `g1stack assets install` (or set G1STACK_MJCF to your own g1.xml).")
     return assets.mjcf
 
 
