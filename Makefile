@@ -1,0 +1,48 @@
+# g1stack — the same verbs everywhere. Every target installs what it needs into .venv first.
+#   make demo    set up, then show the G1: joint table and an offscreen render (out/)
+#   make test    set up, then lint and run the whole test suite (what CI runs)
+#   make test-fast / lint / format / clean
+
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+TORCH_VERSION := 2.13.0
+STAMP := $(VENV)/.g1stack-installed
+
+.PHONY: install assets demo test test-fast lint format clean
+
+install: $(STAMP) assets
+
+# torch is pinned and installed first: a plain `torch` requirement would pull a multi-GB CUDA build.
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --upgrade pip
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check torch==$(TORCH_VERSION)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[dev]'
+	touch $@
+
+# Idempotent and offline once done: re-running costs a size check of 37 files.
+assets: $(STAMP)
+	$(BIN)/g1stack assets install
+
+demo: install
+	$(BIN)/g1stack robot info
+	$(BIN)/g1stack robot render --output out/g1_default_pose.png
+	@echo "demo: joint table above; render written to out/g1_default_pose.png"
+
+test: install lint
+	$(BIN)/pytest
+
+test-fast: install
+	$(BIN)/pytest -m "not slow and not hardware"
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: $(STAMP)
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .ruff_cache .hypothesis *.egg-info
