@@ -64,7 +64,7 @@ def _info(args: argparse.Namespace) -> int:
 
     info = assets_info(args.cache_dir, full=args.verify)
     if args.json:
-        print(json.dumps(info, indent=2))
+        print(json.dumps(info, indent=2, ensure_ascii=False))
         return 0 if info["installed"] else 1
     print(f"cache folder : {info['cache_dir']}")
     print(f"G1 model     : {info['model_dir']}")

@@ -99,7 +99,8 @@ def test_bit_flip_is_found_only_by_the_full_check(isolated_env: Path, pinned_whe
     data[500] ^= 0xFF
     path.write_bytes(bytes(data))
     assert verify_installation(installed) == []
-    assert verify_installation(installed, full=True) == ["assets/logo_link.STL does not match its sha256 in the manifest"]
+    expected = ["assets/logo_link.STL does not match its sha256 in the manifest"]
+    assert verify_installation(installed, full=True) == expected
 
 
 def test_corrupted_wheel_is_refused_and_nothing_is_written(isolated_env: Path, pinned_wheel: Path) -> None:
@@ -108,7 +109,7 @@ def test_corrupted_wheel_is_refused_and_nothing_is_written(isolated_env: Path, p
     data[len(data) // 2] ^= 0x01
     bad.write_bytes(bytes(data))
     cache = isolated_env / "cache"
-    with pytest.raises(AssetError, match="sha256 .* expected 03d00385") as err:
+    with pytest.raises(AssetError, match=r"sha256 .* expected 03d00385") as err:
         install_g1_assets(cache, wheel=bad)
     assert "Nothing was installed" in str(err.value)
     assert _listing(cache) == []

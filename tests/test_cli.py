@@ -23,8 +23,8 @@ def _commands() -> list[tuple[str, ...]]:
 
 def test_expected_commands_exist() -> None:
     commands = set(_commands())
-    for expected in [("assets", "install"), ("assets", "info"), ("robot", "info"), ("robot", "view"), ("robot", "render")]:
-        assert expected in commands
+    expected = {("assets", "install"), ("assets", "info"), ("robot", "info"), ("robot", "view"), ("robot", "render")}
+    assert expected <= commands
 
 
 @pytest.mark.parametrize("path", _commands(), ids=lambda p: " ".join(p) or "g1stack")

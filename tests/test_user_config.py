@@ -30,7 +30,7 @@ def test_unknown_setting_is_named(tmp_path: Path) -> None:
 def test_malformed_yaml_names_the_file(tmp_path: Path) -> None:
     path = tmp_path / "config.yaml"
     path.write_text("cache_dir: [unclosed\n")
-    with pytest.raises(G1StackError, match="config.yaml is not valid YAML"):
+    with pytest.raises(G1StackError, match=r"config\.yaml is not valid YAML"):
         load_user_config(path)
 
 
