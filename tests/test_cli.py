@@ -50,3 +50,12 @@ def test_missing_subcommand_is_a_usage_error(capsys: pytest.CaptureFixture[str])
         main(["assets"])
     assert exit_info.value.code == 2
     assert "required: ACTION" in capsys.readouterr().err
+
+
+def test_every_command_is_documented() -> None:
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "cli.md").read_text()
+    for path in _commands():
+        if path:
+            assert f"`g1stack {' '.join(path)}" in doc, f"docs/cli.md does not document `g1stack {' '.join(path)}`"
