@@ -1,0 +1,265 @@
+"""Does a policy fit the robot, backend and deploy settings it is about to drive? Every mismatch, by field.
+
+``collect_mismatches`` returns every ContractMismatch (for a full report); ``check_policy_matches`` raises the
+first. Each optional argument left as None skips its check (e.g. ``available_inputs=None``: backend not known yet).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+
+import numpy as np
+
+from g1stack.contract.errors import ContractMismatch
+from g1stack.contract.obs_terms import MOTION_INPUTS, OBS_TERMS
+from g1stack.contract.policy_spec import ObsSpec, PolicySpec
+from g1stack.contract.robot_spec import RobotSpec
+
+_FIGURES = (
+    # RobotContract field, RobotSpec attribute, unit
+    ("default_pos", "default_pos", "rad"),
+    ("kp", "kp", "N·m/rad"),
+    ("kd", "kd", "N·m·s/rad"),
+    ("effort", "effort", "N·m"),
+    ("lower", "lower", "rad"),
+    ("upper", "upper", "rad"),
+)
+
+Shape = Sequence[int | str | None]
+"""An ONNX value shape as onnxruntime reports it: ints, or a str/None for a symbolic dimension."""
+
+
+def _dt_text(dt: float) -> str:
+    return f"{dt!r} s ({1.0 / dt:g} Hz)"
+
+
+def robot_mismatches(
+    policy: PolicySpec, robot: RobotSpec, *, allow_reorder: bool = False, rtol: float = 1e-6, atol: float = 1e-9
+) -> list[ContractMismatch]:
+    """Differences between the robot section of ``policy`` and ``robot``."""
+    out: list[ContractMismatch] = []
+    rc = policy.robot
+    if rc.variant != robot.variant:
+        out.append(
+            ContractMismatch("robot.variant", f"policy was trained for {rc.variant!r}, this robot is {robot.variant!r}")
+        )
+    if rc.mode_machine != robot.mode_machine:
+        out.append(
+            ContractMismatch(
+                "robot.mode_machine",
+                f"policy expects mode_machine {rc.mode_machine}, this robot's variant has {robot.mode_machine}",
+            )
+        )
+    robot_names = robot.joint_names
+    on_robot = set(robot_names)
+    in_policy = set(rc.joint_names)
+    missing = [n for n in rc.joint_names if n not in on_robot]
+    extra = [n for n in robot_names if n not in in_policy]
+    if missing or extra:
+        parts = [f"policy has {rc.num_joints} joints, robot {robot.variant!r} has {robot.num_joints}"]
+        if missing:
+            parts.append(f"not on the robot: {missing}")
+        if extra:
+            parts.append(f"not in the policy: {extra}")
+        out.append(ContractMismatch("robot.joint_names", "; ".join(parts)))
+    elif rc.joint_names != robot_names and not allow_reorder:
+        i = next(k for k, (a, b) in enumerate(zip(rc.joint_names, robot_names, strict=True)) if a != b)
+        out.append(
+            ContractMismatch(
+                "robot.joint_names",
+                f"joint order differs at index {i}: policy has {rc.joint_names[i]!r}, robot has {robot_names[i]!r} "
+                f"(allow_reorder=True maps them by name)",
+            )
+        )
+    # Compare figures of the joints both know, by name.
+    common = [n for n in rc.joint_names if n in on_robot]
+    if common:
+        pol_idx = np.array([rc.joint_names.index(n) for n in common])
+        rob_idx = np.array([robot.joint_index(n) for n in common])
+        for label, attr, unit in _FIGURES:
+            a = np.asarray(getattr(rc, label), dtype=np.float64)[pol_idx]
+            b = np.asarray(getattr(robot, attr), dtype=np.float64)[rob_idx]
+            bad = np.flatnonzero(~np.isclose(a, b, rtol=rtol, atol=atol))
+            if bad.size:
+                k = int(bad[0])
+                more = f" ({bad.size - 1} more joints differ)" if bad.size > 1 else ""
+                out.append(
+                    ContractMismatch(
+                        f"robot.{label}",
+                        f"joint {common[k]!r}: policy {float(a[k])!r} {unit}, robot {float(b[k])!r} {unit}{more}",
+                    )
+                )
+    return out
+
+
+def obs_term_mismatches(
+    obs: ObsSpec, num_joints: int, num_actions: int, *, available_inputs: Iterable[str] | None = None
+) -> list[ContractMismatch]:
+    """Unknown terms, sizes that disagree with the registry, and inputs the backend lacks."""
+    out: list[ContractMismatch] = []
+    available = None if available_inputs is None else frozenset(available_inputs)
+    for i, t in enumerate(obs.terms):
+        term = OBS_TERMS.get(t.name)
+        if term is None:
+            out.append(
+                ContractMismatch(
+                    f"obs.terms[{i}].name", f"unknown observation term {t.name!r}; known terms: {sorted(OBS_TERMS)}"
+                )
+            )
+            continue
+        expected = term.size_for(num_joints, num_actions)
+        if t.size != expected:
+            out.append(
+                ContractMismatch(
+                    f"obs.terms[{i}].size",
+                    f"term {t.name!r} has size {t.size} in the policy, but {expected} ({term.size}) "
+                    f"for {num_joints} joints and {num_actions} actions",
+                )
+            )
+        if available is not None:
+            lacking = [r for r in term.requires if r not in available and r not in MOTION_INPUTS]
+            if lacking:
+                out.append(
+                    ContractMismatch(
+                        f"obs.terms[{i}]",
+                        f"observation term {t.name!r} needs {', '.join(lacking)}, which this backend does not provide "
+                        f"(provided: {sorted(available)})",
+                    )
+                )
+    return out
+
+
+def motion_mismatches(
+    policy: PolicySpec, *, available_inputs: Iterable[str] | None = None, motion_sha256: str | None = None
+) -> list[ContractMismatch]:
+    """A tracking term without a MotionRef, a reference motion not loaded, or a different clip loaded."""
+    out: list[ContractMismatch] = []
+    tracking = [t.name for t in policy.obs.terms if t.name in OBS_TERMS and OBS_TERMS[t.name].needs_motion]
+    if tracking and policy.motion is None:
+        out.append(
+            ContractMismatch("motion", f"observation terms {tracking} read a reference motion, but the policy has none")
+        )
+    if available_inputs is not None and tracking:
+        available = frozenset(available_inputs)
+        lacking = sorted({r for name in tracking for r in OBS_TERMS[name].requires if r in MOTION_INPUTS} - available)
+        if lacking:
+            what = "a reference motion" if policy.motion is None else f"reference motion {policy.motion.id!r}"
+            out.append(
+                ContractMismatch(
+                    "motion", f"policy needs {what} ({', '.join(lacking)}) for terms {tracking}, and none is loaded"
+                )
+            )
+    if motion_sha256 is not None and policy.motion is not None and motion_sha256 != policy.motion.sha256:
+        out.append(
+            ContractMismatch(
+                "motion.sha256",
+                f"policy was trained on motion {policy.motion.id!r} with sha256 {policy.motion.sha256}, "
+                f"the loaded motion has sha256 {motion_sha256}",
+            )
+        )
+    return out
+
+
+def _io_mismatches(
+    kind: str, want_name: str, want_width: int, field: str, what: str, shapes: Mapping[str, Shape]
+) -> list[ContractMismatch]:
+    out: list[ContractMismatch] = []
+    if want_name not in shapes:
+        return [ContractMismatch(f"onnx_{kind}_name", f"the ONNX graph has no {kind} {want_name!r}: {sorted(shapes)}")]
+    if kind == "input" and len(shapes) > 1:
+        others = sorted(n for n in shapes if n != want_name)
+        message = f"the ONNX graph has inputs {others} besides {want_name!r}; deploy feeds only the observation"
+        out.append(ContractMismatch("onnx_input_name", message))
+    shape = tuple(shapes[want_name])
+    width = shape[-1] if shape else None
+    if len(shape) != 2 or (isinstance(width, int) and width != want_width):
+        out.append(
+            ContractMismatch(
+                field,
+                f"ONNX {kind} {want_name!r} has shape {list(shape)}, the contract says (batch, {want_width}) {what}",
+            )
+        )
+    return out
+
+
+def collect_mismatches(
+    policy: PolicySpec,
+    robot: RobotSpec,
+    *,
+    control_dt: float | None = None,
+    physics_dt: float | None = None,
+    available_inputs: Iterable[str] | None = None,
+    motion_sha256: str | None = None,
+    onnx_inputs: Mapping[str, Shape] | None = None,
+    onnx_outputs: Mapping[str, Shape] | None = None,
+    allow_reorder: bool = False,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+) -> list[ContractMismatch]:
+    """Every way ``policy`` does not fit ``robot`` and the deploy settings given; empty if it fits.
+
+    control_dt / physics_dt: the periods deploy (or sim2sim) will run at, s.
+    available_inputs: ObsInputs field names deploy can fill (backend state plus what the runtime holds, such as
+        last_action and velocity_command); the reference-motion fields count only when a reference motion is loaded.
+    motion_sha256: SHA-256 of the reference motion file deploy loaded.
+    onnx_inputs / onnx_outputs: graph value name → shape, as onnxruntime reports them.
+    allow_reorder: accept a policy whose joint order differs from the robot's (deploy maps joints by name).
+    rtol / atol: tolerance on default pose, gains, effort and limits (``|a − b| <= atol + rtol·|b|``).
+    """
+    available = None if available_inputs is None else frozenset(available_inputs)
+    out = robot_mismatches(policy, robot, allow_reorder=allow_reorder, rtol=rtol, atol=atol)
+    for label, want in (("control_dt", control_dt), ("physics_dt", physics_dt)):
+        have = getattr(policy, label)
+        if want is not None and not math.isclose(have, want, rel_tol=1e-9, abs_tol=0.0):
+            out.append(
+                ContractMismatch(label, f"policy was trained at {_dt_text(have)}, deploy runs at {_dt_text(want)}")
+            )
+    out += obs_term_mismatches(
+        policy.obs, policy.robot.num_joints, policy.action.num_actions, available_inputs=available
+    )
+    out += motion_mismatches(policy, available_inputs=available, motion_sha256=motion_sha256)
+    if onnx_inputs is not None:
+        out += _io_mismatches("input", policy.onnx_input_name, policy.obs.dim, "obs", "observation", onnx_inputs)
+    if onnx_outputs is not None:
+        out += _io_mismatches(
+            "output", policy.onnx_output_name, policy.action.num_actions, "action.joint_names", "actions", onnx_outputs
+        )
+    return out
+
+
+def check_policy_matches(
+    policy: PolicySpec,
+    robot: RobotSpec,
+    *,
+    control_dt: float | None = None,
+    physics_dt: float | None = None,
+    available_inputs: Iterable[str] | None = None,
+    motion_sha256: str | None = None,
+    onnx_inputs: Mapping[str, Shape] | None = None,
+    onnx_outputs: Mapping[str, Shape] | None = None,
+    allow_reorder: bool = False,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+) -> None:
+    """Raise the first ContractMismatch of ``collect_mismatches`` (its message names how many more there are)."""
+    found = collect_mismatches(
+        policy,
+        robot,
+        control_dt=control_dt,
+        physics_dt=physics_dt,
+        available_inputs=available_inputs,
+        motion_sha256=motion_sha256,
+        onnx_inputs=onnx_inputs,
+        onnx_outputs=onnx_outputs,
+        allow_reorder=allow_reorder,
+        rtol=rtol,
+        atol=atol,
+    )
+    if not found:
+        return
+    first = found[0]
+    message = first.message
+    if len(found) > 1:
+        message += f" (and {len(found) - 1} more: {', '.join(m.field for m in found[1:])})"
+    raise ContractMismatch(first.field, message)

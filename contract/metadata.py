@@ -1,0 +1,396 @@
+"""PolicySpec ↔ JSON ↔ ONNX ``metadata_props``, at full float precision, with precise errors.
+
+Two metadata keys (string → string, as ONNX stores them):
+
+- ``g1stack.contract_version``: the schema version as a decimal string, e.g. ``"1"``; readable without parsing the
+  JSON, so a newer policy is refused with "upgrade g1stack" rather than a confusing schema error.
+- ``g1stack.policy_spec``: the whole PolicySpec as one JSON object (see docs/contract.md for an example).
+
+Floats are written with Python's ``repr`` (shortest text that parses back to the same float64), so every value,
+float32-origin ones included, round-trips bit-exactly. NaN and infinities are refused when writing and when reading.
+Reading refuses malformed JSON (with line and column), duplicate keys, missing keys, wrong types and unknown keys
+(so a typo is never silently ignored), each as a MetadataError naming the dotted field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any, TypeVar
+
+from g1stack.contract.errors import MetadataError, SpecError
+from g1stack.contract.policy_spec import (
+    CONTRACT_VERSION,
+    ActionSpec,
+    MotionRef,
+    ObsSpec,
+    ObsTermSpec,
+    PolicySpec,
+    RobotContract,
+)
+
+METADATA_KEY_SPEC = "g1stack.policy_spec"
+"""ONNX metadata key holding the PolicySpec JSON."""
+METADATA_KEY_VERSION = "g1stack.contract_version"
+"""ONNX metadata key holding the contract version, decimal string."""
+
+T = TypeVar("T")
+_MISSING = object()
+
+
+def _join(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def _newer(version: int) -> MetadataError:
+    return MetadataError(
+        "contract_version",
+        f"policy was written by a newer g1stack (contract v{version}, this is v{CONTRACT_VERSION}); upgrade g1stack",
+    )
+
+
+# -- writing -------------------------------------------------------------------------------------------------------
+
+
+def _robot_to_dict(r: RobotContract) -> dict[str, Any]:
+    return {
+        "variant": r.variant,
+        "mode_machine": r.mode_machine,
+        "joint_names": list(r.joint_names),
+        "default_pos": list(r.default_pos),
+        "kp": list(r.kp),
+        "kd": list(r.kd),
+        "effort": list(r.effort),
+        "lower": list(r.lower),
+        "upper": list(r.upper),
+    }
+
+
+def _term_to_dict(t: ObsTermSpec) -> dict[str, Any]:
+    return {
+        "name": t.name,
+        "size": t.size,
+        "scale": list(t.scale) if isinstance(t.scale, tuple) else t.scale,
+        "clip": t.clip,
+        "noise": t.noise,
+        "history_length": t.history_length,
+    }
+
+
+def _action_to_dict(a: ActionSpec) -> dict[str, Any]:
+    return {
+        "target_type": a.target_type,
+        "joint_names": list(a.joint_names),
+        "scale": list(a.scale),
+        "offset": list(a.offset),
+        "clip": a.clip,
+        "kp": list(a.kp),
+        "kd": list(a.kd),
+    }
+
+
+def _motion_to_dict(m: MotionRef) -> dict[str, Any]:
+    return {
+        "id": m.id,
+        "sha256": m.sha256,
+        "fps": m.fps,
+        "num_frames": m.num_frames,
+        "anchor_body": m.anchor_body,
+        "source": m.source,
+    }
+
+
+def policy_spec_to_dict(spec: PolicySpec) -> dict[str, Any]:
+    """The JSON document of ``spec`` as plain Python values (contract_version first)."""
+    return {
+        "contract_version": spec.contract_version,
+        "g1stack_version": spec.g1stack_version,
+        "control_dt": spec.control_dt,
+        "physics_dt": spec.physics_dt,
+        "robot": _robot_to_dict(spec.robot),
+        "obs": {"history_layout": spec.obs.history_layout, "terms": [_term_to_dict(t) for t in spec.obs.terms]},
+        "action": _action_to_dict(spec.action),
+        "motion": None if spec.motion is None else _motion_to_dict(spec.motion),
+        "onnx_input_name": spec.onnx_input_name,
+        "onnx_output_name": spec.onnx_output_name,
+        "extra": spec.extra,
+    }
+
+
+def _check_finite(value: Any, path: str) -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise MetadataError(path, f"must be finite, got {value!r}; JSON metadata cannot hold NaN or infinity")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, _join(path, k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_finite(v, _join(path, i))
+
+
+def policy_spec_to_json(spec: PolicySpec) -> str:
+    """Compact JSON of ``spec``; floats as repr (bit-exact), ASCII only. MetadataError naming a non-finite field."""
+    doc = policy_spec_to_dict(spec)
+    _check_finite(doc, "")
+    return json.dumps(doc, allow_nan=False, separators=(",", ":"))
+
+
+def policy_spec_to_metadata(spec: PolicySpec) -> dict[str, str]:
+    """ONNX ``metadata_props`` entries (key → string value) that carry ``spec``."""
+    return {METADATA_KEY_VERSION: str(spec.contract_version), METADATA_KEY_SPEC: policy_spec_to_json(spec)}
+
+
+# -- reading -------------------------------------------------------------------------------------------------------
+
+
+def _type_name(value: Any) -> str:
+    return {
+        dict: "an object",
+        list: "an array",
+        str: "a string",
+        bool: "a boolean",
+        int: "an integer",
+        float: "a number",
+        type(None): "null",
+    }.get(type(value), type(value).__name__)
+
+
+def _described(value: Any) -> str:
+    text = json.dumps(value) if isinstance(value, (str, int, float, bool)) else ""
+    return f"{_type_name(value)} {text}" if text and len(text) <= 40 else _type_name(value)
+
+
+class _Obj:
+    """One JSON object being read: typed accessors that name the dotted field, and a check for unknown keys."""
+
+    def __init__(self, value: Any, path: str) -> None:
+        if not isinstance(value, dict):
+            raise MetadataError(path, f"expected a JSON object, got {_described(value)}")
+        self.data: dict[str, Any] = value
+        self.path = path
+        self._read: set[str] = set()
+
+    def get(self, key: str, default: Any = _MISSING) -> Any:
+        self._read.add(key)
+        if key in self.data:
+            return self.data[key]
+        if default is _MISSING:
+            raise MetadataError(_join(self.path, key), "missing")
+        return default
+
+    def _fail(self, key: str, want: str, value: Any) -> MetadataError:
+        return MetadataError(_join(self.path, key), f"expected {want}, got {_described(value)}")
+
+    def text(self, key: str) -> str:
+        value = self.get(key)
+        if not isinstance(value, str):
+            raise self._fail(key, "a string", value)
+        return value
+
+    def integer(self, key: str) -> int:
+        value = self.get(key)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self._fail(key, "an integer", value)
+        return value
+
+    def _number(self, value: Any, path: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise MetadataError(path, f"expected a number, got {_described(value)}")
+        out = float(value)
+        if not math.isfinite(out):
+            raise MetadataError(path, f"must be finite, got {out!r}")
+        return out
+
+    def number(self, key: str) -> float:
+        return self._number(self.get(key), _join(self.path, key))
+
+    def optional_number(self, key: str) -> float | None:
+        value = self.get(key)
+        return None if value is None else self._number(value, _join(self.path, key))
+
+    def array(self, key: str) -> list[Any]:
+        value = self.get(key)
+        if not isinstance(value, list):
+            raise self._fail(key, "an array", value)
+        return value
+
+    def numbers(self, key: str) -> tuple[float, ...]:
+        path = _join(self.path, key)
+        return tuple(self._number(v, _join(path, i)) for i, v in enumerate(self.array(key)))
+
+    def names(self, key: str) -> tuple[str, ...]:
+        path = _join(self.path, key)
+        values = self.array(key)
+        for i, v in enumerate(values):
+            if not isinstance(v, str):
+                raise MetadataError(_join(path, i), f"expected a string, got {_described(v)}")
+        return tuple(values)
+
+    def number_or_numbers(self, key: str) -> float | tuple[float, ...]:
+        value = self.get(key)
+        return self.numbers(key) if isinstance(value, list) else self.number(key)
+
+    def obj(self, key: str) -> _Obj:
+        return _Obj(self.get(key), _join(self.path, key))
+
+    def done(self) -> None:
+        """MetadataError naming the first key that was never read (a typo or a field this version lacks)."""
+        unknown = [k for k in self.data if k not in self._read]
+        if unknown:
+            raise MetadataError(_join(self.path, unknown[0]), f"unknown key; expected only {sorted(self._read)} here")
+
+
+@contextmanager
+def _building(path: str) -> Iterator[None]:
+    """Turn a dataclass's SpecError into a MetadataError under ``path``."""
+    try:
+        yield
+    except SpecError as e:
+        raise MetadataError(e.under(path).field, e.message) from None
+
+
+def _section(obj: _Obj, read: Callable[[_Obj], T]) -> T:
+    with _building(obj.path):
+        value = read(obj)
+    obj.done()
+    return value
+
+
+def _robot(o: _Obj) -> RobotContract:
+    return RobotContract(
+        variant=o.text("variant"),
+        mode_machine=o.integer("mode_machine"),
+        joint_names=o.names("joint_names"),
+        default_pos=o.numbers("default_pos"),
+        kp=o.numbers("kp"),
+        kd=o.numbers("kd"),
+        effort=o.numbers("effort"),
+        lower=o.numbers("lower"),
+        upper=o.numbers("upper"),
+    )
+
+
+def _term(o: _Obj) -> ObsTermSpec:
+    return ObsTermSpec(
+        name=o.text("name"),
+        size=o.integer("size"),
+        scale=o.number_or_numbers("scale"),
+        clip=o.optional_number("clip"),
+        noise=o.number("noise"),
+        history_length=o.integer("history_length"),
+    )
+
+
+def _obs(o: _Obj) -> ObsSpec:
+    layout = o.text("history_layout")
+    terms = tuple(_section(_Obj(t, _join(_join(o.path, "terms"), i)), _term) for i, t in enumerate(o.array("terms")))
+    return ObsSpec(terms=terms, history_layout=layout)
+
+
+def _action(o: _Obj) -> ActionSpec:
+    return ActionSpec(
+        target_type=o.text("target_type"),
+        joint_names=o.names("joint_names"),
+        scale=o.numbers("scale"),
+        offset=o.numbers("offset"),
+        clip=o.optional_number("clip"),
+        kp=o.numbers("kp"),
+        kd=o.numbers("kd"),
+    )
+
+
+def _motion(o: _Obj) -> MotionRef:
+    return MotionRef(
+        id=o.text("id"),
+        sha256=o.text("sha256"),
+        fps=o.number("fps"),
+        num_frames=o.integer("num_frames"),
+        anchor_body=o.text("anchor_body"),
+        source=o.text("source"),
+    )
+
+
+def policy_spec_from_dict(doc: Any) -> PolicySpec:
+    """The PolicySpec of a parsed JSON document; MetadataError naming the field on any problem."""
+    root = _Obj(doc, "")
+    # The version is read first: a newer document must say "upgrade", not fail on a key it added.
+    version = root.integer("contract_version")
+    if version > CONTRACT_VERSION:
+        raise _newer(version)
+    if version < 1:
+        raise MetadataError("contract_version", f"must be >= 1, got {version}")
+    robot = _section(root.obj("robot"), _robot)
+    obs = _section(root.obj("obs"), _obs)
+    action = _section(root.obj("action"), _action)
+    motion_doc = root.get("motion")
+    motion = None if motion_doc is None else _section(_Obj(motion_doc, "motion"), _motion)
+    extra = root.get("extra")
+    if not isinstance(extra, dict):
+        raise MetadataError("extra", f"expected a JSON object, got {_described(extra)}")
+    with _building(""):
+        spec = PolicySpec(
+            robot=robot,
+            obs=obs,
+            action=action,
+            control_dt=root.number("control_dt"),
+            physics_dt=root.number("physics_dt"),
+            g1stack_version=root.text("g1stack_version"),
+            motion=motion,
+            onnx_input_name=root.text("onnx_input_name"),
+            onnx_output_name=root.text("onnx_output_name"),
+            extra=extra,
+            contract_version=version,
+        )
+    root.done()
+    return spec
+
+
+def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise MetadataError("", f"duplicate key {k!r} in a JSON object of the policy metadata")
+        out[k] = v
+    return out
+
+
+def policy_spec_from_json(text: str, *, source: str = "policy metadata") -> PolicySpec:
+    """Parse PolicySpec JSON; MetadataError with line and column for malformed JSON."""
+    if not isinstance(text, str):
+        raise MetadataError("", f"{source} must be a JSON string, got {type(text).__name__}")
+    try:
+        doc = json.loads(text, object_pairs_hook=_no_duplicate_keys)
+    except json.JSONDecodeError as e:
+        raise MetadataError("", f"{source} is not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}") from None
+    return policy_spec_from_dict(doc)
+
+
+def policy_spec_from_metadata(props: Mapping[str, str]) -> PolicySpec:
+    """The PolicySpec carried by ONNX metadata (e.g. onnxruntime's ``get_modelmeta().custom_metadata_map``)."""
+    version_text = props.get(METADATA_KEY_VERSION)
+    version: int | None = None
+    if version_text is not None:
+        if not isinstance(version_text, str) or not version_text.strip().isdigit():
+            raise MetadataError(METADATA_KEY_VERSION, f"expected a decimal integer string, got {version_text!r}")
+        version = int(version_text)
+        if version > CONTRACT_VERSION:
+            raise _newer(version)
+    text = props.get(METADATA_KEY_SPEC)
+    if text is None:
+        present = sorted(props)
+        raise MetadataError(
+            METADATA_KEY_SPEC,
+            f"missing: this model carries no g1stack policy contract (metadata keys present: {present}); "
+            "export it with g1stack",
+        )
+    spec = policy_spec_from_json(text, source=f"metadata key {METADATA_KEY_SPEC!r}")
+    if version is not None and version != spec.contract_version:
+        raise MetadataError(
+            METADATA_KEY_VERSION,
+            f"says contract v{version} but {METADATA_KEY_SPEC} says v{spec.contract_version}; the metadata was edited",
+        )
+    return spec

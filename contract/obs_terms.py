@@ -1,0 +1,357 @@
+"""Observation terms: a small explicit registry of batched numpy functions, used by training and deploy alike.
+
+Each term reads named fields of an ``ObsInputs`` (batched state arrays, leading dimension ``num_envs``; deploy has
+``num_envs = 1``) and writes its raw value, in its own units, into an ``out`` block of shape ``(num_envs, size)``.
+Noise, clip, scale and history are applied by ``ObsBuilder`` from the policy's ObsSpec, never by the terms.
+
+Every term declares the inputs it reads, so deploy can say up front "observation term X needs base_lin_vel, which
+this backend does not provide" instead of failing on the first tick.
+
+Adding a term: write ``def _my_term(inputs, ctx, out) -> None`` (vectorised, no per-env or per-joint loops, write
+into ``out``) and add an ``ObsTermDef`` to ``_BUILTIN`` below, or call ``register_term`` from your own code.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from g1stack.contract.policy_spec import ObsTermSpec
+from g1stack.contract.rotations import projected_gravity, quat_apply_inverse, quat_conjugate, quat_mul
+
+if TYPE_CHECKING:
+    from g1stack.contract.policy_spec import PolicySpec
+
+
+# -- inputs --------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ObsInputs:
+    """Batched robot state (and reference) the observation terms read; leave a field None if it is not available.
+
+    Joint-indexed arrays are in the policy's joint order (``PolicySpec.robot.joint_names``), ``last_action`` in its
+    action order. Quaternions are ``(w, x, y, z)``, body → world. Any float dtype; N = num_envs (1 in deploy).
+    """
+
+    joint_pos: np.ndarray | None = None
+    """Joint positions, rad. Shape: (num_envs, num_joints)."""
+    joint_vel: np.ndarray | None = None
+    """Joint velocities, rad/s. Shape: (num_envs, num_joints)."""
+    base_quat_wxyz: np.ndarray | None = None
+    """Base (pelvis IMU) orientation in the world, unit quaternion (w, x, y, z). Shape: (num_envs, 4)."""
+    base_ang_vel: np.ndarray | None = None
+    """Base angular velocity in the base frame (gyroscope), rad/s. Shape: (num_envs, 3)."""
+    base_lin_vel: np.ndarray | None = None
+    """Base linear velocity in the base frame, m/s (needs a state estimator on hardware). Shape: (num_envs, 3)."""
+    last_action: np.ndarray | None = None
+    """Previous raw network output (before clip and scale), action units. Shape: (num_envs, num_actions)."""
+    velocity_command: np.ndarray | None = None
+    """Commanded (vx m/s, vy m/s, yaw rate rad/s) in the heading frame. Shape: (num_envs, 3)."""
+    phase: np.ndarray | None = None
+    """Gait or motion phase in [0, 1), dimensionless. Shape: (num_envs,)."""
+    motion_joint_pos: np.ndarray | None = None
+    """Reference joint positions at the current motion frame, rad. Shape: (num_envs, num_joints)."""
+    motion_joint_vel: np.ndarray | None = None
+    """Reference joint velocities at the current motion frame, rad/s. Shape: (num_envs, num_joints)."""
+    motion_anchor_pos_w: np.ndarray | None = None
+    """Reference anchor-body position in the world, m. Shape: (num_envs, 3)."""
+    motion_anchor_quat_w: np.ndarray | None = None
+    """Reference anchor-body orientation in the world, (w, x, y, z). Shape: (num_envs, 4)."""
+    robot_anchor_pos_w: np.ndarray | None = None
+    """Robot anchor-body position in the world, m. Shape: (num_envs, 3)."""
+    robot_anchor_quat_w: np.ndarray | None = None
+    """Robot anchor-body orientation in the world, (w, x, y, z). Shape: (num_envs, 4)."""
+
+    def provided(self) -> frozenset[str]:
+        """Names of the fields that are set (not None)."""
+        return frozenset(f.name for f in fields(self) if getattr(self, f.name) is not None)
+
+
+INPUT_SHAPES: Mapping[str, tuple[str | int, ...]] = types.MappingProxyType(
+    {
+        # "N" = num_envs, "J" = num_joints, "A" = num_actions
+        "joint_pos": ("N", "J"),
+        "joint_vel": ("N", "J"),
+        "base_quat_wxyz": ("N", 4),
+        "base_ang_vel": ("N", 3),
+        "base_lin_vel": ("N", 3),
+        "last_action": ("N", "A"),
+        "velocity_command": ("N", 3),
+        "phase": ("N",),
+        "motion_joint_pos": ("N", "J"),
+        "motion_joint_vel": ("N", "J"),
+        "motion_anchor_pos_w": ("N", 3),
+        "motion_anchor_quat_w": ("N", 4),
+        "robot_anchor_pos_w": ("N", 3),
+        "robot_anchor_quat_w": ("N", 4),
+    }
+)
+"""Expected shape of every ObsInputs field."""
+
+MOTION_INPUTS = frozenset({"motion_joint_pos", "motion_joint_vel", "motion_anchor_pos_w", "motion_anchor_quat_w"})
+"""Inputs that come from a reference motion: a term reading one needs the policy's MotionRef clip loaded."""
+
+
+@dataclass(frozen=True)
+class TermContext:
+    """Per-policy constants the terms need (never per-env state)."""
+
+    num_joints: int
+    """Joints in the policy's joint order."""
+    num_actions: int
+    """Action elements."""
+    default_pos: np.ndarray
+    """Default pose, rad, policy joint order. Shape: (num_joints,)."""
+
+    @classmethod
+    def from_policy(cls, spec: PolicySpec) -> TermContext:
+        return cls(spec.robot.num_joints, spec.action.num_actions, spec.robot.default_pos_array)
+
+    def shape_of(self, input_name: str, num_envs: int) -> tuple[int, ...]:
+        """Expected shape of ObsInputs field ``input_name`` for ``num_envs`` envs."""
+        sym = {"N": num_envs, "J": self.num_joints, "A": self.num_actions}
+        return tuple(sym[d] if isinstance(d, str) else d for d in INPUT_SHAPES[input_name])
+
+
+def check_inputs(inputs: ObsInputs, names: tuple[str, ...], ctx: TermContext, num_envs: int, term: str) -> None:
+    """ValueError unless every field in ``names`` is set with the expected shape."""
+    for name in names:
+        value = getattr(inputs, name)
+        if value is None:
+            raise ValueError(f"observation term {term!r} needs ObsInputs.{name}, which is None")
+        expected = ctx.shape_of(name, num_envs)
+        if value.shape != expected:
+            raise ValueError(
+                f"observation term {term!r}: ObsInputs.{name} has shape {value.shape}, expected {expected} "
+                f"({', '.join(str(d) for d in INPUT_SHAPES[name])})"
+            )
+
+
+# -- term functions: raw values in their own units, written into out (num_envs, size) ------------------------------
+
+TermFn = Callable[[ObsInputs, TermContext, np.ndarray], None]
+
+
+def _base_ang_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.copyto(out, inputs.base_ang_vel)
+
+
+def _base_lin_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.copyto(out, inputs.base_lin_vel)
+
+
+def _projected_gravity(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    projected_gravity(inputs.base_quat_wxyz, out=out)
+
+
+def _joint_pos_rel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.subtract(inputs.joint_pos, ctx.default_pos, out=out)
+
+
+def _joint_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.copyto(out, inputs.joint_vel)
+
+
+def _last_action(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.copyto(out, inputs.last_action)
+
+
+def _velocity_command(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.copyto(out, inputs.velocity_command)
+
+
+def _phase(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    # out[:, 1] holds the angle 2πφ first, so no temporary is needed.
+    np.multiply(inputs.phase, 2.0 * math.pi, out=out[:, 1])
+    np.sin(out[:, 1], out=out[:, 0])
+    np.cos(out[:, 1], out=out[:, 1])
+
+
+def _motion_joint_pos(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.copyto(out, inputs.motion_joint_pos)
+
+
+def _motion_joint_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.copyto(out, inputs.motion_joint_vel)
+
+
+def _motion_anchor_pos_b(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    # Reference anchor position in the robot anchor frame: R_robotᵀ (p_ref − p_robot).
+    delta = np.subtract(inputs.motion_anchor_pos_w, inputs.robot_anchor_pos_w)
+    quat_apply_inverse(inputs.robot_anchor_quat_w, delta, out=out)
+
+
+def _motion_anchor_ori_b(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    # q_rel = q_robot* ⊗ q_ref; the first two columns of R(q_rel), flattened row by row as BeyondMimic/mjlab do
+    # (matrix[..., :2].reshape(N, 6)): [R00, R01, R10, R11, R20, R21].
+    q = quat_mul(quat_conjugate(inputs.robot_anchor_quat_w), inputs.motion_anchor_quat_w)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out[:, 0] = 1.0 - 2.0 * (y * y + z * z)
+    out[:, 1] = 2.0 * (x * y - w * z)
+    out[:, 2] = 2.0 * (x * y + w * z)
+    out[:, 3] = 1.0 - 2.0 * (x * x + z * z)
+    out[:, 4] = 2.0 * (x * z - w * y)
+    out[:, 5] = 2.0 * (y * z + w * x)
+
+
+# -- the registry --------------------------------------------------------------------------------------------------
+
+SIZE_RULES = ("num_joints", "num_actions")
+"""Symbolic sizes a term may declare instead of a fixed int."""
+
+
+@dataclass(frozen=True)
+class ObsTermDef:
+    """A registered observation term: its function, size rule, the inputs it reads and its units."""
+
+    name: str
+    """Term name, as written in ObsTermSpec.name and in the policy metadata."""
+    fn: TermFn
+    """Writes the raw value into ``out``. Shape of out: (num_envs, size)."""
+    size: int | str
+    """Values per frame: a fixed int or ``"num_joints"`` / ``"num_actions"``."""
+    requires: tuple[str, ...]
+    """ObsInputs fields the function reads."""
+    units: str
+    """Units of the raw value (what noise and clip are expressed in)."""
+    doc: str
+    """One line: what the value is."""
+
+    def __post_init__(self) -> None:
+        unknown = [r for r in self.requires if r not in INPUT_SHAPES]
+        if unknown:
+            raise ValueError(f"observation term {self.name!r} requires unknown inputs {unknown}")
+        if isinstance(self.size, str) and self.size not in SIZE_RULES:
+            raise ValueError(f"observation term {self.name!r}: size rule {self.size!r} not in {list(SIZE_RULES)}")
+        if isinstance(self.size, int) and self.size < 1:
+            raise ValueError(f"observation term {self.name!r}: size must be >= 1")
+
+    def size_for(self, num_joints: int, num_actions: int) -> int:
+        """Values per frame for a policy with ``num_joints`` joints and ``num_actions`` actions."""
+        if self.size == "num_joints":
+            return num_joints
+        if self.size == "num_actions":
+            return num_actions
+        return int(self.size)
+
+    @property
+    def needs_motion(self) -> bool:
+        """Whether the term reads a reference motion."""
+        return any(r in MOTION_INPUTS for r in self.requires)
+
+
+_BUILTIN = (
+    ObsTermDef("base_ang_vel", _base_ang_vel, 3, ("base_ang_vel",), "rad/s", "base angular velocity, base frame"),
+    ObsTermDef("base_lin_vel", _base_lin_vel, 3, ("base_lin_vel",), "m/s", "base linear velocity, base frame"),
+    ObsTermDef(
+        "projected_gravity",
+        _projected_gravity,
+        3,
+        ("base_quat_wxyz",),
+        "unit vector",
+        "gravity direction in the base frame, (0, 0, −1) upright",
+    ),
+    ObsTermDef("joint_pos_rel", _joint_pos_rel, "num_joints", ("joint_pos",), "rad", "joint_pos − default_pos"),
+    ObsTermDef("joint_vel", _joint_vel, "num_joints", ("joint_vel",), "rad/s", "joint velocities"),
+    ObsTermDef("last_action", _last_action, "num_actions", ("last_action",), "action units", "previous raw action"),
+    ObsTermDef(
+        "velocity_command",
+        _velocity_command,
+        3,
+        ("velocity_command",),
+        "m/s, m/s, rad/s",
+        "commanded vx, vy, yaw rate",
+    ),
+    ObsTermDef("phase", _phase, 2, ("phase",), "dimensionless", "sin 2πφ, cos 2πφ"),
+    ObsTermDef(
+        "motion_joint_pos",
+        _motion_joint_pos,
+        "num_joints",
+        ("motion_joint_pos",),
+        "rad",
+        "reference joint positions",
+    ),
+    ObsTermDef(
+        "motion_joint_vel",
+        _motion_joint_vel,
+        "num_joints",
+        ("motion_joint_vel",),
+        "rad/s",
+        "reference joint velocities",
+    ),
+    ObsTermDef(
+        "motion_anchor_pos_b",
+        _motion_anchor_pos_b,
+        3,
+        ("motion_anchor_pos_w", "robot_anchor_pos_w", "robot_anchor_quat_w"),
+        "m",
+        "reference anchor position in the robot anchor frame",
+    ),
+    ObsTermDef(
+        "motion_anchor_ori_b",
+        _motion_anchor_ori_b,
+        6,
+        ("motion_anchor_quat_w", "robot_anchor_quat_w"),
+        "dimensionless",
+        "reference anchor orientation relative to the robot anchor: R[:, :2] row by row",
+    ),
+)
+
+_REGISTRY: dict[str, ObsTermDef] = {}
+
+OBS_TERMS: Mapping[str, ObsTermDef] = types.MappingProxyType(_REGISTRY)
+"""Every registered observation term by name (read-only view; add terms with ``register_term``)."""
+
+
+def register_term(term: ObsTermDef) -> None:
+    """Add a term to the registry; ValueError if the name is taken (terms are never silently replaced)."""
+    if term.name in _REGISTRY:
+        raise ValueError(f"observation term {term.name!r} is already registered")
+    _REGISTRY[term.name] = term
+
+
+for _term in _BUILTIN:
+    register_term(_term)
+
+
+def get_term(name: str) -> ObsTermDef:
+    """The registered term ``name``; KeyError listing the known terms otherwise."""
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"unknown observation term {name!r}; known terms: {sorted(_REGISTRY)}") from None
+
+
+def term_spec(
+    name: str,
+    *,
+    num_joints: int,
+    num_actions: int,
+    scale: float | tuple[float, ...] = 1.0,
+    clip: float | None = None,
+    noise: float = 0.0,
+    history_length: int = 1,
+) -> ObsTermSpec:
+    """An ObsTermSpec for registered term ``name`` with its size filled in from the registry."""
+    size = get_term(name).size_for(num_joints, num_actions)
+    return ObsTermSpec(name, size, scale=scale, clip=clip, noise=noise, history_length=history_length)
+
+
+def compute_term(name: str, inputs: ObsInputs, ctx: TermContext) -> np.ndarray:
+    """The raw value of term ``name`` in a new float64 array (for rewards, debugging and tests).
+
+    Shape: ``(num_envs, size)``.
+    """
+    term = get_term(name)
+    first = getattr(inputs, term.requires[0]) if term.requires else None
+    num_envs = 1 if first is None else int(first.shape[0])
+    check_inputs(inputs, term.requires, ctx, num_envs, name)
+    out = np.empty((num_envs, term.size_for(ctx.num_joints, ctx.num_actions)), dtype=np.float64)
+    term.fn(inputs, ctx, out)
+    return out
