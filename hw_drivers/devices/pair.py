@@ -1,0 +1,62 @@
+"""SimPair: a backend wired to its simulated device and plant, as the conformance suite and selftest use it."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from g1stack.hw_drivers.base import HardwareBackend
+from g1stack.hw_drivers.devices.faults import CommandLog, FaultConfig
+from g1stack.hw_drivers.plant import Plant
+
+
+class SimulatedDevice(Protocol):
+    """What every simulated device exposes to tests."""
+
+    faults: FaultConfig
+    """Flip fields at any time to inject faults into the replies."""
+    received: CommandLog
+    """Decoded joint-side commands that reached the device."""
+
+    def start(self) -> None: ...
+
+    def stop(self) -> None:
+        """Stop answering and release ports/threads/processes. Idempotent."""
+        ...
+
+
+@dataclass(eq=False)
+class SimPair:
+    """A backend (not yet configured) plus the simulated device it talks to and the plant behind that."""
+
+    backend: HardwareBackend
+    device: SimulatedDevice
+    plant: Plant | None
+    """The plant when it lives in this process (lock-step); None when the device owns it elsewhere."""
+    lock_step: bool = True
+    """True: ``advance`` steps the plant. False: the device runs in real time and ``advance`` waits."""
+    settle_s: float = 0.0005
+    """Sleep after stepping, s, so device threads can answer."""
+    notes: dict[str, object] = field(default_factory=dict)
+
+    def advance(self, seconds: float) -> None:
+        """Let ``seconds`` of simulated time pass (lock-step: step the plant; real time: sleep)."""
+        if self.lock_step and self.plant is not None:
+            self.plant.step(max(1, round(seconds / self.plant.dt)))
+            if self.settle_s:
+                time.sleep(self.settle_s)
+        else:
+            time.sleep(seconds)
+
+    def close(self) -> None:
+        try:
+            self.backend.close()
+        finally:
+            self.device.stop()
+
+    def __enter__(self) -> SimPair:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()

@@ -1,0 +1,204 @@
+"""Backend profiles: which backend, which joints, which limits, and the backend's own options, from YAML.
+
+A profile file (see configs/hw/)::
+
+    backend: can                 # registry name (g1stack hw list)
+    robot: g1_29dof              # joint limits come from this RobotSpec …
+    joints: [left_hip_pitch_joint, left_knee_joint]   # … for these joints (default: all of the robot's)
+    extra_joints:                # joints the robot spec does not know (a gripper, a home-built arm)
+      left_gripper_joint: {lower: 0.0, upper: 1.2, velocity: 6.0, effort: 3.0}
+    limits: {kp_max: 500.0, kd_max: 50.0}             # optional overrides, N·m/rad and N·m·s/rad
+    timing: {read_timeout_s: 0.005, stale_after_s: 0.05, damping_kd: 2.0}
+    options: { … }               # the backend's own settings (bus, ports, ids, directions, offsets, motors)
+
+Every key is checked: an unknown key is an error naming where it is, never silently ignored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+import yaml
+
+from g1stack.contract.g1_constants import g1_robot_spec
+from g1stack.contract.robot_spec import RobotSpec
+from g1stack.hw_drivers.base import BackendTiming
+from g1stack.hw_drivers.types import HardwareError, JointLimits
+
+T = TypeVar("T")
+
+_PROFILE_KEYS = {"backend", "robot", "joints", "extra_joints", "limits", "timing", "options"}
+
+
+@dataclass(frozen=True)
+class ExtraJoint:
+    """Limits of a joint outside the robot spec (rad, rad/s, N·m)."""
+
+    lower: float
+    upper: float
+    velocity: float
+    effort: float
+
+
+@dataclass(frozen=True)
+class BackendProfile:
+    """A parsed profile. ``options`` is left as a mapping for the backend to parse with :func:`parse_options`."""
+
+    backend: str
+    limits: JointLimits
+    timing: BackendTiming = field(default_factory=BackendTiming)
+    options: dict[str, Any] = field(default_factory=dict)
+    source: str = "<dict>"
+    """Where the profile came from (file path), for error messages."""
+
+
+def parse_options(cls: type[T], raw: Any, where: str) -> T:
+    """Build dataclass ``cls`` from a mapping, strictly: unknown keys, missing keys and wrong types are errors.
+
+    Nested dataclasses, ``tuple[X, ...]`` / ``list[X]`` of dataclasses and ``X | None`` are handled; ``where``
+    prefixes every message (e.g. ``"configs/hw/can.yaml: options"``).
+    """
+    if not isinstance(raw, dict):
+        raise HardwareError(f"{where}: expected a mapping, got {type(raw).__name__}")
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
+    unknown = sorted(set(raw) - set(known))
+    if unknown:
+        raise HardwareError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+    kwargs = {}
+    for name, f in known.items():
+        if name not in raw:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise HardwareError(f"{where}: missing key {name!r}")
+            continue
+        kwargs[name] = _coerce(hints[name], raw[name], f"{where}.{name}")
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise HardwareError(f"{where}: {exc}") from None
+
+
+def _coerce(hint: Any, value: Any, where: str) -> Any:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        if value is None:
+            return None
+        return _coerce(args[0], value, where) if len(args) == 1 else value
+    if dataclasses.is_dataclass(hint):
+        return parse_options(hint, value, where)
+    if origin in (tuple, list):
+        if not isinstance(value, list | tuple):
+            raise HardwareError(f"{where}: expected a list, got {value!r}")
+        item = typing.get_args(hint)[0]
+        items = [_coerce(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise HardwareError(f"{where}: expected a mapping, got {value!r}")
+        return dict(value)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise HardwareError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise HardwareError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise HardwareError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise HardwareError(f"{where}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def load_profile(source: str | os.PathLike[str] | dict[str, Any], *, base_dir: Path | None = None) -> BackendProfile:
+    """Parse a profile from a YAML file or an already-loaded mapping."""
+    if isinstance(source, dict):
+        raw, where = source, "<profile>"
+    else:
+        path = Path(source).expanduser()
+        if not path.is_file():
+            raise HardwareError(f"profile {path} does not exist")
+        try:
+            raw = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            raise HardwareError(f"profile {path} is not valid YAML: {exc}") from None
+        where = str(path)
+    if not isinstance(raw, dict):
+        raise HardwareError(f"{where}: a profile is a mapping with a 'backend' key")
+    unknown = sorted(set(raw) - _PROFILE_KEYS)
+    if unknown:
+        raise HardwareError(f"{where}: unknown key(s) {unknown}; known: {sorted(_PROFILE_KEYS)}")
+    backend = raw.get("backend")
+    if not isinstance(backend, str):
+        raise HardwareError(f"{where}: 'backend' must name a backend (see `g1stack hw list`)")
+    try:
+        robot = g1_robot_spec(raw.get("robot", "g1_29dof"))
+    except ValueError as exc:
+        raise HardwareError(f"{where}: robot: {exc}") from None
+    joints = raw.get("joints")
+    if joints is not None and (not isinstance(joints, list) or not all(isinstance(j, str) for j in joints)):
+        raise HardwareError(f"{where}: joints must be a list of joint names")
+    limits = _limits(robot, joints, raw, where)
+    timing = parse_options(BackendTiming, raw.get("timing", {}), f"{where}: timing")
+    options = raw.get("options", {})
+    if not isinstance(options, dict):
+        raise HardwareError(f"{where}: options must be a mapping")
+    return BackendProfile(backend=backend, limits=limits, timing=timing, options=options, source=where)
+
+
+def _limits(robot: RobotSpec, joints: list[str] | None, raw: dict[str, Any], where: str) -> JointLimits:
+    extra_raw = raw.get("extra_joints", {}) or {}
+    if not isinstance(extra_raw, dict):
+        raise HardwareError(f"{where}: extra_joints must map joint names to limits")
+    extra = {n: parse_options(ExtraJoint, v, f"{where}: extra_joints.{n}") for n, v in extra_raw.items()}
+    clash = sorted(set(extra) & set(robot.joint_names))
+    if clash:
+        raise HardwareError(f"{where}: extra_joints {clash} are already joints of {robot.variant}")
+    names = tuple(joints) if joints else robot.joint_names
+    unknown = [n for n in names if n not in extra and n not in robot.joint_names]
+    if unknown:
+        raise HardwareError(f"{where}: joints {unknown} are neither joints of {robot.variant} nor in extra_joints")
+    overrides = _limit_overrides(raw, where)
+    kp_max = overrides.get("kp_max", JointLimits.DEFAULT_KP_MAX)
+    kd_max = overrides.get("kd_max", JointLimits.DEFAULT_KD_MAX)
+
+    def figure(name: str, attr: str) -> float:
+        return getattr(extra[name], attr) if name in extra else float(getattr(robot.joint(name), attr))
+
+    return JointLimits(
+        joint_names=names,
+        lower=np.array([figure(n, "lower") for n in names]),
+        upper=np.array([figure(n, "upper") for n in names]),
+        velocity=np.array([figure(n, "velocity") for n in names]),
+        effort=np.array([figure(n, "effort") for n in names]),
+        kp_max=np.full(len(names), kp_max),
+        kd_max=np.full(len(names), kd_max),
+    )
+
+
+def _limit_overrides(raw: dict[str, Any], where: str) -> dict[str, float]:
+    limits = raw.get("limits", {})
+    if not isinstance(limits, dict):
+        raise HardwareError(f"{where}: limits must be a mapping")
+    unknown = sorted(set(limits) - {"kp_max", "kd_max"})
+    if unknown:
+        raise HardwareError(f"{where}: limits: unknown key(s) {unknown}; known: ['kd_max', 'kp_max']")
+    out = {}
+    for key, value in limits.items():
+        if isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
+            raise HardwareError(f"{where}: limits.{key} must be a number >= 0, got {value!r}")
+        out[key] = float(value)
+    return out

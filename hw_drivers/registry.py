@@ -1,0 +1,106 @@
+"""The backend registry: name → "module:Class", imported lazily, so a missing SDK breaks only its backend.
+
+``open_backend(profile)`` builds a backend from a profile (see profile.py); ``simulated_pair(name, …)`` builds
+the backend together with its simulated device for tests and ``g1stack hw selftest``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+from dataclasses import dataclass
+from typing import Any
+
+from g1stack.hw_drivers.base import HardwareBackend
+from g1stack.hw_drivers.profile import BackendProfile, load_profile
+from g1stack.hw_drivers.types import BackendUnavailable, HardwareError
+
+
+@dataclass(frozen=True)
+class BackendEntry:
+    name: str
+    target: str
+    """``"package.module:Class"`` of the backend."""
+    simulated: str
+    """``"package.module:function"`` building a SimPair for this backend (tests, selftest)."""
+    extra: str | None
+    """The pip extra that installs the backend's dependencies (None: core dependencies only)."""
+    requires: tuple[str, ...]
+    """Importable module names the backend needs."""
+    description: str
+
+
+_HW = "g1stack.hw_drivers"
+_BACKENDS: dict[str, BackendEntry] = {}
+
+
+def register_backend(entry: BackendEntry) -> None:
+    """Add a backend; a duplicate name is an error (never silently replaced)."""
+    if entry.name in _BACKENDS:
+        raise HardwareError(f"backend {entry.name!r} is already registered ({_BACKENDS[entry.name].target})")
+    _BACKENDS[entry.name] = entry
+
+
+for _entry in (
+    BackendEntry("sim", f"{_HW}.backends.sim:SimBackend", f"{_HW}.backends.sim:simulated_pair", None, ("mujoco",),
+                 "MuJoCo G1 in real time or lock-step (PD at every physics step, latency, noise, elastic band)"),
+    BackendEntry("unitree_dds", f"{_HW}.backends.unitree_dds:UnitreeDdsBackend",
+                 f"{_HW}.devices.dds_g1:simulated_pair", "dds", ("cyclonedds",),
+                 "the real G1 low-level interface: rt/lowcmd and rt/lowstate over Cyclone DDS 0.10"),
+    BackendEntry("can", f"{_HW}.backends.can_mit:CanMitBackend", f"{_HW}.devices.can_motors:simulated_pair", "can",
+                 ("can",), "MIT-protocol motors (original, CubeMars AK, Damiao DM) over python-can"),
+    BackendEntry("serial", f"{_HW}.backends.serial_gom8010:GoM8010Backend",
+                 f"{_HW}.devices.gom8010_bus:simulated_pair", "serial", ("serial",),
+                 "Unitree GO-M8010-6 motors on RS-485 ports via pyserial"),
+    BackendEntry("dynamixel", f"{_HW}.backends.dynamixel:DynamixelBackend",
+                 f"{_HW}.devices.dynamixel_bus:simulated_pair", "dynamixel", ("dynamixel_sdk", "serial"),
+                 "Dynamixel Protocol 2.0 servos (X series) via dynamixel-sdk"),
+    BackendEntry("composite", f"{_HW}.backends.composite:CompositeBackend",
+                 f"{_HW}.backends.composite:simulated_pair", None, (),
+                 "several backends joined into one robot (e.g. body on DDS, hands on Dynamixel)"),
+):  # fmt: skip
+    register_backend(_entry)
+
+
+def backend_names() -> tuple[str, ...]:
+    return tuple(_BACKENDS)
+
+
+def backend_entry(name: str) -> BackendEntry:
+    try:
+        return _BACKENDS[name]
+    except KeyError:
+        raise HardwareError(f"unknown backend {name!r}; known: {', '.join(_BACKENDS)}") from None
+
+
+def missing_requirements(name: str) -> list[str]:
+    """Modules the backend needs that are not installed (empty = usable)."""
+    return [m for m in backend_entry(name).requires if importlib.util.find_spec(m) is None]
+
+
+def _load(target: str, name: str) -> Any:
+    module_name, _, attr = target.partition(":")
+    entry = backend_entry(name)
+    missing = missing_requirements(name)
+    if missing:
+        hint = f"pip install 'g1stack[{entry.extra}]'" if entry.extra else "reinstall g1stack"
+        raise BackendUnavailable(f"backend {name!r} needs {', '.join(missing)}, which is not installed: {hint}")
+    module = importlib.import_module(module_name)
+    return getattr(module, attr)
+
+
+def backend_class(name: str) -> type[HardwareBackend]:
+    """The backend class (imports its module and SDK now)."""
+    return _load(backend_entry(name).target, name)
+
+
+def open_backend(profile: str | os.PathLike[str] | dict[str, Any] | BackendProfile) -> HardwareBackend:
+    """Build (not configure) the backend a profile describes."""
+    parsed = profile if isinstance(profile, BackendProfile) else load_profile(profile)
+    return backend_class(parsed.backend).from_profile(parsed)
+
+
+def simulated_pair(name: str, **kwargs: Any):
+    """The backend ``name`` wired to its simulated device (see each device module for the keyword options)."""
+    return _load(backend_entry(name).simulated, name)(**kwargs)
