@@ -112,10 +112,10 @@ class HardwareBackend(abc.ABC):
 
     # -- protocol hooks ----------------------------------------------------------------------------------------
 
-    def _configure(self) -> None:  # noqa: B027 - optional hook
+    def _configure(self) -> None:  # noqa: B027 (optional hook)
         """Open ports/sessions and check the devices answer (raise HardwareError with a clear message)."""
 
-    def _activate(self) -> None:  # noqa: B027 - optional hook
+    def _activate(self) -> None:  # noqa: B027 (optional hook)
         """Enable motors (e.g. MIT enter-motor-mode, Dynamixel torque enable)."""
 
     @abc.abstractmethod
@@ -134,10 +134,10 @@ class HardwareBackend(abc.ABC):
     def _write(self, cmd: JointCommand) -> None:
         """Encode and send a command already clamped to the limits."""
 
-    def _deactivate(self) -> None:  # noqa: B027 - optional hook
+    def _deactivate(self) -> None:  # noqa: B027 (optional hook)
         """Disable motors after the damping command has been sent."""
 
-    def _close(self) -> None:  # noqa: B027 - optional hook
+    def _close(self) -> None:  # noqa: B027 (optional hook)
         """Release ports, threads and sessions. Must not raise."""
 
     # -- lifecycle ---------------------------------------------------------------------------------------------
