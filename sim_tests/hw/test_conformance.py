@@ -18,16 +18,15 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import pytest
 
-from g1stack.contract import g1_robot_spec
 from g1stack.hw_drivers import registry
 from g1stack.hw_drivers.base import Lifecycle
 from g1stack.hw_drivers.devices.pair import SimPair
+from g1stack.hw_drivers.selftest import moderate_gains
 from g1stack.hw_drivers.types import JointCommand, JointFault, LifecycleError, RobotState
 
 BACKENDS = ("sim", "unitree_dds", "can", "serial", "dynamixel", "composite")
 CYCLE_S = 0.002
 """One exchange, s (the 500 Hz command rate of the G1)."""
-ROBOT = g1_robot_spec()
 
 # Decoded commands pass through each protocol's fixed-point encoding and the joint↔motor transform, so a value
 # clamped exactly to a limit may come back a quantum beyond it. These tolerances are far below anything that
@@ -46,13 +45,6 @@ def pair(request: pytest.FixtureRequest) -> Iterator[SimPair]:
         yield p
     finally:
         p.close()
-
-
-def _gains(names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """Moderate gains: twice the hardware gains for G1 joints; small ones for others (servos ignore them)."""
-    kp = np.array([2.0 * ROBOT.joint(n).kp if n in ROBOT.joint_names else 5.0 for n in names])
-    kd = np.array([2.0 * ROBOT.joint(n).kd if n in ROBOT.joint_names else 0.2 for n in names])
-    return kp, kd
 
 
 def _exchange(pair: SimPair, cmd: JointCommand) -> RobotState:
@@ -77,7 +69,7 @@ def _until(pair: SimPair, cmd: JointCommand, predicate: Callable[[RobotState], b
 def _hold_command(pair: SimPair, state: RobotState) -> JointCommand:
     cmd = JointCommand.zeros(pair.backend.joint_names)
     cmd.q[:] = state.q
-    cmd.kp[:], cmd.kd[:] = _gains(cmd.joint_names)
+    cmd.kp[:], cmd.kd[:] = moderate_gains(cmd.joint_names)
     return cmd
 
 
