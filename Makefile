@@ -14,11 +14,14 @@ STAMP := $(VENV)/.g1stack-installed
 install: $(STAMP) assets
 
 # torch is pinned and installed first: a plain `torch` requirement would pull a multi-GB CUDA build.
-$(STAMP): pyproject.toml
+# Every bus backend is installed so the whole conformance suite runs; cyclonedds 0.10.2 is built from source
+# against Debian's cyclonedds-dev by its script (the `dds` extra cannot build without CYCLONEDDS_HOME).
+$(STAMP): pyproject.toml scripts/install_cyclonedds.sh
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --upgrade pip
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check torch==$(TORCH_VERSION)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[dev,can,serial,dynamixel]'
+	bash scripts/install_cyclonedds.sh $(BIN)/python
 	touch $@
 
 # Idempotent and offline once done: re-running costs a size check of 37 files.

@@ -1,0 +1,90 @@
+#!/usr/bin/env bash
+# Install cyclonedds-python 0.10.2 (the Cyclone DDS release the G1 speaks) into a Python environment.
+#
+#   scripts/install_cyclonedds.sh [PYTHON]        PYTHON defaults to .venv/bin/python
+#
+# Why this script: cyclonedds 0.10.2 has no wheel for Python >= 3.11, so pip builds it from source against the C
+# library, which it finds through CYCLONEDDS_HOME (include/, lib/, bin/ below one folder). Debian ships that C library
+# as cyclonedds-dev 0.10.2 but spread over /usr/include, /usr/lib/<multiarch> and /usr/bin, so we make a folder of
+# symlinks that looks like a CMake install prefix and point CYCLONEDDS_HOME at it. cyclonedds 11.x must NOT be used: it
+# cannot interoperate with the robot's 0.10 (type-object errors; the 0.10 side crashes).
+#
+# Idempotent: exits early when `import cyclonedds` already gives 0.10.2. apt-get runs only when the headers are
+# missing and we are root; otherwise the script says what to run. Exit status 0 = installed.
+set -euo pipefail
+
+CYCLONEDDS_VERSION="0.10.2"
+PYTHON="${1:-.venv/bin/python}"
+
+say() { printf 'install_cyclonedds: %s\n' "$*" >&2; }
+die() { say "error: $*"; exit 1; }
+
+[ -x "$PYTHON" ] || command -v "$PYTHON" >/dev/null 2>&1 || die "no python at '$PYTHON' (pass the venv python as argument)"
+
+installed_version() {
+    "$PYTHON" - <<'EOF' 2>/dev/null || true
+import importlib.metadata as m
+try:
+    import cyclonedds.core  # noqa: F401 - the C extension must load, not only the metadata exist
+    print(m.version("cyclonedds"))
+except Exception:
+    pass
+EOF
+}
+
+current="$(installed_version)"
+if [ "$current" = "$CYCLONEDDS_VERSION" ]; then
+    say "cyclonedds $current already installed for $PYTHON"
+    exit 0
+fi
+if [ -n "$current" ]; then
+    say "found cyclonedds $current for $PYTHON; replacing it with $CYCLONEDDS_VERSION (the robot speaks 0.10.x)"
+fi
+
+# -- the C library (Debian/Ubuntu package cyclonedds-dev 0.10.x) --------------------------------------------------
+if command -v dpkg-architecture >/dev/null 2>&1; then
+    MULTIARCH="$(dpkg-architecture -qDEB_HOST_MULTIARCH)"
+elif command -v gcc >/dev/null 2>&1; then
+    MULTIARCH="$(gcc -print-multiarch)"
+else
+    die "cannot tell the multiarch triplet (no dpkg-architecture, no gcc)"
+fi
+LIBDIR="/usr/lib/${MULTIARCH}"
+
+if [ ! -f /usr/include/dds/dds.h ] || [ ! -e "${LIBDIR}/libddsc.so" ]; then
+    if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
+        say "installing the Cyclone DDS C library: apt-get install -y cyclonedds-dev"
+        if ! apt-cache show cyclonedds-dev >/dev/null 2>&1; then
+            apt-get update -qq
+        fi
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq cyclonedds-dev >/dev/null
+    else
+        die "the Cyclone DDS 0.10 C headers are missing (/usr/include/dds/dds.h). Run as root:
+    sudo apt-get update && sudo apt-get install -y cyclonedds-dev
+or build Cyclone DDS 0.10.2 from source and set CYCLONEDDS_HOME to its install prefix, then re-run this script."
+    fi
+fi
+c_version="$(dpkg-query -W -f='${Version}' cyclonedds-dev 2>/dev/null || true)"
+case "$c_version" in
+    0.10.*|"") ;;
+    *) die "cyclonedds-dev $c_version is installed; cyclonedds-python $CYCLONEDDS_VERSION needs the 0.10 C library" ;;
+esac
+[ -f /usr/include/dds/dds.h ] || die "cyclonedds-dev installed but /usr/include/dds/dds.h is missing"
+[ -e "${LIBDIR}/libddsc.so" ] || die "cyclonedds-dev installed but ${LIBDIR}/libddsc.so is missing"
+
+# -- CYCLONEDDS_HOME: a prefix-shaped folder of symlinks, next to the environment -----------------------------------
+PREFIX="$("$PYTHON" -c 'import sys; print(sys.prefix)')"
+HOME_DIR="${CYCLONEDDS_HOME:-${PREFIX}/cyclonedds-home}"
+if [ -z "${CYCLONEDDS_HOME:-}" ]; then
+    mkdir -p "$HOME_DIR"
+    ln -sfn /usr/include "$HOME_DIR/include"
+    ln -sfn "$LIBDIR" "$HOME_DIR/lib"
+    ln -sfn /usr/bin "$HOME_DIR/bin"
+fi
+say "building cyclonedds==$CYCLONEDDS_VERSION with CYCLONEDDS_HOME=$HOME_DIR (about 15 s)"
+CYCLONEDDS_HOME="$HOME_DIR" "$PYTHON" -m pip install --quiet --disable-pip-version-check --no-cache-dir \
+    "cyclonedds==${CYCLONEDDS_VERSION}"
+
+current="$(installed_version)"
+[ "$current" = "$CYCLONEDDS_VERSION" ] || die "cyclonedds did not import after the build (got '${current:-nothing}')"
+say "cyclonedds $current installed for $PYTHON"
