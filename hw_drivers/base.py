@@ -102,8 +102,11 @@ class HardwareBackend(abc.ABC):
         self._cmd = JointCommand.zeros(self.joint_names)  # the clamped command handed to _write
         self._damping = JointCommand.damping(self.joint_names, self.timing.damping_kd)
         self._result = WriteResult(clamped_joints=np.zeros(n, dtype=bool))
-        self._scratch = np.zeros(n)
+        self._zeros = np.zeros(n)  # x @ zeros is 0.0 for finite x and NaN if any element is NaN/Inf
         self._changed = np.zeros(n, dtype=bool)
+        # Negated limits, computed once so the clamps in write() allocate nothing.
+        self._neg_velocity = -limits.velocity
+        self._neg_effort = -limits.effort
 
     @classmethod
     def from_profile(cls, profile: BackendProfile) -> HardwareBackend:
@@ -259,8 +262,9 @@ class HardwareBackend(abc.ABC):
         result, health = self._result, self.health
         result.rejected = result.clamped = False
         result.clamped_joints[:] = False
-        finite = all(np.all(np.isfinite(a)) for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau))
-        if not finite:
+        zeros = self._zeros
+        checksum = cmd.q @ zeros + cmd.dq @ zeros + cmd.kp @ zeros + cmd.kd @ zeros + cmd.tau @ zeros
+        if checksum != 0.0:  # NaN: some field holds NaN or ±Inf
             health.rejected_commands += 1
             self._fault("command with NaN/Inf rejected; damping sent instead")
             result.rejected = True
@@ -268,10 +272,10 @@ class HardwareBackend(abc.ABC):
             return result
         limits, out, changed = self.limits, self._cmd, self._changed
         self._clamp_into(cmd.q, limits.lower, limits.upper, out.q)
-        self._clamp_into(cmd.dq, -limits.velocity, limits.velocity, out.dq)
-        self._clamp_into(cmd.kp, 0.0, limits.kp_max, out.kp)
-        self._clamp_into(cmd.kd, 0.0, limits.kd_max, out.kd)
-        self._clamp_into(cmd.tau, -limits.effort, limits.effort, out.tau)
+        self._clamp_into(cmd.dq, self._neg_velocity, limits.velocity, out.dq)
+        self._clamp_into(cmd.kp, self._zeros, limits.kp_max, out.kp)
+        self._clamp_into(cmd.kd, self._zeros, limits.kd_max, out.kd)
+        self._clamp_into(cmd.tau, self._neg_effort, limits.effort, out.tau)
         for src, dst in ((cmd.q, out.q), (cmd.dq, out.dq), (cmd.kp, out.kp), (cmd.kd, out.kd), (cmd.tau, out.tau)):
             np.not_equal(src, dst, out=changed)
             np.logical_or(result.clamped_joints, changed, out=result.clamped_joints)

@@ -157,6 +157,7 @@ class PlantRunner:
 
     def start(self) -> PlantRunner:
         if self._thread is None:
+            self._stop.clear()  # a runner may be started again after stop()
             self._thread = threading.Thread(target=self._run, name="plant-runner", daemon=True)
             self._thread.start()
         return self

@@ -1,0 +1,581 @@
+"""The sim backend: the MuJoCo G1 of ``g1stack.sim`` behind the HAL, in real time or lock-step.
+
+There is no wire: the backend (the host side) and :class:`SimG1Device` (the motor side: drivers, IMU, the plant
+they are bolted to) talk through function calls, but the device behaves like the firmware of a real robot:
+
+- **Motor law at every physics step.** A command is handed to :class:`~g1stack.hw_drivers.mujoco_plant.MuJoCoPlant`,
+  which recomputes τ = clip(tau + kp·(q* − q) + kd·(dq* − dq), ±effort) at every 5 ms physics step from the latest
+  command, whenever it arrived — like a motor driver running its own loop.
+- **Command latency** (``latency_s``): a command takes effect at the first physics step that starts at least
+  ``latency_s`` after it was written (plant time), i.e. the latency is rounded up to whole 5 ms steps. Pending
+  commands wait in a small preallocated ring; commands that would take effect at the same step are coalesced
+  (only the latest counts, as on a real bus where a newer frame overwrites the motor's setpoint).
+- **Sensor noise**: Gaussian, added by the plant to the joint and IMU readings (``*_noise_std``).
+- **Holding the robot**: ``hold`` = ``fixed`` (pelvis welded in the air: a test stand), ``band`` (Unitree-style
+  elastic band) or ``none``.
+- **Time**: ``mode: realtime`` steps the plant on a PlantRunner thread at ``realtime_factor`` × wall time (for the
+  deploy daemon and demos); ``mode: lockstep`` never steps by itself — the owner calls :meth:`SimBackend.step`
+  (or ``SimPair.advance``) between write() and read() (for tests: deterministic).
+
+Fault injection (``device.faults``, a FaultConfig) acts on what the backend reads, as it would on a bus:
+dropped replies (TIMEOUT, counted in ``health.timeouts`` per joint), corrupted replies (CRC, counted in
+``health.crc_errors`` although there is no wire: the reply is treated as a frame that failed its checksum),
+delayed replies (a delay beyond ``read_timeout_s`` is a TIMEOUT; shorter delays make read() wait), stale
+replies (the last reply repeated with its sequence number: no fresh data; STALE after ``stale_after_s``),
+stuck joints (q/dq frozen at the value when the fault began), a disconnected device (DISCONNECTED, counted in
+``health.timeouts``; commands are lost too) and motor error bits (bit 0, :data:`MOTOR_ERROR_SIMULATED`).
+``device.received`` records every command as it is handed to the plant.
+
+Privileged data: the pelvis velocimeter (linear velocity, m/s, pelvis frame) has no counterpart on the real
+robot; with ``expose_base_lin_vel: true`` the backend fills :attr:`SimBackend.base_lin_vel` and lists
+``base_lin_vel`` in ``provides`` (RobotState has no field for it).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import threading
+import time
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from g1stack.contract.g1_constants import g1_robot_spec
+from g1stack.hw_drivers.base import BackendTiming, HardwareBackend
+from g1stack.hw_drivers.devices.faults import CommandLog, FaultConfig
+from g1stack.hw_drivers.devices.pair import SimPair
+from g1stack.hw_drivers.mujoco_plant import HOLDS, BandConfig, MuJoCoPlant, SensorNoise, make_g1_plant
+from g1stack.hw_drivers.plant import Plant, PlantRunner
+from g1stack.hw_drivers.profile import BackendProfile, parse_options
+from g1stack.hw_drivers.types import HardwareError, JointCommand, JointFault, JointLimits, RobotState
+
+MODES = ("realtime", "lockstep")
+MOTOR_ERROR_SIMULATED = 0x1
+"""The error bit a motor in ``faults.motor_error_joints`` reports (the sim has no error codes of its own)."""
+
+
+@dataclass(frozen=True)
+class SimBackendConfig:
+    """The ``options`` of a sim profile."""
+
+    mode: str = "realtime"
+    """``"realtime"``: a thread steps the physics at ``realtime_factor`` × wall time. ``"lockstep"``: the owner
+    steps it (``backend.step(n)``, ``SimPair.advance``); write() and read() never advance time."""
+    variant: str = "g1_29dof"
+    """The G1 model variant simulated (the profile's joints must be joints of it)."""
+    hold: str = "band"
+    """``"fixed"`` (pelvis welded ``fixed_lift`` above standing height), ``"band"`` (elastic band) or ``"none"``."""
+    band_stiffness: float = 1000.0
+    """Elastic band spring, N/m."""
+    band_damping: float = 200.0
+    """Elastic band damper, N·s/m."""
+    band_height: float | None = None
+    """Height of the band's anchor above the floor, m (default: standing pelvis height + ``band_lift``)."""
+    band_lift: float = 0.05
+    """Anchor above the standing pelvis height when ``band_height`` is not given, m."""
+    fixed_lift: float = 0.3
+    """``hold: fixed``: how far above its standing height the pelvis is pinned, m (the feet swing clear)."""
+    gravity_compensation: bool | None = None
+    """Weightless links (the IMU still reads gravity). Default: on for ``hold: fixed`` (a counterbalanced test
+    stand), off otherwise."""
+    self_collision: bool | None = None
+    """Links collide with each other. Default: off for ``hold: fixed``, on otherwise (as in training)."""
+    latency_s: float = 0.0
+    """Command latency, s: a command acts from the first physics step starting this long after the write
+    (rounded up to whole physics steps of 5 ms)."""
+    joint_pos_noise_std: float = 0.0
+    """Encoder noise, rad (std)."""
+    joint_vel_noise_std: float = 0.0
+    """Joint velocity noise, rad/s (std)."""
+    gyro_noise_std: float = 0.0
+    """Gyro noise per axis, rad/s (std)."""
+    accel_noise_std: float = 0.0
+    """Accelerometer noise per axis, m/s² (std)."""
+    quat_noise_std: float = 0.0
+    """Orientation noise, rad (std per axis of a small random rotation)."""
+    realtime_factor: float = 1.0
+    """``mode: realtime``: simulated seconds per wall-clock second."""
+    expose_base_lin_vel: bool = False
+    """Fill ``backend.base_lin_vel`` from the pelvis velocimeter (privileged: the real G1 has no such sensor)."""
+    seed: int = 0
+    """Seed of the sensor noise and of the fault draws."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.hold not in HOLDS:
+            raise ValueError(f"hold must be one of {', '.join(HOLDS)}, got {self.hold!r}")
+        if not (math.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
+            raise ValueError(f"latency_s must be within [0, 1] s, got {self.latency_s}")
+        if not (math.isfinite(self.realtime_factor) and self.realtime_factor > 0.0):
+            raise ValueError(f"realtime_factor must be > 0, got {self.realtime_factor}")
+        # Build the parts once so their own checks run now (at profile load), not at configure.
+        self.band_config()
+        self.noise()
+
+    def band_config(self) -> BandConfig:
+        return BandConfig(self.band_stiffness, self.band_damping, self.band_height, self.band_lift)
+
+    def noise(self) -> SensorNoise:
+        return SensorNoise(
+            self.joint_pos_noise_std, self.joint_vel_noise_std, self.gyro_noise_std, self.accel_noise_std,
+            self.quat_noise_std,
+        )  # fmt: skip
+
+    def build_plant(self, joint_names: tuple[str, ...]) -> MuJoCoPlant:
+        return make_g1_plant(
+            joint_names, hold=self.hold, variant=self.variant, band=self.band_config(), fixed_lift=self.fixed_lift,
+            noise=self.noise(), seed=self.seed, gravity_compensation=self.gravity_compensation,
+            self_collision=self.self_collision,
+        )  # fmt: skip
+
+
+_PLANT_OPTIONS = frozenset(
+    {"variant", "hold", "band_stiffness", "band_damping", "band_height", "band_lift", "fixed_lift"}
+    | {"gravity_compensation", "self_collision"}
+    | {f.name for f in fields(SimBackendConfig) if f.name.endswith("_noise_std")}
+)
+"""Options that shape the plant; meaningless when simulated_pair is handed a plant."""
+
+
+class Reply(enum.Enum):
+    """What one poll of the device brought back."""
+
+    OK = "ok"
+    DROPPED = "dropped"
+    CORRUPT = "corrupt"
+    TIMED_OUT = "timed out"
+    DISCONNECTED = "disconnected"
+
+
+class DeviceReply:
+    """The device's reply buffer, preallocated; filled in place by :meth:`SimG1Device.poll`."""
+
+    def __init__(self, n: int) -> None:
+        self.q, self.dq, self.tau = np.zeros(n), np.zeros(n), np.zeros(n)
+        """Joint position rad, velocity rad/s, motor torque N·m. Shape: (n,)."""
+        self.motor_error = np.zeros(n, dtype=np.uint32)
+        self.quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self.gyro, self.accel, self.lin_vel = np.zeros(3), np.zeros(3), np.zeros(3)
+        self.tick_ms = -1
+        """Plant time of the reply, ms (the device clock; stops when the reply is stale)."""
+        self.seq = 0
+        """Reply counter, +1 per fresh reply (a stale reply repeats it)."""
+
+
+class _CommandRing:
+    """Pending commands with the physics step index at which each takes effect; preallocated, thread-safe.
+
+    Invariant: step indices strictly increase from oldest to newest (a command due at the same step as the newest
+    one replaces it), so at most ⌈latency/dt⌉ + 1 entries are ever pending.
+    """
+
+    def __init__(self, n: int, capacity: int) -> None:
+        self.due = np.zeros(capacity, dtype=np.int64)
+        self.cmd = np.zeros((capacity, 5, n))  # rows: q, dq, kp, kd, tau
+        self.head = 0  # oldest
+        self.count = 0
+        self.overflows = 0
+        self.lock = threading.Lock()
+
+    def push(self, due: int, cmd: JointCommand) -> None:
+        with self.lock:
+            cap = len(self.due)
+            newest = (self.head + self.count - 1) % cap
+            if self.count and self.due[newest] >= due:
+                slot = newest  # same step (or a clock that did not advance): the newer command wins
+            elif self.count == cap:
+                slot = newest  # cannot happen with the capacity chosen; keep the newest command rather than fail
+                self.overflows += 1
+            else:
+                slot = (self.head + self.count) % cap
+                self.count += 1
+            self.due[slot] = due
+            rows = self.cmd[slot]
+            rows[0], rows[1], rows[2], rows[3], rows[4] = cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau
+
+    def pop_due(self, step: int, out: np.ndarray) -> int:
+        """Move every command due at or before ``step`` out; ``out`` (5, n) gets the latest. Returns how many."""
+        popped = 0
+        with self.lock:
+            cap = len(self.due)
+            while self.count and self.due[self.head] <= step:
+                np.copyto(out, self.cmd[self.head])
+                self.head = (self.head + 1) % cap
+                self.count -= 1
+                popped += 1
+        return popped
+
+    def clear(self) -> None:
+        with self.lock:
+            self.count = 0
+
+
+class SimG1Device:
+    """The motor side of the sim backend: the plant, its runner, fault injection and the command record.
+
+    Args:
+        plant: the physics (a MuJoCoPlant; any Plant with ``add_step_callback`` works, and without it only
+            ``latency_s = 0``).
+        joint_names: the joints the backend drives (must be joints of the plant).
+        latency_s: command latency, s (see the module docstring).
+        realtime: step the plant on a PlantRunner thread while started.
+        realtime_factor: simulated seconds per wall-clock second.
+        seed: seed of the fault draws.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        joint_names: tuple[str, ...],
+        *,
+        latency_s: float = 0.0,
+        realtime: bool = False,
+        realtime_factor: float = 1.0,
+        seed: int = 0,
+    ) -> None:
+        self.plant = plant
+        self.joint_names = tuple(joint_names)
+        self.idx = plant.joint_index(self.joint_names)  # HardwareError naming joints the plant lacks
+        n = len(self.joint_names)
+        self.faults = FaultConfig(seed=seed)
+        self.received = CommandLog(self.joint_names)
+        self.latency_s = float(latency_s)
+        self.realtime = realtime
+        self.realtime_factor = realtime_factor
+        self._runner: PlantRunner | None = None  # a fresh one per start(): a stopped PlantRunner cannot restart
+        self._all = np.arange(n)
+        self._enabled = False
+        self._lock = threading.Lock()  # enable state vs. commands
+        self._last = DeviceReply(n)  # the last reply sent (what a stale firmware repeats)
+        self.has_lin_vel = hasattr(plant, "read_base_lin_vel")
+        """The plant has a velocimeter (MuJoCoPlant): replies carry the pelvis linear velocity."""
+        # Faults by joint, recomputed only when the test changes the tuple of names.
+        self._stuck_names: tuple[str, ...] = ()
+        self._stuck = np.zeros(n, dtype=bool)
+        self._stuck_q, self._stuck_dq = np.zeros(n), np.zeros(n)
+        self._error_names: tuple[str, ...] = ()
+        self._error = np.zeros(n, dtype=bool)
+        self._index = {name: i for i, name in enumerate(self.joint_names)}
+        self._ring: _CommandRing | None = None
+        self._due = np.zeros((5, n))
+        if self.latency_s > 0.0:
+            if not hasattr(plant, "add_step_callback"):
+                raise HardwareError("sim: latency_s > 0 needs a plant with add_step_callback (a MuJoCoPlant)")
+            self._latency_steps = math.ceil(self.latency_s / plant.dt - 1e-9)
+            self._ring = _CommandRing(n, self._latency_steps + 2)
+        self._started = False
+
+    # -- lifecycle -----------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Attach to the plant (the latency ring's step callback) and, in real time, start the physics thread."""
+        if not self._started:
+            self._started = True
+            if self._ring is not None:
+                self.plant.add_step_callback(self._release)
+            if self.realtime:
+                self._runner = PlantRunner(self.plant, realtime_factor=self.realtime_factor).start()
+
+    def stop(self) -> None:
+        """Stop the physics thread (real time) and detach from the plant. Idempotent."""
+        if self._runner is not None:
+            self._runner.stop()
+        if self._started and self._ring is not None:
+            self.plant.remove_step_callback(self._release)
+        self._started = False
+
+    @property
+    def overruns(self) -> int:
+        """Physics steps the real-time runner started late by more than one step."""
+        return self._runner.overruns if self._runner is not None else 0
+
+    def enable(self, on: bool) -> None:
+        """Motor mode on/off. Off: pending commands are discarded and the motors go passive (zero torque)."""
+        with self._lock:
+            self._enabled = on
+            if not on:
+                if self._ring is not None:
+                    self._ring.clear()
+                zeros = np.zeros(len(self._all))
+                self.plant.set_motor_command(self.idx, zeros, zeros, zeros, zeros, zeros)
+        self.received.set_enabled(self._all, on)
+
+    # -- commands ------------------------------------------------------------------------------------------
+
+    def command(self, cmd: JointCommand) -> None:
+        """A command from the backend (already clamped): applied now, or after ``latency_s`` via the ring."""
+        if self.faults.disconnected or not self._enabled:
+            return  # nobody listening: an unplugged device, or motors not in motor mode
+        if self._ring is None:
+            with self._lock:
+                self.plant.set_motor_command(self.idx, cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
+            self.received.record(self._all, q=cmd.q, dq=cmd.dq, kp=cmd.kp, kd=cmd.kd, tau=cmd.tau)
+            return
+        with self._lock:  # not interleaved with enable(False) emptying the ring
+            if self._enabled:
+                now_step = round(self.plant.time / self.plant.dt)
+                self._ring.push(now_step + self._latency_steps, cmd)
+
+    def _release(self, t: float) -> None:
+        """Plant step callback (plant lock held): hand the plant the commands due at the step starting at t."""
+        ring = self._ring
+        if ring is None or not ring.count:
+            return
+        if ring.pop_due(round(t / self.plant.dt), self._due):
+            q, dq, kp, kd, tau = self._due
+            self.plant.set_motor_command(self.idx, q, dq, kp, kd, tau)
+            self.received.record(self._all, q=q, dq=dq, kp=kp, kd=kd, tau=tau)
+
+    def pending_commands(self) -> int:
+        """Commands written but not yet in effect (latency)."""
+        return self._ring.count if self._ring is not None else 0
+
+    # -- replies -------------------------------------------------------------------------------------------
+
+    def _joint_mask(self, names: tuple[str, ...], mask: np.ndarray) -> None:
+        unknown = [n for n in names if n not in self._index]
+        if unknown:
+            raise HardwareError(f"sim device: fault names joint(s) {unknown} it does not drive")
+        mask[:] = False
+        mask[[self._index[n] for n in names]] = True
+
+    def poll(self, reply: DeviceReply, timeout_s: float) -> Reply:
+        """Ask the device for its state (a read request); fill ``reply`` unless the answer is lost.
+
+        Blocks for ``faults.delay_s`` (at most ``timeout_s``: a later reply counts as lost).
+        """
+        faults = self.faults
+        if faults.disconnected:
+            return Reply.DISCONNECTED
+        if faults.delay_s > 0.0:
+            if faults.delay_s > timeout_s:
+                time.sleep(timeout_s)  # the host waits its whole read timeout in vain
+                return Reply.TIMED_OUT
+            time.sleep(faults.delay_s)
+        if faults.drop():
+            return Reply.DROPPED
+        last = self._last
+        if not (faults.stale and last.seq > 0):
+            self._sample(last)
+        np.copyto(reply.q, last.q)
+        np.copyto(reply.dq, last.dq)
+        np.copyto(reply.tau, last.tau)
+        np.copyto(reply.motor_error, last.motor_error)
+        np.copyto(reply.quat, last.quat)
+        np.copyto(reply.gyro, last.gyro)
+        np.copyto(reply.accel, last.accel)
+        np.copyto(reply.lin_vel, last.lin_vel)
+        reply.tick_ms, reply.seq = last.tick_ms, last.seq
+        if faults.corrupt():
+            return Reply.CORRUPT
+        return Reply.OK
+
+    def _sample(self, out: DeviceReply) -> None:
+        """A fresh reply from the plant (joints and IMU read atomically), with stuck joints and error bits."""
+        plant, faults = self.plant, self.faults
+        lock = getattr(plant, "lock", None)
+        with lock if lock is not None else _NO_LOCK:
+            if hasattr(plant, "read_joints_into"):
+                plant.read_joints_into(self.idx, out.q, out.dq, out.tau)
+                plant.read_imu_into(out.quat, out.gyro, out.accel)
+            else:
+                out.q[:], out.dq[:], out.tau[:] = plant.read_joints(self.idx)
+                out.quat[:], out.gyro[:], out.accel[:] = plant.read_imu()
+            if self.has_lin_vel:
+                plant.read_base_lin_vel(out.lin_vel)
+            out.tick_ms = round(plant.time * 1000.0)
+        out.seq += 1
+        if faults.stuck_joints != self._stuck_names:
+            was = self._stuck.copy()
+            self._joint_mask(faults.stuck_joints, self._stuck)
+            self._stuck_names = faults.stuck_joints
+            newly = self._stuck & ~was
+            self._stuck_q[newly], self._stuck_dq[newly] = out.q[newly], out.dq[newly]
+        if self._stuck_names:
+            np.copyto(out.q, self._stuck_q, where=self._stuck)
+            np.copyto(out.dq, self._stuck_dq, where=self._stuck)
+        if faults.motor_error_joints != self._error_names:
+            self._joint_mask(faults.motor_error_joints, self._error)
+            self._error_names = faults.motor_error_joints
+        out.motor_error[:] = 0
+        out.motor_error[self._error] = MOTOR_ERROR_SIMULATED
+
+
+class _NoLock:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc_info: object) -> None:
+        return None
+
+
+_NO_LOCK = _NoLock()
+
+
+class SimBackend(HardwareBackend):
+    """The MuJoCo G1 as a hardware backend (see the module docstring).
+
+    Args:
+        limits: the joints driven and their limits (joints of ``config.variant``).
+        config: the profile options.
+        timing: read timeout, staleness, damping.
+        device: an already built device (``simulated_pair``); None: the backend builds its plant and device at
+            configure (compiling the G1 model, ~1 s the first time in a process) and stops them at close.
+    """
+
+    backend_name = "sim"
+    provides = frozenset({"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"})
+
+    def __init__(
+        self,
+        limits: JointLimits,
+        config: SimBackendConfig | None = None,
+        *,
+        timing: BackendTiming | None = None,
+        device: SimG1Device | None = None,
+    ) -> None:
+        super().__init__(limits, timing=timing, has_imu=True)
+        self.config = config if config is not None else SimBackendConfig()
+        try:
+            robot = g1_robot_spec(self.config.variant)
+        except ValueError as exc:
+            raise HardwareError(f"sim: {exc}") from None
+        unknown = [n for n in self.joint_names if n not in robot.joint_names]
+        if unknown:
+            raise HardwareError(f"sim: joint(s) {unknown} are not joints of the simulated {robot.variant}")
+        if device is not None and device.joint_names != self.joint_names:
+            raise HardwareError("sim: the device drives other joints than the backend")
+        self.device = device
+        self._owns_device = device is None
+        if self.config.expose_base_lin_vel:
+            self.provides = type(self).provides | {"base_lin_vel"}
+        self.base_lin_vel = np.zeros(3)
+        """Pelvis linear velocity, pelvis frame, m/s; filled by read() when ``expose_base_lin_vel`` (privileged)."""
+        self._reply = DeviceReply(len(self.joint_names))
+        self._last_seq = 0
+
+    @classmethod
+    def from_profile(cls, profile: BackendProfile) -> SimBackend:
+        config = parse_options(SimBackendConfig, profile.options, f"{profile.source}: options")
+        try:
+            return cls(profile.limits, config, timing=profile.timing)
+        except HardwareError as exc:
+            raise HardwareError(f"{profile.source}: {exc}") from None
+
+    @property
+    def plant(self) -> Plant | None:
+        """The physics (None before configure when the backend builds its own)."""
+        return self.device.plant if self.device is not None else None
+
+    def step(self, n: int = 1) -> None:
+        """Lock-step only: advance the physics by ``n`` steps of the plant's dt (5 ms)."""
+        if self.config.mode != "lockstep":
+            raise HardwareError("sim: step() is for mode 'lockstep'; in real time the physics thread steps")
+        if self.device is None:
+            raise HardwareError("sim: configure the backend before stepping it")
+        self.device.plant.step(n)
+
+    # -- protocol hooks ------------------------------------------------------------------------------------
+
+    def _configure(self) -> None:
+        if self.device is None:
+            cfg = self.config
+            self.device = SimG1Device(
+                cfg.build_plant(self.joint_names), self.joint_names, latency_s=cfg.latency_s,
+                realtime=cfg.mode == "realtime", realtime_factor=cfg.realtime_factor, seed=cfg.seed,
+            )  # fmt: skip
+            self.device.start()
+        if self.config.expose_base_lin_vel and not self.device.has_lin_vel:
+            raise HardwareError("sim: expose_base_lin_vel needs a plant with a velocimeter (MuJoCoPlant)")
+
+    def _activate(self) -> None:
+        self.device.enable(True)
+
+    def _deactivate(self) -> None:
+        self.device.enable(False)
+
+    def _close(self) -> None:
+        if self.device is not None and self._owns_device:
+            self.device.stop()
+
+    def _write(self, cmd: JointCommand) -> None:
+        self.device.command(cmd)
+
+    def _read(self, state: RobotState) -> bool:
+        reply, health = self._reply, self.health
+        status = self.device.poll(reply, self.timing.read_timeout_s)
+        if status is not Reply.OK:
+            n = len(self.joint_names)
+            if status is Reply.CORRUPT:
+                # There is no wire: a corrupted reply stands for a frame that failed its checksum.
+                health.crc_errors += 1
+                state.joint_fault[:] = JointFault.CRC
+            else:
+                health.timeouts += n  # no reply from any joint (a disconnected device answers nothing)
+                fault = JointFault.DISCONNECTED if status is Reply.DISCONNECTED else JointFault.TIMEOUT
+                state.joint_fault[:] = fault
+            self._fault(f"sim device: reply {status.value}")
+            return False
+        if reply.seq == self._last_seq:
+            return False  # a repeated reply: no fresh data (the template marks STALE after stale_after_s)
+        self._last_seq = reply.seq
+        np.copyto(state.q, reply.q)
+        np.copyto(state.dq, reply.dq)
+        np.copyto(state.tau_est, reply.tau)
+        np.copyto(state.motor_error, reply.motor_error)
+        np.copyto(state.imu_quat, reply.quat)
+        np.copyto(state.imu_gyro, reply.gyro)
+        np.copyto(state.imu_accel, reply.accel)
+        if self.config.expose_base_lin_vel:
+            np.copyto(self.base_lin_vel, reply.lin_vel)
+        state.device_tick = reply.tick_ms
+        state.joint_fault[:] = JointFault.OK
+        state.joint_stamp[:] = time.monotonic()
+        return True
+
+
+def simulated_pair(
+    *, joint_names: tuple[str, ...] | None = None, seed: int = 0, plant: Plant | None = None, **options: Any
+) -> SimPair:
+    """The sim backend (built, not configured) with its device started, for tests and ``g1stack hw selftest``.
+
+    Args:
+        joint_names: joints to drive (default: the plant's, or every joint of ``variant``).
+        seed: seed of the fault draws and the sensor noise.
+        plant: a plant to drive (default: ``make_g1_plant`` from the options); plant-shaping options (hold,
+            band, noise, variant) are then refused.
+        options: SimBackendConfig fields; here ``mode`` defaults to ``"lockstep"`` and ``hold`` to ``"fixed"``.
+    """
+    if plant is not None:
+        clash = sorted(set(options) & _PLANT_OPTIONS - {"variant"})
+        if clash:
+            raise HardwareError(f"sim simulated_pair: {clash} shape the plant; build the plant with them instead")
+    raw = {"mode": "lockstep", "hold": "fixed", **options, "seed": seed}
+    config = parse_options(SimBackendConfig, raw, "sim simulated_pair")
+    robot = g1_robot_spec(config.variant)
+    if joint_names is None:
+        joint_names = tuple(plant.joint_names) if plant is not None else robot.joint_names
+    joint_names = tuple(joint_names)
+    unknown = [n for n in joint_names if n not in robot.joint_names]
+    if unknown:
+        raise HardwareError(f"sim simulated_pair: joint(s) {unknown} are not joints of the simulated {robot.variant}")
+    limits = JointLimits.from_robot_spec(robot, joint_names)
+    if plant is None:
+        plant = config.build_plant(joint_names)
+    device = SimG1Device(
+        plant, joint_names, latency_s=config.latency_s, realtime=config.mode == "realtime",
+        realtime_factor=config.realtime_factor, seed=seed,
+    )  # fmt: skip
+    backend = SimBackend(limits, config, device=device)
+    device.start()
+    return SimPair(
+        backend=backend,
+        device=device,
+        plant=plant,
+        lock_step=config.mode == "lockstep",
+        settle_s=0.0,  # the device answers synchronously: nothing to wait for
+        notes={"mode": config.mode, "hold": config.hold, "latency_s": config.latency_s, "q_tolerance": 1e-12},
+    )
