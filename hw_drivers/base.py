@@ -263,7 +263,8 @@ class HardwareBackend(abc.ABC):
         result.rejected = result.clamped = False
         result.clamped_joints[:] = False
         zeros = self._zeros
-        checksum = cmd.q @ zeros + cmd.dq @ zeros + cmd.kp @ zeros + cmd.kd @ zeros + cmd.tau @ zeros
+        with np.errstate(invalid="ignore"):  # Inf·0 is NaN by design here; no warning wanted
+            checksum = cmd.q @ zeros + cmd.dq @ zeros + cmd.kp @ zeros + cmd.kd @ zeros + cmd.tau @ zeros
         if checksum != 0.0:  # NaN: some field holds NaN or ±Inf
             health.rejected_commands += 1
             self._fault("command with NaN/Inf rejected; damping sent instead")
