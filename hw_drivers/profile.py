@@ -57,6 +57,8 @@ class BackendProfile:
     options: dict[str, Any] = field(default_factory=dict)
     source: str = "<dict>"
     """Where the profile came from (file path), for error messages."""
+    robot: str = "g1_29dof"
+    """The profile's robot variant (``robot:``); backends that check the variant on the bus default to it."""
 
 
 def parse_options(cls: type[T], raw: Any, where: str) -> T:
@@ -156,7 +158,9 @@ def load_profile(source: str | os.PathLike[str] | dict[str, Any], *, base_dir: P
     options = raw.get("options", {})
     if not isinstance(options, dict):
         raise HardwareError(f"{where}: options must be a mapping")
-    return BackendProfile(backend=backend, limits=limits, timing=timing, options=options, source=where)
+    return BackendProfile(
+        backend=backend, limits=limits, timing=timing, options=options, source=where, robot=robot.variant
+    )
 
 
 def _limits(robot: RobotSpec, joints: list[str] | None, raw: dict[str, Any], where: str) -> JointLimits:

@@ -41,46 +41,55 @@ if [ -n "$current" ]; then
     say "found cyclonedds $current for $PYTHON; replacing it with $CYCLONEDDS_VERSION (the robot speaks 0.10.x)"
 fi
 
-# -- the C library (Debian/Ubuntu package cyclonedds-dev 0.10.x) --------------------------------------------------
-if command -v dpkg-architecture >/dev/null 2>&1; then
-    MULTIARCH="$(dpkg-architecture -qDEB_HOST_MULTIARCH)"
-elif command -v gcc >/dev/null 2>&1; then
-    MULTIARCH="$(gcc -print-multiarch)"
+# -- the C library ---------------------------------------------------------------------------------------------
+# A CYCLONEDDS_HOME set by the caller (a Cyclone DDS 0.10.x built from source and installed there) is used as it is;
+# otherwise the Debian/Ubuntu package cyclonedds-dev 0.10.x provides the library under /usr.
+if [ -n "${CYCLONEDDS_HOME:-}" ]; then
+    [ -f "$CYCLONEDDS_HOME/include/dds/dds.h" ] || die "CYCLONEDDS_HOME=$CYCLONEDDS_HOME has no include/dds/dds.h"
+    [ -e "$CYCLONEDDS_HOME/lib/libddsc.so" ] || die "CYCLONEDDS_HOME=$CYCLONEDDS_HOME has no lib/libddsc.so"
+    HOME_DIR="$CYCLONEDDS_HOME"
 else
-    die "cannot tell the multiarch triplet (no dpkg-architecture, no gcc)"
-fi
-LIBDIR="/usr/lib/${MULTIARCH}"
-
-if [ ! -f /usr/include/dds/dds.h ] || [ ! -e "${LIBDIR}/libddsc.so" ]; then
-    if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
-        say "installing the Cyclone DDS C library: apt-get install -y cyclonedds-dev"
-        if ! apt-cache show cyclonedds-dev >/dev/null 2>&1; then
-            apt-get update -qq
-        fi
-        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq cyclonedds-dev >/dev/null
+    if command -v dpkg-architecture >/dev/null 2>&1; then
+        MULTIARCH="$(dpkg-architecture -qDEB_HOST_MULTIARCH)"
+    elif command -v gcc >/dev/null 2>&1; then
+        MULTIARCH="$(gcc -print-multiarch)"
     else
-        die "the Cyclone DDS 0.10 C headers are missing (/usr/include/dds/dds.h). Run as root:
-    sudo apt-get update && sudo apt-get install -y cyclonedds-dev
-or build Cyclone DDS 0.10.2 from source and set CYCLONEDDS_HOME to its install prefix, then re-run this script."
+        die "cannot tell the multiarch triplet (no dpkg-architecture, no gcc)"
     fi
-fi
-c_version="$(dpkg-query -W -f='${Version}' cyclonedds-dev 2>/dev/null || true)"
-case "$c_version" in
-    0.10.*|"") ;;
-    *) die "cyclonedds-dev $c_version is installed; cyclonedds-python $CYCLONEDDS_VERSION needs the 0.10 C library" ;;
-esac
-[ -f /usr/include/dds/dds.h ] || die "cyclonedds-dev installed but /usr/include/dds/dds.h is missing"
-[ -e "${LIBDIR}/libddsc.so" ] || die "cyclonedds-dev installed but ${LIBDIR}/libddsc.so is missing"
+    LIBDIR="/usr/lib/${MULTIARCH}"
+    if [ ! -f /usr/include/dds/dds.h ] || [ ! -e "${LIBDIR}/libddsc.so" ]; then
+        if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
+            say "installing the Cyclone DDS C library: apt-get install -y cyclonedds-dev"
+            if ! apt-cache show cyclonedds-dev >/dev/null 2>&1; then
+                apt-get update -qq
+            fi
+            DEBIAN_FRONTEND=noninteractive apt-get install -y -qq cyclonedds-dev >/dev/null
+        else
+            die "the Cyclone DDS 0.10 C headers are missing (/usr/include/dds/dds.h). Run as root:
+    sudo apt-get update && sudo apt-get install -y cyclonedds-dev
+or build Cyclone DDS 0.10.2 from source, then re-run with CYCLONEDDS_HOME=<its install prefix>."
+        fi
+    fi
+    [ -f /usr/include/dds/dds.h ] || die "cyclonedds-dev installed but /usr/include/dds/dds.h is missing"
+    [ -e "${LIBDIR}/libddsc.so" ] || die "cyclonedds-dev installed but ${LIBDIR}/libddsc.so is missing"
 
-# -- CYCLONEDDS_HOME: a prefix-shaped folder of symlinks, next to the environment -----------------------------------
-PREFIX="$("$PYTHON" -c 'import sys; print(sys.prefix)')"
-HOME_DIR="${CYCLONEDDS_HOME:-${PREFIX}/cyclonedds-home}"
-if [ -z "${CYCLONEDDS_HOME:-}" ]; then
+    # A prefix-shaped folder of symlinks inside the environment (cyclonedds records lib/libddsc.so from it).
+    PREFIX="$("$PYTHON" -c 'import sys; print(sys.prefix)')"
+    HOME_DIR="${PREFIX}/cyclonedds-home"
     mkdir -p "$HOME_DIR"
     ln -sfn /usr/include "$HOME_DIR/include"
     ln -sfn "$LIBDIR" "$HOME_DIR/lib"
     ln -sfn /usr/bin "$HOME_DIR/bin"
 fi
+
+# The C library must be 0.10.x too (its version header says which).
+c_version="$(sed -n 's/^#define DDS_VERSION "\(.*\)"/\1/p' "$HOME_DIR/include/dds/version.h" 2>/dev/null || true)"
+case "$c_version" in
+    0.10.*) ;;
+    *) die "the Cyclone DDS C library under $HOME_DIR is '${c_version:-of unknown version}'; cyclonedds-python \
+$CYCLONEDDS_VERSION needs 0.10.x (build Cyclone DDS 0.10.2 from source, re-run with CYCLONEDDS_HOME=<its prefix>)" ;;
+esac
+
 say "building cyclonedds==$CYCLONEDDS_VERSION with CYCLONEDDS_HOME=$HOME_DIR (about 15 s)"
 CYCLONEDDS_HOME="$HOME_DIR" "$PYTHON" -m pip install --quiet --disable-pip-version-check --no-cache-dir \
     "cyclonedds==${CYCLONEDDS_VERSION}"

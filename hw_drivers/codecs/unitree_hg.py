@@ -1,7 +1,8 @@
 """LowCmd_ and LowState_ of the Unitree G1 (``unitree_hg`` IDL) as bytes, with their CRC-32.
 
-The layout is the little-endian C struct with natural (4-byte) alignment that the SDK hashes; it is also the XCDR1
-little-endian payload DDS carries for these all-fixed-size structs (CDR aligns u8/i16/u32/f32 exactly like C here).
+The layout is the little-endian C struct with natural (4-byte) alignment that the SDK hashes. It is NOT the DDS wire
+payload: XCDR1 packs a struct's members without the C padding after a leading u8 (``motor_cmd[0].mode`` is at offset 4
+here, 2 on the wire; 1004 vs 1000 bytes). ``g1stack.hw_drivers.dds_types`` converts between the two.
 Source of every offset: shared/reference/g1_interface.md, struct formats
 
     LowCmd_    '<2B2x' + 'B3x5fI'*35 + '5I'                  1004 B, CRC over the first 250 words
