@@ -1,0 +1,576 @@
+"""A simulated Dynamixel bus: X-series servos behind a raw pseudo-terminal, for the unmodified dynamixel_sdk.
+
+The bus is ``os.openpty()`` with the slave in raw mode (``tty.setraw``): the backend opens the slave's path with
+``PortHandler`` exactly as it opens /dev/ttyUSB0, and one emulator thread on the master fd parses the SDK's
+instruction packets (codecs.dynamixel) and answers with status packets. Implemented instructions: Ping (also
+broadcast), Read, Write, Sync Read, Sync Write (no reply) and Reboot; anything else addressed to a servo gets an
+Instruction error. Each servo has a 256-byte X-series control table with the real access rules (read-only items,
+EEPROM locked while Torque_Enable is 1, Goal_Position within the position limits).
+
+Physics: each servo's firmware position loop is modelled as a PD on its plant joint, saturating at the model's
+stall torque ``SERVO_SATURATION_RAD`` from the goal and critically damped for ``SERVO_LINK_INERTIA``; torque off
+is a free shaft. Present values come from the plant when a Read or Sync Read asks for them; Realtime_Tick is the
+servo's own millisecond clock (wall time, like a real servo: it runs whether or not the test steps the plant).
+
+Faults (``device.faults``, applied per status packet): ``drop_rate`` (no status packet), ``corrupt_crc_rate``
+(inverted CRC), ``delay_s`` (the packet is sent that much later, in order, like a USB adapter holding it),
+``stale`` (present values and the tick stop updating), ``stuck_joints`` (Present_Position/Velocity freeze),
+``disconnected`` (nothing is received or sent), ``motor_error_joints`` (Hardware_Error_Status overload bit and the
+alert bit in every status packet; a real servo would also shut down until rebooted, this one keeps driving).
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import select
+import threading
+import time
+import tty
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from g1stack.contract.g1_constants import g1_robot_spec
+from g1stack.hw_drivers.backends import dynamixel as dxl
+from g1stack.hw_drivers.codecs import dynamixel as proto
+from g1stack.hw_drivers.codecs.frames import FrameError
+from g1stack.hw_drivers.devices.faults import CommandLog, FaultConfig
+from g1stack.hw_drivers.devices.pair import SimPair
+from g1stack.hw_drivers.plant import JointSpacePlant, Plant
+from g1stack.hw_drivers.profile import load_profile, parse_options
+from g1stack.hw_drivers.types import HardwareError
+
+TABLE_SIZE = 256
+"""Control-table bytes simulated per servo (the XM series has indirect data up to 661; not simulated)."""
+READ_ONLY = frozenset(range(0, 7)) | {69, 70} | frozenset(range(120, 148))
+"""Model number/information, firmware, Registered_Instruction, Hardware_Error_Status and the Present values."""
+OPERATING_MODES = frozenset({0, 1, 3, 4, 5, 16})
+BAUD_CODES = {9600: 0, 57600: 1, 115200: 2, 1_000_000: 3, 2_000_000: 4, 3_000_000: 5, 4_000_000: 6}
+FIRMWARE_VERSION = 46
+AMBIENT_C = 32
+
+SERVO_SATURATION_RAD = 0.1
+"""The simulated position loop reaches stall torque at this goal error, rad (servo side)."""
+SERVO_LINK_INERTIA = 1e-3
+"""kg·m² of a finger link behind its servo: the default plant's inertia and the inertia the loop is damped for."""
+SERVO_FRICTION = 0.01
+SIM_READ_TIMEOUT_S = 0.02
+"""The pair's default timing.read_timeout_s, s. The replies of this bus arrive in ~0.3 ms, but its emulator is a
+thread of the test process: on shared CI cores it is sometimes descheduled for more than the 5 ms a real profile
+uses, which would read as a servo timeout. (A stalled backend thread is harmless: replies already waiting are
+parsed whatever the deadline.) Pass ``timing={"read_timeout_s": …}`` to test with another."""
+"""Viscous friction of the default plant, N·m·s/rad."""
+
+# Dex3-1-style hand joints (Unitree's G1 hand naming), 7 per hand. Ranges are Dex3-like, rad, not official
+# figures: check them against your hand's URDF.
+DEX3_STYLE_JOINTS: dict[str, tuple[float, float]] = {
+    "left_hand_thumb_0_joint": (-1.0472, 1.0472),
+    "left_hand_thumb_1_joint": (-0.7243, 1.0472),
+    "left_hand_thumb_2_joint": (0.0, 1.7453),
+    "left_hand_middle_0_joint": (-1.5708, 0.0),
+    "left_hand_middle_1_joint": (-1.7453, 0.0),
+    "left_hand_index_0_joint": (-1.5708, 0.0),
+    "left_hand_index_1_joint": (-1.7453, 0.0),
+    "right_hand_thumb_0_joint": (-1.0472, 1.0472),
+    "right_hand_thumb_1_joint": (-1.0472, 0.7243),
+    "right_hand_thumb_2_joint": (-1.7453, 0.0),
+    "right_hand_middle_0_joint": (0.0, 1.5708),
+    "right_hand_middle_1_joint": (0.0, 1.7453),
+    "right_hand_index_0_joint": (0.0, 1.5708),
+    "right_hand_index_1_joint": (0.0, 1.7453),
+}
+
+
+G1_JOINT_MODEL = "xm540-w270"
+"""Servo model for G1 joints put on a Dynamixel bus (a wrist, say): 10.6 N·m, the strongest in the table."""
+
+
+def default_servos(joint_names: tuple[str, ...]) -> list[dict[str, Any]]:
+    """Servo entries (profile form) for ``joint_names``: the left hand on ids 1–7, the right on 11–17 (mirrored,
+    direction −1), all XL330-M288; other joints on ids 21, 22, … (G1 joints on G1_JOINT_MODEL)."""
+    names, g1 = list(DEX3_STYLE_JOINTS), set(g1_robot_spec().joint_names)
+    servos, extra_id = [], 21
+    for joint in joint_names:
+        model = G1_JOINT_MODEL if joint in g1 else "xl330-m288"
+        if joint in DEX3_STYLE_JOINTS:
+            k = names.index(joint)
+            sid, direction = (1 + k, 1) if k < 7 else (11 + k - 7, -1)
+        else:
+            sid, direction, extra_id = extra_id, 1, extra_id + 1
+        servos.append({"joint": joint, "id": sid, "model": model, "direction": direction})
+    return servos
+
+
+@dataclass(eq=False)
+class SimServo:
+    """One simulated servo: its control table and where it sits in the plant and the command log."""
+
+    config: dxl.ServoConfig
+    model: dxl.ServoModel
+    log_index: int
+    table: bytearray = field(default_factory=lambda: bytearray(TABLE_SIZE))
+
+    @property
+    def id(self) -> int:
+        return self.config.id
+
+    def u8(self, address: int) -> int:
+        return self.table[address]
+
+    def i32(self, address: int) -> int:
+        return int.from_bytes(self.table[address : address + 4], "little", signed=True)
+
+    def put(self, address: int, value: int, size: int) -> None:
+        self.table[address : address + size] = int(value).to_bytes(size, "little", signed=value < 0)
+
+    @property
+    def torque_on(self) -> bool:
+        return self.table[dxl.ADDR_TORQUE_ENABLE] == 1
+
+    def factory_table(self, baudrate: int) -> None:
+        m = self.model
+        self.put(dxl.ADDR_MODEL_NUMBER, m.model_number, 2)
+        self.put(dxl.ADDR_FIRMWARE_VERSION, FIRMWARE_VERSION, 1)
+        self.put(dxl.ADDR_ID, self.id, 1)
+        self.put(dxl.ADDR_BAUD_RATE, BAUD_CODES.get(baudrate, 3), 1)
+        self.put(dxl.ADDR_RETURN_DELAY_TIME, 0, 1)  # 0, as a deployment should set it (factory: 250 = 500 µs)
+        self.put(dxl.ADDR_OPERATING_MODE, dxl.OPERATING_MODE_POSITION, 1)
+        self.put(12, 255, 1)  # Secondary (Shadow) ID: none
+        self.put(13, 2, 1)  # Protocol Type 2.0
+        self.put(24, 10, 4)  # Moving Threshold, 0.229 rev/min
+        self.put(dxl.ADDR_TEMPERATURE_LIMIT, 70 if m.current_unit_a == 1e-3 else 80, 1)
+        self.put(32, round(m.rated_voltage_v * 14), 2)  # Max/Min Voltage Limit, 0.1 V
+        self.put(34, round(m.rated_voltage_v * 7), 2)
+        self.put(36, 885, 2)  # PWM Limit
+        self.put(dxl.ADDR_CURRENT_LIMIT, min(2047, round(m.stall_current_a / m.current_unit_a)), 2)
+        self.put(dxl.ADDR_VELOCITY_LIMIT, round(m.no_load_speed_rpm / dxl.VELOCITY_UNIT_RPM), 4)
+        self.put(dxl.ADDR_MAX_POSITION_LIMIT, 4095, 4)
+        self.put(dxl.ADDR_MIN_POSITION_LIMIT, 0, 4)
+        self.put(dxl.ADDR_SHUTDOWN, 52, 1)  # overheating, electrical shock, overload
+        self.put(dxl.ADDR_STATUS_RETURN_LEVEL, dxl.STATUS_RETURN_ALL, 1)
+        self.put(84, 800, 2)  # Position P Gain (not used by the simulated loop; there to be read)
+        self.put(dxl.ADDR_GOAL_POSITION, dxl.CENTRE_TICK, 4)
+        self.put(dxl.ADDR_PRESENT_POSITION, dxl.CENTRE_TICK, 4)
+        self.put(144, round(m.rated_voltage_v * 10), 2)  # Present Input Voltage, 0.1 V
+        self.put(dxl.ADDR_PRESENT_TEMPERATURE, AMBIENT_C, 1)
+
+
+class DynamixelBus:
+    """The simulated servos of one bus on one pseudo-terminal. ``port`` is the path to give PortHandler."""
+
+    def __init__(
+        self,
+        servos: list[dxl.ServoConfig],
+        plant: Plant,
+        *,
+        joint_names: tuple[str, ...],
+        baudrate: int = 1_000_000,
+        seed: int = 0,
+    ) -> None:
+        self.joint_names = tuple(joint_names)
+        self.plant = plant
+        self.faults = FaultConfig(seed=seed)
+        self.received = CommandLog(self.joint_names)
+        self.stats: collections.Counter[str] = collections.Counter()
+        """Packets seen and sent: instructions, status, dropped, corrupted, delayed, bad_instruction, …"""
+        self.last_error: Exception | None = None
+        """The last exception an instruction handler raised (counted in stats["handler_errors"])."""
+        self.torque_on_goals: collections.deque[tuple[str, float]] = collections.deque(maxlen=256)
+        """(joint, joint-side goal) at each moment a servo's torque came on: what it started driving towards."""
+        log_index = {n: i for i, n in enumerate(self.joint_names)}
+        self.servos = [SimServo(s, dxl.X_SERIES_MODELS[s.model], log_index[s.joint]) for s in servos]
+        for servo in self.servos:
+            servo.factory_table(baudrate)
+        self._by_id = {s.id: s for s in self.servos}
+        n = len(self.servos)
+        self._plant_idx = plant.joint_index([s.config.joint for s in self.servos])
+        self._log_idx = np.array([s.log_index for s in self.servos], dtype=np.int64)
+        self._slot = {s.id: k for k, s in enumerate(self.servos)}
+        self._gain = np.array([s.config.direction * s.config.scale for s in self.servos])  # joint per servo rad
+        self._zero = np.array([s.config.zero_offset for s in self.servos])
+        self._scale = np.array([s.config.scale for s in self.servos])
+        self._torque_unit = np.array([s.model.torque_per_unit for s in self.servos])
+        # The firmware loop as a PD on the plant joint (joint side: servo-side gains / scale²).
+        stall = np.array([s.model.stall_torque_nm for s in self.servos])
+        kp_servo = stall / SERVO_SATURATION_RAD
+        self.kp = kp_servo / self._scale**2
+        self.kd = 2.0 * np.sqrt(kp_servo * SERVO_LINK_INERTIA) / self._scale**2
+        self._block = np.zeros(n, dtype=dxl.FAST_BLOCK_DTYPE)
+        # Mirrors of the control-table items the loop uses (kept in step by _mirror / _write_goals).
+        self._goal = np.zeros(n, dtype=np.int64)
+        self._min_tick = np.zeros(n, dtype=np.int64)
+        self._max_tick = np.zeros(n, dtype=np.int64)
+        self._driving = np.zeros(n, dtype=bool)
+        for servo in self.servos:
+            self._mirror(servo)
+        self._stuck_snapshot: dict[int, bytes] = {}
+        self._pending: collections.deque[tuple[float, bytes]] = collections.deque()
+        self._out = bytearray()
+        self._master = self._slave = self._wake_r = self._wake_w = -1
+        self.port = ""
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    # -- lifecycle ---------------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._master, self._slave = os.openpty()
+        # Raw mode: a cooked tty would eat 0x03 (INTR), translate CR/NL and echo — and break every packet.
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        self._wake_r, self._wake_w = os.pipe()
+        self.port = os.ttyname(self._slave)  # the slave fd stays open: without it the master reads EIO
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f"dynamixel-bus-sim {self.port}", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop answering and release the pty, the pipe and the thread. Idempotent."""
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            self._stop.set()
+            os.write(self._wake_w, b"x")
+            thread.join(timeout=2.0)
+        for name in ("_master", "_slave", "_wake_r", "_wake_w"):
+            fd = getattr(self, name)
+            if fd >= 0:
+                os.close(fd)
+                setattr(self, name, -1)
+
+    def power_cycle(self, joint: str) -> None:
+        """A brown-out of one servo: it reboots with torque off and its goal at its present position.
+
+        Not a FaultConfig field (it is Dynamixel-specific): nothing in the status packets shows it, only
+        Torque_Enable reads back 0. Thread-safe enough for tests: one byte store and one log call.
+        """
+        servo = next(s for s in self.servos if s.config.joint == joint)
+        present = servo.table[dxl.ADDR_PRESENT_POSITION : dxl.ADDR_PRESENT_POSITION + 4]
+        servo.table[dxl.ADDR_GOAL_POSITION : dxl.ADDR_GOAL_POSITION + 4] = present
+        servo.table[dxl.ADDR_TORQUE_ENABLE] = 0
+        self._mirror(servo)
+        self.received.set_enabled(np.array([servo.log_index]), False)
+        self._drive(np.array([self._slot[servo.id]], dtype=np.int64))
+
+    # -- the thread --------------------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        reader = proto.PacketReader()
+        while not self._stop.is_set():
+            timeout = None
+            if self._pending:
+                timeout = max(0.0, self._pending[0][0] - time.monotonic())
+            ready, _, _ = select.select([self._master, self._wake_r], [], [], timeout)
+            if self._wake_r in ready:
+                break
+            if self._master in ready:
+                try:
+                    data = os.read(self._master, 4096)
+                except (BlockingIOError, InterruptedError):
+                    data = b""
+                except OSError:  # the slave side went away: nothing to serve until it is reopened
+                    time.sleep(0.001)
+                    data = b""
+                if data and not self.faults.disconnected:
+                    reader.feed(data)
+                    while (packet := reader.next_packet()) is not None:
+                        try:
+                            self._handle(packet)
+                        except Exception as exc:  # a bug here must not kill the bus silently: keep serving
+                            self.stats["handler_errors"] += 1
+                            self.last_error = exc
+            self._flush()
+
+    def _flush(self) -> None:
+        if self.faults.disconnected:  # unplugged: what was still on its way is lost
+            self._pending.clear()
+            self._out.clear()
+            return
+        now = time.monotonic()
+        while self._pending and self._pending[0][0] <= now:
+            self._out += self._pending.popleft()[1]
+        if self._out:
+            try:
+                written = os.write(self._master, self._out)
+            except (BlockingIOError, OSError):
+                written = 0
+            if written < len(self._out):
+                self.stats["tx_overflow_bytes"] += len(self._out) - written
+            self._out.clear()
+
+    # -- replies and faults ------------------------------------------------------------------------------------
+
+    def _sync_faults(self) -> None:
+        """Apply the motor-error fault to the Hardware_Error_Status of each servo (before every instruction)."""
+        failing = set(self.faults.motor_error_joints)
+        for servo in self.servos:
+            servo.table[dxl.ADDR_HARDWARE_ERROR_STATUS] = dxl.HW_ERROR_OVERLOAD if servo.config.joint in failing else 0
+
+    def _reply(self, servo: SimServo, error: int = 0, params: bytes = b"") -> None:
+        faults = self.faults
+        if faults.drop():
+            self.stats["dropped"] += 1
+            return
+        if servo.table[dxl.ADDR_HARDWARE_ERROR_STATUS]:
+            error |= proto.ALERT_BIT
+        corrupt = faults.corrupt()
+        self.stats["corrupted"] += corrupt
+        frame = proto.encode_status(servo.id, error, params, corrupt_crc=corrupt)
+        self.stats["status"] += 1
+        if faults.delay_s > 0 or self._pending:
+            last = self._pending[-1][0] if self._pending else 0.0
+            self._pending.append((max(time.monotonic() + faults.delay_s, last), frame))  # in order, like a wire
+            self.stats["delayed"] += faults.delay_s > 0
+        else:
+            self._out += frame
+
+    # -- instructions ------------------------------------------------------------------------------------------
+
+    def _handle(self, packet: proto.Packet | FrameError) -> None:
+        self._sync_faults()
+        if isinstance(packet, FrameError):
+            self.stats["bad_instruction"] += 1
+            return
+        self.stats["instructions"] += 1
+        inst, pid = packet.instruction, packet.id
+        servo = self._by_id.get(pid)
+        if servo is None and pid != proto.BROADCAST_ID:
+            return  # another servo's packet (not on this simulated bus)
+        try:
+            if inst == proto.Instruction.PING:
+                for s in [servo] if servo else self.servos:
+                    self._reply(s, 0, s.table[0:2] + bytes([s.table[dxl.ADDR_FIRMWARE_VERSION]]))
+            elif inst == proto.Instruction.READ and servo:
+                address, length = proto.parse_read(packet.params)
+                self._read_reply(servo, address, length)
+            elif inst == proto.Instruction.WRITE:
+                address, data = proto.parse_write(packet.params)
+                targets = [servo] if servo else self.servos
+                errors = self._apply_writes(address, [(s, data) for s in targets])
+                if servo:
+                    self._reply(servo, errors[0])
+            elif inst == proto.Instruction.SYNC_READ and pid == proto.BROADCAST_ID:
+                address, length, ids = proto.parse_sync_read(packet.params)
+                self._refresh(address, length)
+                for sid in ids:
+                    if sid in self._by_id:
+                        self._read_reply(self._by_id[sid], address, length, refresh=False)
+            elif inst == proto.Instruction.SYNC_WRITE and pid == proto.BROADCAST_ID:
+                address, _, items = proto.parse_sync_write(packet.params)
+                self._apply_writes(address, [(self._by_id[i], d) for i, d in items if i in self._by_id])
+            elif inst == proto.Instruction.REBOOT:
+                for s in [servo] if servo else self.servos:
+                    self._apply_writes(dxl.ADDR_TORQUE_ENABLE, [(s, b"\x00")])
+                if servo:
+                    self._reply(servo)
+            elif servo:
+                self._reply(servo, proto.StatusError.INSTRUCTION)
+            else:
+                self.stats["unsupported_broadcast"] += 1
+        except FrameError:
+            self.stats["bad_instruction"] += 1
+            if servo:
+                self._reply(servo, proto.StatusError.DATA_LENGTH)
+
+    def _read_reply(self, servo: SimServo, address: int, length: int, *, refresh: bool = True) -> None:
+        if length == 0 or address + length > TABLE_SIZE:
+            self._reply(servo, proto.StatusError.ACCESS)
+            return
+        if refresh:
+            self._refresh(address, length)
+        self._reply(servo, 0, bytes(servo.table[address : address + length]))
+
+    def _refresh(self, address: int, length: int) -> None:
+        """Bring the Present values of every servo up to date from the plant, if the read touches them."""
+        if address + length <= dxl.ADDR_REALTIME_TICK or address > dxl.ADDR_PRESENT_TEMPERATURE:
+            return
+        faults = self.faults
+        if faults.stale:
+            return  # a frozen firmware: Present values and the tick stay as last sent
+        q, dq, tau = self.plant.read_joints(self._plant_idx)
+        block = self._block
+        block["tick"] = int(time.monotonic() * 1000.0) % dxl.TICK_WRAP
+        ticks = np.rint(dxl.CENTRE_TICK + (q - self._zero) / self._gain / dxl.RAD_PER_TICK)
+        block["position"] = ticks
+        velocity = np.rint(dq / self._gain / dxl.RAD_S_PER_VELOCITY_UNIT)
+        block["velocity"] = velocity
+        current = np.rint(tau * self._gain / self._torque_unit)  # τ_servo = direction·scale·τ_joint
+        block["current"] = np.clip(current, -32768, 32767)
+        block["moving"] = np.abs(velocity) > 10
+        raw = block.view(np.uint8).reshape(len(self.servos), dxl.FAST_BLOCK_LEN)
+        stuck = set(faults.stuck_joints)
+        for k, servo in enumerate(self.servos):
+            servo.table[dxl.ADDR_REALTIME_TICK : dxl.ADDR_REALTIME_TICK + dxl.FAST_BLOCK_LEN] = raw[k].tobytes()
+            if servo.config.joint in stuck:
+                frozen = self._stuck_snapshot.setdefault(k, raw[k, 8:16].tobytes())
+                servo.table[dxl.ADDR_PRESENT_VELOCITY : dxl.ADDR_PRESENT_POSITION + 4] = frozen
+            else:
+                self._stuck_snapshot.pop(k, None)
+
+    def _apply_writes(self, address: int, items: list[tuple[SimServo, bytes]]) -> list[int]:
+        """Write ``data`` at ``address`` of each servo, with the control table's rules; StatusError per item.
+
+        Torque and goal changes are passed on to the plant (one call for the whole packet) and the command log.
+        """
+        if address == dxl.ADDR_GOAL_POSITION and all(len(d) == 4 for _, d in items):
+            return self._write_goals(items)  # the per-cycle Sync Write, vectorised
+        errors, touched = [], []
+        end = address
+        for servo, data in items:
+            end = address + len(data)
+            error = self._check_write(servo, address, bytes(data))
+            errors.append(error)
+            if error == proto.StatusError.NONE:
+                was_on = servo.torque_on
+                servo.table[address:end] = data
+                self._mirror(servo)
+                if servo.torque_on != was_on:
+                    self.received.set_enabled(np.array([servo.log_index]), servo.torque_on)
+                    if servo.torque_on:
+                        k = self._slot[servo.id]
+                        goal = self._gain[k] * (self._goal[k] - dxl.CENTRE_TICK) * dxl.RAD_PER_TICK + self._zero[k]
+                        self.torque_on_goals.append((servo.config.joint, float(goal)))
+                touched.append(self._slot[servo.id])
+        torque = address <= dxl.ADDR_TORQUE_ENABLE < end
+        goal = address < dxl.ADDR_GOAL_POSITION + 4 and end > dxl.ADDR_GOAL_POSITION
+        if touched and (torque or goal):
+            self._drive(np.array(touched, dtype=np.int64))
+        return errors
+
+    def _write_goals(self, items: list[tuple[SimServo, bytes]]) -> list[int]:
+        slots = np.array([self._slot[s.id] for s, _ in items], dtype=np.int64)
+        goals = np.frombuffer(b"".join(bytes(d) for _, d in items), dtype="<i4").astype(np.int64)
+        ok = (goals >= self._min_tick[slots]) & (goals <= self._max_tick[slots])
+        for (servo, data), good in zip(items, ok, strict=True):
+            if good:
+                servo.table[dxl.ADDR_GOAL_POSITION : dxl.ADDR_GOAL_POSITION + 4] = data
+        if not ok.all():
+            self.stats["goal_out_of_range"] += int(np.count_nonzero(~ok))
+        self._goal[slots[ok]] = goals[ok]
+        if ok.any():
+            self._drive(slots[ok])
+        return [proto.StatusError.NONE if good else proto.StatusError.DATA_LIMIT for good in ok]
+
+    def _mirror(self, servo: SimServo) -> None:
+        """Copy the control-table items the simulated loop uses into the per-bus arrays."""
+        k = self._slot[servo.id]
+        self._goal[k] = servo.i32(dxl.ADDR_GOAL_POSITION)
+        self._min_tick[k] = servo.i32(dxl.ADDR_MIN_POSITION_LIMIT)
+        self._max_tick[k] = servo.i32(dxl.ADDR_MAX_POSITION_LIMIT)
+        self._driving[k] = servo.torque_on and servo.u8(dxl.ADDR_OPERATING_MODE) == dxl.OPERATING_MODE_POSITION
+
+    def _check_write(self, servo: SimServo, address: int, data: bytes) -> int:
+        end = address + len(data)
+        if not data or end > TABLE_SIZE or not READ_ONLY.isdisjoint(range(address, end)):
+            return proto.StatusError.ACCESS
+        if address < dxl.EEPROM_END and servo.torque_on:
+            return proto.StatusError.ACCESS  # EEPROM is locked while the torque is on
+
+        def after(item: int, size: int) -> int:  # an item's value once this write is applied
+            merged = bytearray(servo.table[item : item + size])
+            lo, hi = max(address, item), min(end, item + size)
+            merged[lo - item : hi - item] = data[lo - address : hi - address]
+            return int.from_bytes(merged, "little", signed=size == 4)
+
+        def touches(item: int, size: int) -> bool:
+            return address < item + size and end > item
+
+        if touches(dxl.ADDR_TORQUE_ENABLE, 1) and after(dxl.ADDR_TORQUE_ENABLE, 1) not in (0, 1):
+            return proto.StatusError.DATA_RANGE
+        if touches(dxl.ADDR_OPERATING_MODE, 1) and after(dxl.ADDR_OPERATING_MODE, 1) not in OPERATING_MODES:
+            return proto.StatusError.DATA_RANGE
+        if touches(dxl.ADDR_GOAL_POSITION, 4):
+            goal = after(dxl.ADDR_GOAL_POSITION, 4)
+            if not servo.i32(dxl.ADDR_MIN_POSITION_LIMIT) <= goal <= servo.i32(dxl.ADDR_MAX_POSITION_LIMIT):
+                self.stats["goal_out_of_range"] += 1
+                return proto.StatusError.DATA_LIMIT
+        return proto.StatusError.NONE
+
+    def _drive(self, k: np.ndarray) -> None:
+        """Hand servos ``k``'s loops to the plant and log their goals (joint side, with the gains the loop uses)."""
+        q_goal = self._gain[k] * (self._goal[k] - dxl.CENTRE_TICK) * dxl.RAD_PER_TICK + self._zero[k]
+        on = self._driving[k]
+        kp, kd = np.where(on, self.kp[k], 0.0), np.where(on, self.kd[k], 0.0)
+        zeros = np.zeros(len(k))
+        self.plant.set_motor_command(self._plant_idx[k], q_goal, zeros, kp, kd, zeros)
+        self.received.record(self._log_idx[k], q=q_goal, kp=kp, kd=kd)
+
+
+# -- the pair ----------------------------------------------------------------------------------------------------
+
+_OPTIONS = {"baudrate", "servos", "timing", "inertia", "friction", "extra_joints", "backend_options"}
+
+
+def simulated_pair(
+    *, joint_names: tuple[str, ...] | None = None, seed: int = 0, plant: Plant | None = None, **options: Any
+) -> SimPair:
+    """A DynamixelBackend (built, not configured) on a started simulated bus.
+
+    Default: the 14 Dex3-style hand joints of DEX3_STYLE_JOINTS on one bus (XL330-M288 servos), a JointSpacePlant
+    for them (inertia SERVO_LINK_INERTIA, effort the stall torque). G1 joints keep their RobotSpec limits, and
+    when every joint is a G1 joint the default plant is the fixed-base MuJoCo G1 (make_g1_plant).
+
+    Options: ``baudrate``, ``servos`` (the profile's servo list, replacing the defaults), ``timing`` (profile
+    timing keys; read_timeout_s defaults to SIM_READ_TIMEOUT_S), ``extra_joints`` (limits of joints that are
+    neither Dex3-style nor G1 joints), ``inertia`` and ``friction`` (of the default plant), ``backend_options``
+    (other keys of the profile's ``options``, e.g. ``slow_poll_s``).
+    """
+    unknown = sorted(set(options) - _OPTIONS)
+    if unknown:
+        raise HardwareError(f"dynamixel simulated_pair: unknown option(s) {unknown}; known: {sorted(_OPTIONS)}")
+    names = tuple(joint_names) if joint_names is not None else tuple(DEX3_STYLE_JOINTS)
+    raw_servos = options.get("servos") or default_servos(names)
+    servos = [parse_options(dxl.ServoConfig, s, f"simulated_pair servos[{k}]") for k, s in enumerate(raw_servos)]
+    robot = g1_robot_spec()
+    extra = {n: {"lower": lo, "upper": hi} for n, (lo, hi) in DEX3_STYLE_JOINTS.items() if n in names}
+    extra.update({n: {"lower": -1.5, "upper": 1.5} for n in names if n not in extra and n not in robot.joint_names})
+    by_joint = {s.joint: s for s in servos}
+    for n, limits in extra.items():
+        model = dxl.X_SERIES_MODELS[by_joint[n].model] if n in by_joint else dxl.X_SERIES_MODELS["xl330-m288"]
+        scale = by_joint[n].scale if n in by_joint else 1.0
+        limits.update(velocity=model.no_load_speed_rad_s * scale, effort=model.stall_torque_nm / scale)
+    extra.update(options.get("extra_joints", {}))
+    if plant is None and all(n in robot.joint_names for n in names):
+        from g1stack.hw_drivers.mujoco_plant import make_g1_plant  # imports mujoco: only for G1 joints
+
+        plant = make_g1_plant(names)
+    if plant is None:
+        figures = {n: extra.get(n) or {"lower": float(robot.joint(n).lower), "upper": float(robot.joint(n).upper),
+                                       "effort": float(robot.joint(n).effort)} for n in names}  # fmt: skip
+        lower = np.array([figures[n]["lower"] for n in names])
+        upper = np.array([figures[n]["upper"] for n in names])
+        # Reflected through the joint's scale, so a linear gripper (scale in m/rad) behaves like a finger.
+        scale2 = np.array([by_joint[n].scale if n in by_joint else 1.0 for n in names]) ** 2
+        plant = JointSpacePlant(
+            names,
+            inertia=options.get("inertia", SERVO_LINK_INERTIA) / scale2,
+            effort=np.array([figures[n]["effort"] for n in names]),
+            friction=options.get("friction", SERVO_FRICTION) / scale2,
+            dt=0.001,
+            q0=np.clip(0.0, lower, upper),
+        )
+    baudrate = int(options.get("baudrate", 4_000_000))
+    device = DynamixelBus(servos, plant, joint_names=names, baudrate=baudrate, seed=seed)
+    device.start()
+    try:
+        profile = load_profile({
+            "backend": "dynamixel",
+            "joints": list(names),
+            "extra_joints": extra,
+            "timing": {"read_timeout_s": SIM_READ_TIMEOUT_S, **options.get("timing", {})},
+            "options": {"device": device.port, "baudrate": baudrate, "servos": list(raw_servos),
+                        **options.get("backend_options", {})},
+        })  # fmt: skip
+        backend = dxl.DynamixelBackend.from_profile(profile)
+    except BaseException:
+        device.stop()
+        raise
+    scale = max(s.scale for s in servos)
+    notes = {"port": device.port, "q_tolerance": dxl.RAD_PER_TICK * scale, "quantum_rad": dxl.RAD_PER_TICK}
+    return SimPair(backend=backend, device=device, plant=plant, lock_step=True, notes=notes)
+
+
+__all__ = ["DEX3_STYLE_JOINTS", "DynamixelBus", "SimServo", "default_servos", "simulated_pair"]
