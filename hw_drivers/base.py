@@ -101,6 +101,8 @@ class HardwareBackend(abc.ABC):
         n = len(self.joint_names)
         self._cmd = JointCommand.zeros(self.joint_names)  # the clamped command handed to _write
         self._damping = JointCommand.damping(self.joint_names, self.timing.damping_kd)
+        # kp = 0 makes q irrelevant to the motor, but it still goes on the wire: keep it inside every joint's range.
+        np.clip(0.0, limits.lower, limits.upper, out=self._damping.q)
         self._result = WriteResult(clamped_joints=np.zeros(n, dtype=bool))
         self._zeros = np.zeros(n)  # x @ zeros is 0.0 for finite x and NaN if any element is NaN/Inf
         self._changed = np.zeros(n, dtype=bool)
