@@ -1,0 +1,43 @@
+"""Errors the deploy daemon raises on purpose. Every one is a G1StackError, so the CLI prints it as one line.
+
+Two kinds of refusal to arm, kept apart on purpose:
+
+- ``PolicyLoadError``: the policy file cannot be used at all (missing, empty, truncated, corrupt, not an ONNX model,
+  no g1stack contract in its metadata, unreadable metadata). Nothing about the robot was compared.
+- ``g1stack.contract.ContractMismatch``: the file is a readable g1stack policy, but its contract does not fit this
+  robot, backend or deploy setting; ``field`` names the differing field (``"robot.variant"``, ``"motion.sha256"``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from g1stack.contract.errors import G1StackError
+
+
+class PolicyLoadError(G1StackError):
+    """A policy (or the reference motion file it names) cannot be read. ``path`` is the file, ``reason`` why."""
+
+    def __init__(self, path: str | Path, reason: str) -> None:
+        super().__init__(f"cannot load policy {str(path)!r}: {reason}")
+        self.path = str(path)
+        self.reason = reason
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        # Picklable with both arguments (the daemon may report load failures from a worker process).
+        return (type(self), (self.path, self.reason))
+
+
+class DeployConfigError(G1StackError, ValueError):
+    """A deploy configuration dataclass was built with an invalid value. ``field`` names it (e.g. ``"fall_max_tilt"``).
+
+    A ValueError, so ``except ValueError`` still catches it.
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}" if field else message)
+        self.field = field
+        self.message = message
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        return (type(self), (self.field, self.message))

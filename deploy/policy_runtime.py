@@ -1,0 +1,870 @@
+"""PolicyRuntime: an exported ONNX policy, checked against the robot and run one tick at a time without allocating.
+
+Loading (``PolicyRuntime.load``) refuses to arm on anything that does not fit, before a single command is built:
+
+1. the file: missing, empty, truncated, corrupt or not ONNX → ``PolicyLoadError``;
+2. the contract: no g1stack PolicySpec in the metadata, or unreadable metadata → ``PolicyLoadError``;
+3. the fit (every problem collected, the first raised with a count of the others) → ``ContractMismatch`` naming
+   the field: robot variant, joints and figures, control dt, ONNX input/output names, shapes and types, the backend's
+   joints, observation inputs the daemon cannot produce, and the reference motion (missing, other sha256, other
+   fps, frame count or joints).
+
+Then the session is warmed up with dummy runs, so the first real tick does not pay onnxruntime's lazy initialisation.
+
+One tick (``step``), every array preallocated at load::
+
+    RobotState (backend order) → JointMap → ObsInputs (policy order) → ObsBuilder (the contract's term functions,
+    the same code training used; N = 1, no noise) → float32 obs → onnxruntime (io_binding into a bound output)
+    → finite flags → ActionSpec.decode → backend order (undriven joints: default pose, robot gains) → JointCommand
+
+Inference uses ``io_binding`` with the observation and action buffers bound once: measured on the 2-core dev
+machine, it costs 4.2 µs per call for the standing policy against 7.2 µs for ``session.run`` (17.4 against 20.5 µs
+for a 154→512→256→128→29 ELU MLP), and unlike ``run`` it allocates no output array per call.
+
+Reference motion (tracking policies): the clip the PolicySpec's MotionRef names is a ``<MotionRef.id>.npz`` file
+next to the ONNX (or in ``motion_dir``), checked against ``MotionRef.sha256`` (the SHA-256 of the file's bytes).
+It is resampled once, at load, to the policy period, so a tick only copies one row. NPZ keys (``np.savez``, no
+pickles):
+
+=================  ===========  =====================================================================
+key                shape        meaning
+=================  ===========  =====================================================================
+``joint_names``    (J,) str     joint of each column (mapped by name; extra joints are ignored)
+``fps``            () or (1,)   frame rate, Hz; must equal MotionRef.fps
+``joint_pos``      (T, J)       reference joint positions, rad; T must equal MotionRef.num_frames
+``joint_vel``      (T, J)       reference joint velocities, rad/s
+``anchor_pos_w``   (T, 3)       optional: MotionRef.anchor_body position in the world, m
+``anchor_quat_w``  (T, 4)       optional: its orientation in the world, (w, x, y, z)
+=================  ===========  =====================================================================
+
+Tick k of a motion reads the clip at t = k·control_dt (linear interpolation between frames, normalised lerp for
+the quaternion) and holds the last frame once t passes the end (``motion_finished``); ``phase`` is k / K for a
+clip of K ticks. See docs/deploy/policy_runtime.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import onnxruntime as ort
+
+from g1stack.contract.compat import collect_mismatches
+from g1stack.contract.errors import ContractMismatch, JointMapError, MetadataError
+from g1stack.contract.joint_map import JointMap
+from g1stack.contract.metadata import METADATA_KEY_SPEC, policy_spec_from_metadata
+from g1stack.contract.obs_builder import ObsBuilder
+from g1stack.contract.obs_terms import MOTION_INPUTS, OBS_TERMS, ObsInputs
+from g1stack.contract.policy_spec import MotionRef, PolicySpec
+from g1stack.contract.robot_spec import RobotSpec
+from g1stack.contract.rotations import quat_mul
+from g1stack.deploy.errors import PolicyLoadError
+from g1stack.hw_drivers.types import JointCommand, RobotState
+
+if TYPE_CHECKING:
+    from g1stack.deploy.safety import SafetyLayer
+
+STATE_INPUTS: dict[str, str] = {
+    "joint_pos": "q",
+    "joint_vel": "dq",
+    "base_quat_wxyz": "imu_quat",
+    "base_ang_vel": "imu_gyro",
+}
+"""ObsInputs fields the runtime fills from a RobotState (field → its attribute) when the backend provides them."""
+
+RUNTIME_INPUTS = frozenset({"last_action", "velocity_command"})
+"""ObsInputs fields the runtime itself holds: the previous raw action and the commanded base velocity."""
+
+IMU_INPUTS = frozenset({"base_quat_wxyz", "base_ang_vel"})
+"""ObsInputs fields that come from the IMU (NaN when a state arrives with ``has_imu`` False)."""
+
+PELVIS_BODIES = frozenset({"pelvis"})
+"""Anchor bodies whose orientation is the base IMU's (the G1's main IMU sits in the pelvis)."""
+
+DEFAULT_WARMUP_RUNS = 20
+"""Dummy inference runs at load: onnxruntime allocates its arena and picks kernels on the first calls."""
+
+
+# -- timings -------------------------------------------------------------------------------------------------------
+
+
+class StageTimings:
+    """Wall time of each stage of the latest ``step``, s (``time.perf_counter`` differences)."""
+
+    __slots__ = ("decode_s", "inference_s", "obs_s")
+
+    def __init__(self) -> None:
+        self.obs_s = 0.0
+        """State → observation: input mapping and the ObsBuilder, s."""
+        self.inference_s = 0.0
+        """onnxruntime, s."""
+        self.decode_s = 0.0
+        """Finite flags, ActionSpec.decode and the mapping to backend order, s."""
+
+    @property
+    def total_s(self) -> float:
+        return self.obs_s + self.inference_s + self.decode_s
+
+    def as_dict(self) -> dict[str, float]:
+        return {"obs_s": self.obs_s, "inference_s": self.inference_s, "decode_s": self.decode_s}
+
+
+# -- reference motion ----------------------------------------------------------------------------------------------
+
+
+def sha256_file(path: str | Path) -> str:
+    """SHA-256 of a file's bytes, 64 lowercase hex digits."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class MotionReference:
+    """A reference clip resampled at the policy period, in the policy's joint order. Arrays are read-only."""
+
+    ref: MotionRef
+    """The MotionRef of the policy this clip was checked against."""
+    path: Path
+    """The .npz file."""
+    sha256: str
+    """SHA-256 of the file (equal to ``ref.sha256``)."""
+    control_dt: float
+    """Period of one row, s (the policy's control_dt)."""
+    joint_pos: np.ndarray
+    """Reference joint positions per tick, rad. Shape: (num_ticks, num_joints)."""
+    joint_vel: np.ndarray
+    """Reference joint velocities per tick, rad/s. Shape: (num_ticks, num_joints)."""
+    anchor_pos_w: np.ndarray | None
+    """Anchor-body position per tick, m, world frame of the clip. Shape: (num_ticks, 3); None if the file has none."""
+    anchor_quat_w: np.ndarray | None
+    """Anchor-body orientation per tick, unit (w, x, y, z). Shape: (num_ticks, 4); None if the file has none."""
+
+    @property
+    def num_ticks(self) -> int:
+        """Policy ticks the clip lasts: the last row is at (num_ticks − 1)·control_dt ≤ (T − 1)/fps."""
+        return int(self.joint_pos.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        """Clip length, s: (num_frames − 1) / fps."""
+        return (self.ref.num_frames - 1) / self.ref.fps
+
+
+_MOTION_KEYS = frozenset({"joint_names", "fps", "joint_pos", "joint_vel", "anchor_pos_w", "anchor_quat_w"})
+"""The NPZ keys the runtime reads; others (body_pos_w, …) are ignored."""
+
+
+def _motion_problem(field: str, message: str) -> ContractMismatch:
+    return ContractMismatch(f"motion.{field}" if field else "motion", message)
+
+
+def _npz_array(data: Any, key: str, path: Path) -> np.ndarray:
+    try:
+        return np.asarray(data[key])
+    except ValueError as exc:  # an object array saved with pickles (refused: allow_pickle=False)
+        raise _motion_problem(key, f"{path.name}: cannot read {key!r} without pickles ({exc})") from None
+
+
+def _resample(values: np.ndarray, frames: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``values`` (T, …) at fractional frames ``frames + weights``."""
+    nxt = np.minimum(frames + 1, values.shape[0] - 1)
+    w = weights.reshape(-1, *([1] * (values.ndim - 1)))
+    return values[frames] * (1.0 - w) + values[nxt] * w
+
+
+def load_motion(path: str | Path, ref: MotionRef, joint_names: Sequence[str], control_dt: float) -> MotionReference:
+    """Read and check the clip ``ref`` names from ``path``; resample it to ``control_dt``.
+
+    Raises ContractMismatch (``motion``, ``motion.sha256``, ``motion.fps``, ``motion.num_frames``,
+    ``motion.joint_names``, ``motion.<key>``) when the file does not fit, PolicyLoadError when a file with the
+    right hash still cannot be parsed.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise _motion_problem("", f"reference motion {ref.id!r} not found: {path} does not exist")
+    digest = sha256_file(path)
+    if digest != ref.sha256:
+        raise _motion_problem(
+            "sha256",
+            f"policy was trained on motion {ref.id!r} with sha256 {ref.sha256}, {path} has sha256 {digest}",
+        )
+    try:
+        data = np.load(path, allow_pickle=False)
+    except Exception as exc:  # zipfile.BadZipFile, OSError, EOFError, ValueError
+        raise PolicyLoadError(path, f"reference motion is not a readable .npz ({type(exc).__name__}: {exc})") from None
+    with data:
+        missing = [k for k in ("joint_names", "fps", "joint_pos", "joint_vel") if k not in data.files]
+        if missing:
+            raise _motion_problem(missing[0], f"{path.name} has no {missing} (keys: {sorted(data.files)})")
+        arrays = {k: _npz_array(data, k, path) for k in data.files if k in _MOTION_KEYS}
+    names = arrays["joint_names"]
+    if names.dtype.kind not in "US" or names.ndim != 1:
+        raise _motion_problem("joint_names", f"must be a 1-D string array, got {names.dtype} {names.shape}")
+    clip_names = [str(n.decode() if isinstance(n, bytes) else n) for n in names.tolist()]
+    fps = arrays["fps"].reshape(-1)
+    if fps.size != 1 or not math.isclose(float(fps[0]), ref.fps, rel_tol=1e-9):
+        raise _motion_problem("fps", f"the policy was trained on {ref.fps!r} fps, {path.name} has {fps.tolist()}")
+    try:
+        to_policy = JointMap.between(clip_names, tuple(joint_names), allow_extra=True)
+    except JointMapError as exc:
+        raise _motion_problem("joint_names", f"{path.name}: {exc}") from None
+    t = ref.num_frames
+    for key, width in (
+        ("joint_pos", len(clip_names)),
+        ("joint_vel", len(clip_names)),
+        ("anchor_pos_w", 3),
+        ("anchor_quat_w", 4),
+    ):
+        if key not in arrays:
+            continue
+        a = arrays[key]
+        if a.shape != (t, width) or a.dtype.kind != "f":
+            raise _motion_problem(
+                "num_frames" if a.ndim == 2 and a.shape[1] == width else key,
+                f"{path.name}: {key} has shape {a.shape} {a.dtype}, the policy expects ({t}, {width}) floats "
+                f"(MotionRef.num_frames = {t})",
+            )
+        if not np.all(np.isfinite(a)):
+            raise _motion_problem(key, f"{path.name}: {key} holds NaN or infinity")
+    quat = arrays.get("anchor_quat_w")
+    if quat is not None:
+        norms = np.linalg.norm(quat, axis=1)
+        if np.any(np.abs(norms - 1.0) > 1e-3):
+            raise _motion_problem("anchor_quat_w", f"{path.name}: anchor_quat_w is not unit (norms {norms.min():g}…)")
+
+    # Rows at t_k = k·control_dt, k = 0 … K−1, the last at or before the clip's end.
+    ratio = ref.fps * control_dt  # frames per tick
+    num_ticks = math.floor((t - 1) / ratio + 1e-9) + 1
+    position = np.arange(num_ticks) * ratio
+    frames = np.floor(position + 1e-9).astype(np.int64)
+    weights = position - frames
+    weights[np.abs(weights) < 1e-9] = 0.0  # exact frames stay bit-exact when fps·dt is an integer
+    np.clip(weights, 0.0, 1.0, out=weights)
+    frames = np.minimum(frames, t - 1)
+
+    def policy_order(a: np.ndarray) -> np.ndarray:
+        return to_policy.apply(a.astype(np.float64))
+
+    def frozen(a: np.ndarray) -> np.ndarray:
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        a.flags.writeable = False
+        return a
+
+    anchor_pos = arrays.get("anchor_pos_w")
+    anchor_quat = None
+    if quat is not None:
+        q = quat.astype(np.float64) / np.linalg.norm(quat, axis=1, keepdims=True)
+        nxt = q[np.minimum(frames + 1, t - 1)]
+        flip = np.sum(q[frames] * nxt, axis=1) < 0.0  # same hemisphere before blending
+        nxt[flip] *= -1.0
+        anchor_quat = q[frames] * (1.0 - weights[:, None]) + nxt * weights[:, None]
+        anchor_quat /= np.linalg.norm(anchor_quat, axis=1, keepdims=True)
+    return MotionReference(
+        ref=ref,
+        path=path,
+        sha256=digest,
+        control_dt=control_dt,
+        joint_pos=frozen(_resample(policy_order(arrays["joint_pos"]), frames, weights)),
+        joint_vel=frozen(_resample(policy_order(arrays["joint_vel"]), frames, weights)),
+        anchor_pos_w=None if anchor_pos is None else frozen(_resample(anchor_pos.astype(np.float64), frames, weights)),
+        anchor_quat_w=None if anchor_quat is None else frozen(anchor_quat),
+    )
+
+
+def _yaw(q: np.ndarray) -> float:
+    """Heading of a (w, x, y, z) quaternion, rad (rotation about world z)."""
+    w, x, y, z = (float(v) for v in q)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+# -- loading -------------------------------------------------------------------------------------------------------
+
+
+def _session_options() -> ort.SessionOptions:
+    options = ort.SessionOptions()
+    # One thread, sequential: the daemon pins its own thread; an onnxruntime pool would compete with it for the core.
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")  # never busy-wait
+    options.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    options.log_severity_level = 3  # errors only: a warning printed from inside a tick is I/O
+    return options
+
+
+def _read_bytes(path: Path) -> bytes:
+    if not path.exists():
+        raise PolicyLoadError(path, "no such file")
+    if not path.is_file():
+        raise PolicyLoadError(path, "not a regular file")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise PolicyLoadError(path, f"cannot read it ({exc.strerror or exc})") from None
+    if not data:
+        raise PolicyLoadError(path, "the file is empty (0 bytes): an interrupted copy or export?")
+    return data
+
+
+def _open_session(data: bytes, path: Path) -> ort.InferenceSession:
+    try:
+        return ort.InferenceSession(data, sess_options=_session_options(), providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own Exception subclasses (InvalidProtobuf, Fail, InvalidGraph…)
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        kind = type(exc).__name__
+        why = (
+            "the file is corrupt, truncated or not an ONNX model"
+            if kind in ("InvalidProtobuf", "NoModel")
+            else "the graph is invalid"
+        )
+        raise PolicyLoadError(
+            path, f"onnxruntime cannot load it ({kind}: {detail[:300]}); {why} ({len(data)} bytes)"
+        ) from None
+
+
+def _read_spec(session: ort.InferenceSession, path: Path) -> PolicySpec:
+    props = dict(session.get_modelmeta().custom_metadata_map)
+    if METADATA_KEY_SPEC not in props:
+        raise PolicyLoadError(
+            path,
+            f"no g1stack PolicySpec in the ONNX metadata: was it exported by g1stack? "
+            f"(metadata keys present: {sorted(props)})",
+        )
+    try:
+        return policy_spec_from_metadata(props)
+    except MetadataError as exc:
+        raise PolicyLoadError(path, f"its g1stack PolicySpec metadata is unreadable: {exc}") from None
+
+
+def read_policy_spec(path: str | Path) -> PolicySpec:
+    """The PolicySpec inside an ONNX policy, without checking it against anything (for ``info``-style commands).
+
+    PolicyLoadError when the file or its metadata cannot be read.
+    """
+    path = Path(path)
+    return _read_spec(_open_session(_read_bytes(path), path), path)
+
+
+def _io_type_mismatches(spec: PolicySpec, session: ort.InferenceSession) -> list[ContractMismatch]:
+    out = []
+    for kind, values, name, field in (
+        ("input", session.get_inputs(), spec.onnx_input_name, "obs"),
+        ("output", session.get_outputs(), spec.onnx_output_name, "action"),
+    ):
+        for v in values:
+            if v.name != name:
+                continue
+            if v.type != "tensor(float)":
+                out.append(ContractMismatch(field, f"ONNX {kind} {name!r} is {v.type}, the contract says float32"))
+            batch = v.shape[0] if v.shape else None
+            if isinstance(batch, int) and batch != 1:
+                out.append(
+                    ContractMismatch(field, f"ONNX {kind} {name!r} has a fixed batch of {batch}; deploy runs batch 1")
+                )
+    return out
+
+
+def _unavailable_reason(
+    name: str, backend_provides: frozenset[str], spec: PolicySpec, motion: MotionReference | None
+) -> str | None:
+    """Why the runtime cannot fill ObsInputs field ``name`` (None if it can)."""
+    if name in RUNTIME_INPUTS:
+        return None
+    if name in STATE_INPUTS:
+        if name in backend_provides:
+            return None
+        return f"which this backend does not provide (it provides {sorted(backend_provides)})"
+    if name == "phase":
+        return None if motion is not None else "which deploy derives only from a reference motion (time / duration)"
+    if name == "robot_anchor_quat_w":
+        anchor = spec.motion.anchor_body if spec.motion is not None else ""
+        if anchor in PELVIS_BODIES:
+            if "base_quat_wxyz" in backend_provides:
+                return None
+            return "the pelvis orientation, which this backend does not provide (no IMU)"
+        return (
+            f"the orientation of anchor body {anchor!r}, which deploy derives only for the pelvis anchor "
+            "(from the IMU); other anchors need forward kinematics the runtime does not have yet"
+        )
+    if name in MOTION_INPUTS:
+        if motion is None:
+            return "a reference motion, and none is loaded"
+        key = {"motion_anchor_pos_w": "anchor_pos_w", "motion_anchor_quat_w": "anchor_quat_w"}.get(name)
+        if key is not None and getattr(motion, key) is None:
+            return f"reference motion {motion.ref.id!r}, whose file {motion.path.name} has no {key!r}"
+        return None
+    listed = " (the backend lists it, but a RobotState has no field to carry it)" if name in backend_provides else ""
+    return f"which deploy cannot produce: no backend state or estimator fills it yet{listed}"
+
+
+def _raise_first(problems: list[ContractMismatch]) -> None:
+    if not problems:
+        return
+    first = problems[0]
+    message = first.message
+    if len(problems) > 1:
+        message += f" (and {len(problems) - 1} more: {', '.join(p.field for p in problems[1:])})"
+    raise ContractMismatch(first.field, message)
+
+
+# -- the runtime ---------------------------------------------------------------------------------------------------
+
+
+class PolicyRuntime:
+    """One loaded, checked, warmed-up policy. Build with ``PolicyRuntime.load``; then ``reset`` and ``step``.
+
+    Every buffer is allocated at load. The arrays exposed (``obs``, ``raw_action``, ``targets``, ``command``,
+    ``inputs``) are the runtime's own and are overwritten by the next ``step``: copy what you keep.
+    """
+
+    def __init__(
+        self,
+        *,
+        spec: PolicySpec,
+        session: ort.InferenceSession,
+        path: Path,
+        sha256: str,
+        robot: RobotSpec,
+        backend_joint_names: tuple[str, ...],
+        motion: MotionReference | None,
+        warmup: int,
+    ) -> None:
+        """Use ``PolicyRuntime.load``: this constructor assumes every contract check has passed."""
+        self.spec = spec
+        """The policy's contract, from its metadata."""
+        self.path = path
+        """The ONNX file."""
+        self.sha256 = sha256
+        """SHA-256 of the ONNX file's bytes (for logs and session snapshots)."""
+        self.robot = robot
+        self.backend_joint_names = backend_joint_names
+        """Joint order of the RobotStates ``step`` reads and of the JointCommand it returns."""
+        self.motion = motion
+        """The reference clip of a tracking policy, None otherwise."""
+        self.session = session
+        """The onnxruntime session (one thread, CPU); exposed for benchmarks."""
+        self.inference_mode = "io_binding"
+        """How inference is called: io_binding with buffers bound once (see the module docstring)."""
+
+        j, a = spec.robot.num_joints, spec.action.num_actions
+        self._to_policy = JointMap.between(backend_joint_names, spec.robot.joint_names, allow_extra=True)
+        self._policy_index = self._to_policy.index  # no missing joints: every entry is a valid backend column
+        self._builder = ObsBuilder.from_policy(spec, num_envs=1)  # no rng: deploy never adds noise
+        required = self._builder.required_inputs()
+        self._needs_imu = bool(required & IMU_INPUTS) or "robot_anchor_quat_w" in required
+
+        # ObsInputs arrays, (1, …): float64 state, float32 last action (the raw network output, widened exactly).
+        self._q = np.zeros((1, j))
+        self._dq = np.zeros((1, j))
+        self._quat = np.array([[1.0, 0.0, 0.0, 0.0]])
+        self._gyro = np.zeros((1, 3))
+        self._last_action = np.zeros((1, a), dtype=np.float32)
+        self._velocity_command = np.zeros((1, 3))
+        self._phase = np.zeros(1)
+        self._motion_q = np.zeros((1, j))
+        self._motion_dq = np.zeros((1, j))
+        self._motion_anchor_pos = np.zeros((1, 3))
+        self._motion_anchor_quat = np.array([[1.0, 0.0, 0.0, 0.0]])
+        available = {
+            "joint_pos": self._q,
+            "joint_vel": self._dq,
+            "base_quat_wxyz": self._quat,
+            "base_ang_vel": self._gyro,
+            "last_action": self._last_action,
+            "velocity_command": self._velocity_command,
+            "phase": self._phase,
+            "motion_joint_pos": self._motion_q,
+            "motion_joint_vel": self._motion_dq,
+            "motion_anchor_pos_w": self._motion_anchor_pos,
+            "motion_anchor_quat_w": self._motion_anchor_quat,
+            "robot_anchor_quat_w": self._quat,  # pelvis anchor only (checked at load): the IMU orientation
+        }
+        self.inputs = ObsInputs(**{name: available[name] for name in sorted(required)})
+        """The ObsInputs the latest observation was built from (policy joint order, N = 1)."""
+        has_quat = motion is not None and motion.anchor_quat_w is not None
+        self._motion_quat_table = motion.anchor_quat_w.copy() if has_quat else None  # heading-aligned at reset
+
+        # Inference buffers, bound once: onnxruntime reads obs and writes raw_action in place.
+        self._obs = np.zeros((1, spec.obs.dim), dtype=np.float32)
+        self._raw = np.zeros((1, a), dtype=np.float32)
+        self._binding = session.io_binding()
+        self._binding.bind_ortvalue_input(spec.onnx_input_name, ort.OrtValue.ortvalue_from_numpy(self._obs))
+        self._binding.bind_ortvalue_output(spec.onnx_output_name, ort.OrtValue.ortvalue_from_numpy(self._raw))
+        self._obs_ok = np.zeros((1, spec.obs.dim), dtype=bool)
+        self._raw_ok = np.zeros((1, a), dtype=bool)
+
+        # Decoded targets live in the first A slots of an extended vector whose tail holds the backend's default
+        # pose, so one np.take puts every backend joint in place: driven joints read their target, the others
+        # their default.
+        nb = len(backend_joint_names)
+        to_backend = JointMap.between(spec.action.joint_names, backend_joint_names, allow_missing=True)
+        driven = to_backend.index >= 0
+        self._ext = np.zeros(a + nb)
+        self._ext[a:] = [robot.joint(n).default_pos for n in backend_joint_names]
+        self._ext_index = np.where(driven, to_backend.index, a + np.arange(nb)).astype(np.int64)
+        self._targets = self._ext[None, :a]  # a (1, A) view: ActionSpec.decode writes straight into it
+        action_index = {n: i for i, n in enumerate(spec.action.joint_names)}
+        self._kp = np.array(
+            [spec.action.kp[action_index[n]] if n in action_index else robot.joint(n).kp for n in backend_joint_names]
+        )
+        self._kd = np.array(
+            [spec.action.kd[action_index[n]] if n in action_index else robot.joint(n).kd for n in backend_joint_names]
+        )
+        self.driven = driven.copy()
+        """Per backend joint: True where the policy drives it (else default pose, robot gains). Shape: (nb,)."""
+        self.command = JointCommand.zeros(backend_joint_names)
+        """The latest command, backend order (the runtime's own buffer)."""
+        self._fill_command()
+
+        self.obs_finite = True
+        """False when the latest observation held NaN or infinity (the safety layer acts on it)."""
+        self.action_finite = True
+        """False when the latest raw action held NaN or infinity."""
+        self.timings = StageTimings()
+        """Per-stage wall times of the latest step."""
+        self.tick = 0
+        """Steps since the last reset (the motion time index of the next step)."""
+        self._needs_reset = True
+        self._warm_up(warmup)
+
+    # -- construction ----------------------------------------------------------------------------------------------
+
+    @classmethod
+    def load(
+        cls,
+        onnx_path: str | Path,
+        *,
+        backend_joint_names: Sequence[str],
+        backend_provides: Iterable[str],
+        robot: RobotSpec,
+        control_dt: float | None,
+        motion_dir: str | Path | None = None,
+        warmup: int = DEFAULT_WARMUP_RUNS,
+    ) -> PolicyRuntime:
+        """Load, check and warm up a policy for a backend; refuse on any mismatch.
+
+        backend_joint_names: the backend's joint order (``backend.joint_names``).
+        backend_provides: ObsInputs fields the backend measures (``backend.provides``).
+        robot: the robot being driven; the policy's robot section must match it (joints by name, any order).
+        control_dt: the period the daemon will run at, s; None skips that check (offline tools only).
+        motion_dir: where to look for ``<MotionRef.id>.npz``; default: the ONNX file's folder.
+        warmup: dummy inference runs before the runtime is returned.
+
+        Raises PolicyLoadError (file or metadata unreadable) or ContractMismatch (first problem; its message
+        counts and names the others).
+        """
+        path = Path(onnx_path)
+        data = _read_bytes(path)
+        session = _open_session(data, path)
+        spec = _read_spec(session, path)
+        names = tuple(backend_joint_names)
+        provides = frozenset(backend_provides)
+
+        problems = collect_mismatches(
+            spec,
+            robot,
+            control_dt=control_dt,
+            onnx_inputs={i.name: i.shape for i in session.get_inputs()},
+            onnx_outputs={o.name: o.shape for o in session.get_outputs()},
+            allow_reorder=True,  # joints are mapped by name
+        )
+        problems += _io_type_mismatches(spec, session)
+        problems += _backend_joint_mismatches(spec, robot, names)
+
+        motion: MotionReference | None = None
+        if spec.motion is not None:
+            folder = path.parent if motion_dir is None else Path(motion_dir)
+            try:
+                motion = load_motion(
+                    folder / f"{spec.motion.id}.npz", spec.motion, spec.robot.joint_names, spec.control_dt
+                )
+            except ContractMismatch as exc:
+                problems.append(exc)
+        for i, term in enumerate(spec.obs.terms):
+            known = OBS_TERMS.get(term.name)
+            if known is None:
+                continue  # reported by collect_mismatches as obs.terms[i].name
+            for name in known.requires:
+                if name in MOTION_INPUTS and spec.motion is None:
+                    continue  # reported by collect_mismatches as "motion"
+                if name in MOTION_INPUTS and motion is None:
+                    continue  # the motion file's own problem is already listed
+                reason = _unavailable_reason(name, provides, spec, motion)
+                if reason is not None:
+                    problems.append(
+                        ContractMismatch(f"obs.terms[{i}]", f"observation term {term.name!r} needs {name}: {reason}")
+                    )
+                    break
+        _raise_first(problems)
+        return cls(
+            spec=spec,
+            session=session,
+            path=path,
+            sha256=hashlib.sha256(data).hexdigest(),
+            robot=robot,
+            backend_joint_names=names,
+            motion=motion,
+            warmup=warmup,
+        )
+
+    def _warm_up(self, runs: int) -> None:
+        try:
+            for _ in range(runs):
+                self._session_run()
+        except Exception as exc:
+            # A model that loads but cannot run on the contract's shapes (e.g. a hidden layer of the wrong width).
+            shape = f"(1, {self.spec.obs.dim})"
+            reason = f"the model fails to run on a {shape} observation ({type(exc).__name__}: {exc})"
+            raise PolicyLoadError(self.path, reason) from None
+        self._raw.fill(0.0)
+
+    def _session_run(self) -> None:
+        self.session.run_with_iobinding(self._binding)
+
+    # -- per tick --------------------------------------------------------------------------------------------------
+
+    @property
+    def obs(self) -> np.ndarray:
+        """The latest observation fed to the network. Shape: (1, obs.dim), float32."""
+        return self._obs
+
+    @property
+    def raw_action(self) -> np.ndarray:
+        """The latest raw network output (before clip and scale). Shape: (1, num_actions), float32."""
+        return self._raw
+
+    @property
+    def targets(self) -> np.ndarray:
+        """The latest decoded joint targets, policy action order, rad. Shape: (1, num_actions), float64."""
+        return self._targets
+
+    @property
+    def velocity_command(self) -> np.ndarray:
+        """The commanded (vx m/s, vy m/s, yaw rate rad/s) the observation reads. Shape: (3,)."""
+        return self._velocity_command[0]
+
+    @property
+    def motion_frame(self) -> int:
+        """Row of the resampled motion the next step reads (−1 without a motion)."""
+        if self.motion is None:
+            return -1
+        return min(self.tick, self.motion.num_ticks - 1)
+
+    @property
+    def motion_finished(self) -> bool:
+        """True once the latest step read the clip's last row (later steps hold it)."""
+        return self.motion is not None and self.tick >= self.motion.num_ticks
+
+    def _check_state(self, state: RobotState) -> None:
+        names = state.joint_names
+        if names is not self.backend_joint_names and names != self.backend_joint_names:
+            raise ValueError(
+                f"the RobotState is for joints {names[:3]}…, the runtime was loaded for {self.backend_joint_names[:3]}…"
+            )
+
+    def _fill_inputs(self, state: RobotState) -> None:
+        # JointMap.index with ndarray.take: what JointMap.apply does for a map without missing joints, minus its
+        # checks and np.take's Python wrapper (a few µs per call at 29 joints).
+        state.q.take(self._policy_index, out=self._q[0], mode="clip")
+        state.dq.take(self._policy_index, out=self._dq[0], mode="clip")
+        if self._needs_imu:
+            if state.has_imu:
+                np.copyto(self._quat[0], state.imu_quat)
+                np.copyto(self._gyro[0], state.imu_gyro)
+            else:
+                # No IMU data: NaN rather than the identity the state holds, so the safety layer sees it.
+                self._quat.fill(np.nan)
+                self._gyro.fill(np.nan)
+        motion = self.motion
+        if motion is not None:
+            k = min(self.tick, motion.num_ticks - 1)
+            np.copyto(self._motion_q[0], motion.joint_pos[k])
+            np.copyto(self._motion_dq[0], motion.joint_vel[k])
+            if motion.anchor_pos_w is not None:
+                np.copyto(self._motion_anchor_pos[0], motion.anchor_pos_w[k])
+            if self._motion_quat_table is not None:
+                np.copyto(self._motion_anchor_quat[0], self._motion_quat_table[k])
+            self._phase[0] = k / motion.num_ticks
+
+    def _fill_command(self) -> None:
+        cmd = self.command
+        self._ext.take(self._ext_index, out=cmd.q, mode="clip")
+        np.copyto(cmd.kp, self._kp)
+        np.copyto(cmd.kd, self._kd)
+        cmd.dq.fill(0.0)
+        cmd.tau.fill(0.0)
+
+    def reset(self, state: RobotState) -> None:
+        """Start an episode from ``state``: zero last_action and the velocity command, rewind the motion to its first
+        row, align the reference heading with the robot's (tracking policies with anchor orientation), and fill the
+        observation history with the current frame (ObsBuilder.reset). Allocates; call it before arming, not per tick.
+        """
+        self._check_state(state)
+        self.tick = 0
+        self._last_action.fill(0.0)
+        self._velocity_command.fill(0.0)
+        self._raw.fill(0.0)
+        self._fill_inputs(state)
+        table = self._motion_quat_table
+        if table is not None and self.motion is not None and self.motion.anchor_quat_w is not None:
+            # The IMU's heading is arbitrary; training started every episode with the robot on the reference.
+            # Rotate the whole reference about world z so its first row faces where the robot faces.
+            original = self.motion.anchor_quat_w
+            delta = _yaw(self._quat[0]) - _yaw(original[0]) if np.all(np.isfinite(self._quat)) else 0.0
+            align = np.array([math.cos(0.5 * delta), 0.0, 0.0, math.sin(0.5 * delta)])
+            np.copyto(table, quat_mul(align, original))
+            np.copyto(self._motion_anchor_quat[0], table[0])
+        self._builder.reset(inputs=self.inputs)
+        self._needs_reset = False
+
+    def step(self, state: RobotState, velocity_command: np.ndarray | None = None) -> JointCommand:
+        """One policy tick: observation, inference, decode, backend order. Returns ``self.command`` (its own buffer).
+
+        velocity_command: (vx m/s, vy m/s, yaw rate rad/s); None keeps the last one given (zeros after reset).
+        The first step after load calls ``reset(state)`` itself. NaN/Inf are never hidden: they flow into
+        ``obs_finite`` / ``action_finite`` and the command, for the safety layer to act on.
+        """
+        t0 = time.perf_counter()
+        self._check_state(state)
+        if self._needs_reset:
+            self.reset(state)
+        self._fill_inputs(state)
+        if velocity_command is not None:
+            np.copyto(self._velocity_command[0], velocity_command)
+        np.copyto(self._obs, self._builder.compute(self.inputs))
+        t1 = time.perf_counter()
+        self._session_run()
+        t2 = time.perf_counter()
+        np.isfinite(self._obs, out=self._obs_ok)
+        self.obs_finite = np.count_nonzero(self._obs_ok) == self._obs_ok.size
+        np.isfinite(self._raw, out=self._raw_ok)
+        self.action_finite = np.count_nonzero(self._raw_ok) == self._raw_ok.size
+        self.spec.action.decode(self._raw, out=self._targets)
+        np.copyto(self._last_action, self._raw)
+        self._fill_command()
+        self.tick += 1
+        t3 = time.perf_counter()
+        timings = self.timings
+        timings.obs_s, timings.inference_s, timings.decode_s = t1 - t0, t2 - t1, t3 - t2
+        return self.command
+
+    def summary(self) -> dict[str, object]:
+        """What was loaded, JSON-ready (for the session log)."""
+        return {
+            "path": str(self.path),
+            "sha256": self.sha256,
+            "variant": self.spec.robot.variant,
+            "control_dt": self.spec.control_dt,
+            "obs_dim": self.spec.obs.dim,
+            "obs_terms": list(self.spec.obs.term_names),
+            "num_actions": self.spec.action.num_actions,
+            "undriven_joints": [n for n, d in zip(self.backend_joint_names, self.driven, strict=True) if not d],
+            "motion": None
+            if self.motion is None
+            else {"id": self.motion.ref.id, "path": str(self.motion.path), "num_ticks": self.motion.num_ticks},
+            "inference_mode": self.inference_mode,
+            "g1stack_version": self.spec.g1stack_version,
+        }
+
+
+def _backend_joint_mismatches(spec: PolicySpec, robot: RobotSpec, names: tuple[str, ...]) -> list[ContractMismatch]:
+    out = []
+    try:
+        JointMap.between(names, spec.robot.joint_names, allow_extra=True)
+    except JointMapError as exc:
+        out.append(ContractMismatch("robot.joint_names", f"the backend's joints cannot feed the policy: {exc}"))
+    on_robot = set(robot.joint_names)
+    unknown = [n for n in names if n not in on_robot]
+    if unknown:
+        out.append(
+            ContractMismatch(
+                "robot.joint_names",
+                f"the backend drives joints {unknown} that robot {robot.variant!r} does not have; "
+                "the runtime has no default pose or gains for them",
+            )
+        )
+    return out
+
+
+# -- benchmark -----------------------------------------------------------------------------------------------------
+
+
+def _stats(prefix: str, ns: np.ndarray) -> dict[str, float]:
+    return {f"{prefix}_median_us": float(np.median(ns)) / 1e3, f"{prefix}_p99_us": float(np.percentile(ns, 99)) / 1e3}
+
+
+def measure_tick(
+    runtime: PolicyRuntime,
+    safety: SafetyLayer,
+    state: RobotState,
+    n: int = 2000,
+    *,
+    encode: Callable[[JointCommand], object] | None = None,
+    warmup: int = 200,
+) -> dict[str, float]:
+    """Per-tick compute of runtime + safety on a fixed state, against a bare ``session.run`` of the same model.
+
+    One tick = ``runtime.step`` + ``safety.check`` + ``safety.filter`` (+ ``encode(cmd)`` if given, e.g. a backend
+    codec). The state is copied and its ``seq``/``timestamp`` advanced every tick so staleness never trips. Returns
+    median and p99 (µs) of: obs, inference, decode_safety (decode + check + filter + encode), tick, bare_run
+    (``session.run`` allocating its output, the plain onnxruntime call) and bare_iobinding (the same bound call the
+    runtime makes, without anything around it); ``ratio_median`` / ``ratio_p99`` = tick / bare_run and
+    ``ratio_median_iobinding`` = tick / bare_iobinding.
+    """
+    state = state.copy()
+    runtime.reset(state)
+    safety.reset(state)
+    obs_ns, inf_ns, rest_ns, tick_ns = (np.empty(n, dtype=np.int64) for _ in range(4))
+    clock = time.perf_counter_ns
+    for i in range(warmup + n):
+        state.seq += 1
+        state.timestamp = time.monotonic()
+        t0 = clock()
+        cmd = runtime.step(state)
+        t1 = clock()
+        verdict = safety.check(state, runtime.obs, runtime.raw_action, now=state.timestamp)
+        out = safety.filter(cmd, state) if verdict.ok else safety.damping_command()
+        if encode is not None:
+            encode(out)
+        t2 = clock()
+        if i >= warmup:
+            k = i - warmup
+            tick_ns[k] = t2 - t0
+            obs_ns[k] = int(runtime.timings.obs_s * 1e9)
+            inf_ns[k] = int(runtime.timings.inference_s * 1e9)
+            rest_ns[k] = (t2 - t1) + int(runtime.timings.decode_s * 1e9)
+    obs = runtime.obs.copy()
+    feed = {runtime.spec.onnx_input_name: obs}
+    fetch = [runtime.spec.onnx_output_name]
+    bare_ns, bound_ns = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    for samples, call in ((bare_ns, lambda: runtime.session.run(fetch, feed)), (bound_ns, runtime._session_run)):
+        for _ in range(warmup):
+            call()
+        for k in range(n):
+            t0 = clock()
+            call()
+            samples[k] = clock() - t0
+    result: dict[str, float] = {"n": float(n)}
+    for prefix, samples in (
+        ("obs", obs_ns),
+        ("inference", inf_ns),
+        ("decode_safety", rest_ns),
+        ("tick", tick_ns),
+        ("bare_run", bare_ns),
+        ("bare_iobinding", bound_ns),
+    ):
+        result.update(_stats(prefix, samples))
+    result["ratio_median"] = result["tick_median_us"] / result["bare_run_median_us"]
+    result["ratio_p99"] = result["tick_p99_us"] / result["bare_run_p99_us"]
+    result["ratio_median_iobinding"] = result["tick_median_us"] / result["bare_iobinding_median_us"]
+    return result

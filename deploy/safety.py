@@ -1,0 +1,785 @@
+"""The safety layer: independent of the policy, between every command and the backend.
+
+Two jobs, both once per policy tick, both on buffers allocated at construction:
+
+``check(state, obs, action)`` → SafetyVerdict. Triggers, each with an enable flag, a threshold and an action
+(DAMP or ESTOP) in SafetyConfig. A trigger fires when its value *reaches* the threshold (≥; ≤ for a minimum):
+
+==================  =========================================================================================
+trigger             fires when
+==================  =========================================================================================
+``nonfinite``       NaN/Inf in the state (q, dq, and the IMU when ``has_imu``), the observation or the raw action
+``stale``           the state is ``stale_max_age_ms`` old, or ``seq`` (or ``device_tick``) has not advanced for
+                    ``stale_max_repeats`` consecutive checks
+``bus``             ``state.healthy`` is False for ``bus_max_unhealthy_ticks`` consecutive checks, or any joint
+                    reports a fault listed in ``bus_immediate_faults`` (DISCONNECTED by default)
+``motor_error``     any joint's ``motor_error`` has a bit of ``motor_error_mask`` set
+``temperature``     any motor reports ``max_temperature_c`` or more (NaN = not reported, ignored)
+``joint_limit``     a measured joint is ``joint_limit_margin`` or more beyond its hard range
+``fall``            the tilt from the IMU's projected gravity reaches ``fall_max_tilt``, or the pelvis height given
+                    to ``check`` drops to ``fall_min_height``
+``action_limit``    a raw action element reaches ``max_abs_action`` in magnitude (a runaway policy)
+==================  =========================================================================================
+
+When several fire in one tick the verdict reports the most severe action (ESTOP over DAMP) and, among equals, the
+first in the table; ``verdict.fired`` marks all of them. The caller sends ``damping_command()`` (DAMP) or latches
+an emergency stop (ESTOP) in the same tick, so a trigger acts within one policy period.
+
+``filter(cmd, state)`` → JointCommand in its own buffer, in this order (docs/deploy/safety.md works the numbers):
+
+1. non-finite fields are replaced (q* → the previous filtered target, dq* → 0, kp → 0, kd → ``damping_kd``,
+   τ → 0); joints whose *measured* q or dq is non-finite or absurd (|q| ≥ 1000 rad, |dq| ≥ 10⁴ rad/s) get pure
+   damping (kp = 0, kd = ``damping_kd``);
+2. one clip: q* to the soft limits, |dq*| to the velocity limit, kp to [0, kp_max], kd to [0, kd_max], |τ| to the cap;
+3. rate limit: |q*ₖ − q*ₖ₋₁| ≤ ``max_target_rate`` against the previous *filtered* target;
+4. torque cap on the estimate τ̂ = kp·(q* − q) + kd·(dq* − dq) + τ (cap = ``torque_cap_factor``·effort): scale kd
+   down until |kd·(dq* − dq)| ≤ cap, shrink τ towards 0, move q* towards q (staying inside the soft and rate
+   windows), and where that is not enough reduce kp;
+5. a final clip of every field to the hard JointLimits, so nothing beyond the limits can leave.
+
+All arrays are in the JointLimits' (the backend's) joint order.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from g1stack.contract.robot_spec import RobotSpec
+from g1stack.deploy.errors import DeployConfigError
+from g1stack.hw_drivers.types import JointCommand, JointFault, JointLimits, RobotState
+
+log = logging.getLogger(__name__)
+
+STATE_Q_BOUND = 1e3
+"""|q| at or beyond this many rad is not a measurement (the filter then damps the joint), rad."""
+STATE_DQ_BOUND = 1e4
+"""|dq| at or beyond this many rad/s is not a measurement, rad/s."""
+KP_EPSILON = 1e-9
+"""Position gains at or below this are treated as 0 when the torque cap moves targets, N·m/rad."""
+
+
+class SafetyAction(enum.IntEnum):
+    """What a trigger asks for, by severity."""
+
+    NONE = 0
+    """Nothing fired."""
+    DAMP = 1
+    """Send the damping command (kp = 0, kd = damping_kd); recoverable once the operator re-arms."""
+    ESTOP = 2
+    """Emergency stop: damp, latch, and require a restart (the state machine also deactivates the backend)."""
+
+
+class Trigger(enum.Enum):
+    """A safety trigger; its value is the prefix of its fields in SafetyConfig."""
+
+    NONE = "none"
+    NONFINITE = "nonfinite"
+    STALE = "stale"
+    BUS = "bus"
+    MOTOR_ERROR = "motor_error"
+    TEMPERATURE = "temperature"
+    JOINT_LIMIT = "joint_limit"
+    FALL = "fall"
+    ACTION_LIMIT = "action_limit"
+
+
+TRIGGERS: tuple[Trigger, ...] = tuple(t for t in Trigger if t is not Trigger.NONE)
+"""Every trigger, in evaluation order."""
+_INDEX = {t: i for i, t in enumerate(TRIGGERS)}
+
+
+# -- configuration -------------------------------------------------------------------------------------------------
+
+
+def _action(value: object, field: str) -> SafetyAction:
+    if isinstance(value, SafetyAction) and value is not SafetyAction.NONE:
+        return value
+    if isinstance(value, str) and value.lower() in ("damp", "estop"):
+        return SafetyAction[value.upper()]
+    raise DeployConfigError(field, f"must be DAMP or ESTOP (or 'damp' / 'estop'), got {value!r}")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Every limit and trigger of the safety layer. Validated at construction (DeployConfigError naming the field)."""
+
+    # -- command filters (always applied in this order; each can be switched off) --
+    soft_limit_enabled: bool = True
+    """Clamp position targets to the soft limits (otherwise only to the hard limits)."""
+    soft_limit_factor: float = 0.9
+    """Soft range as a fraction of the hard range about its centre, dimensionless, (0, 1] (the G1 RobotSpec's 0.9)."""
+    rate_limit_enabled: bool = True
+    """Limit how far a position target may move per policy tick."""
+    max_target_rate: float = 0.5
+    """Largest change of a position target per policy tick, rad/tick (0.5 rad/tick = 25 rad/s at 50 Hz)."""
+    torque_cap_enabled: bool = True
+    """Cap the estimated motor torque kp·(q* − q) + kd·(dq* − dq) + τ (see the module docstring)."""
+    torque_cap_factor: float = 1.0
+    """Torque cap as a fraction of each joint's effort limit, dimensionless, (0, 1]."""
+    damping_kd: float = 2.0
+    """kd of the DAMP command and of joints whose state is not usable, N·m·s/rad (clipped to kd_max)."""
+
+    # -- triggers --
+    nonfinite_enabled: bool = True
+    """Trip on NaN/Inf in the state (q, dq, IMU when present), the observation or the raw action."""
+    nonfinite_action: SafetyAction = SafetyAction.DAMP
+    """What a non-finite value asks for."""
+
+    stale_enabled: bool = True
+    """Trip on an old state or one whose sequence number stopped advancing."""
+    stale_max_age_ms: float = 50.0
+    """State age (now − state.timestamp) that trips, ms (2.5 policy periods at 50 Hz)."""
+    stale_max_repeats: int = 3
+    """Consecutive checks without a new ``seq`` (or ``device_tick``, where the device has one) that trip, ticks."""
+    stale_action: SafetyAction = SafetyAction.DAMP
+    """What a stale state asks for."""
+
+    bus_enabled: bool = True
+    """Trip on bus health: unhealthy reads in a row, or a joint fault that cannot be transient."""
+    bus_max_unhealthy_ticks: int = 3
+    """Consecutive checks with ``state.healthy`` False that trip, ticks (one CRC or timeout glitch does not)."""
+    bus_immediate_faults: tuple[JointFault, ...] = (JointFault.DISCONNECTED,)
+    """JointFault codes that trip at once on any joint (TIMEOUT, CRC, STALE, MALFORMED count as unhealthy reads)."""
+    bus_action: SafetyAction = SafetyAction.DAMP
+    """What a bus fault asks for."""
+
+    motor_error_enabled: bool = True
+    """Trip on motor error bits."""
+    motor_error_mask: int = 0xFFFFFFFF
+    """Error bits that count (``state.motor_error & mask``), unsigned 32-bit; the meaning of bits is per protocol."""
+    motor_error_action: SafetyAction = SafetyAction.DAMP
+    """What a motor error asks for."""
+
+    temperature_enabled: bool = True
+    """Trip on a hot motor."""
+    max_temperature_c: float = 90.0
+    """Motor temperature that trips, °C (conservative; the motors' own protection is higher — tune per motor)."""
+    temperature_action: SafetyAction = SafetyAction.DAMP
+    """What an over-temperature asks for."""
+
+    joint_limit_enabled: bool = True
+    """Trip when a measured joint is beyond its hard range (an encoder fault, a broken linkage, a wrong offset)."""
+    joint_limit_margin: float = 0.1
+    """How far beyond the hard range a measured position trips, rad."""
+    joint_limit_action: SafetyAction = SafetyAction.DAMP
+    """What a joint beyond its range asks for."""
+
+    fall_enabled: bool = True
+    """Trip on a fall: tilt from the IMU (when the state has one), pelvis height (when given to check)."""
+    fall_max_tilt: float = 1.0
+    """Angle between the base z axis and world up that trips, rad (1.0 rad ≈ 57°)."""
+    fall_min_height: float | None = 0.35
+    """Pelvis height that trips, m (nominal 0.76 m standing); None = no height check."""
+    fall_action: SafetyAction = SafetyAction.DAMP
+    """What a fall asks for."""
+
+    action_limit_enabled: bool = True
+    """Trip on a runaway policy output."""
+    max_abs_action: float = 50.0
+    """|raw action| that trips, action units (trained G1 policies stay within about ±10)."""
+    action_limit_action: SafetyAction = SafetyAction.DAMP
+    """What a runaway action asks for (ESTOP suits hardware: a policy that diverged once will diverge again)."""
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name.endswith("_enabled") and not isinstance(value, bool):
+                raise DeployConfigError(f.name, f"must be true or false, got {value!r}")
+        for trigger in TRIGGERS:
+            name = f"{trigger.value}_action"
+            set_(self, name, _action(getattr(self, name), name))
+
+        def number(name: str, *, lo: float = 0.0, lo_open: bool = True, hi: float = math.inf) -> None:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise DeployConfigError(name, f"must be a finite number, got {value!r}")
+            if (value <= lo if lo_open else value < lo) or value > hi:
+                bound = f"{'>' if lo_open else '>='} {lo:g}" + ("" if hi == math.inf else f" and <= {hi:g}")
+                raise DeployConfigError(name, f"must be {bound}, got {value!r}")
+            set_(self, name, float(value))
+
+        number("soft_limit_factor", hi=1.0)
+        number("max_target_rate")
+        number("torque_cap_factor", hi=1.0)
+        number("damping_kd", lo_open=False)
+        number("stale_max_age_ms")
+        number("max_temperature_c", lo=-273.15)
+        number("joint_limit_margin", lo_open=False)
+        number("fall_max_tilt", hi=math.pi)
+        if self.fall_min_height is not None:
+            number("fall_min_height", lo_open=False)
+        number("max_abs_action")
+        for name in ("stale_max_repeats", "bus_max_unhealthy_ticks"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise DeployConfigError(name, f"must be an integer >= 1, got {value!r}")
+        mask = self.motor_error_mask
+        if isinstance(mask, bool) or not isinstance(mask, int) or not 0 <= mask <= 0xFFFFFFFF:
+            raise DeployConfigError("motor_error_mask", f"must be an unsigned 32-bit integer, got {mask!r}")
+        try:
+            faults = tuple(
+                JointFault(f) if not isinstance(f, str) else JointFault[f.upper()] for f in self.bus_immediate_faults
+            )
+        except (KeyError, ValueError, TypeError):
+            known = [f.name for f in JointFault if f is not JointFault.OK]
+            raise DeployConfigError(
+                "bus_immediate_faults", f"must list JointFault names {known}, got {self.bus_immediate_faults!r}"
+            ) from None
+        if JointFault.OK in faults:
+            raise DeployConfigError("bus_immediate_faults", "must not list OK")
+        set_(self, "bus_immediate_faults", faults)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> SafetyConfig:
+        """Build from a YAML-style mapping; unknown keys are refused (a typo never silently keeps a default)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise DeployConfigError(unknown[0], f"unknown safety setting; known: {sorted(known)}")
+        return cls(**values)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values (enum names as lower-case strings), for the session snapshot; ``from_dict`` reads it back."""
+        out = asdict(self)
+        for key, value in out.items():
+            if isinstance(value, SafetyAction):
+                out[key] = value.name.lower()
+        out["bus_immediate_faults"] = [f.name for f in self.bus_immediate_faults]
+        return out
+
+    def action_of(self, trigger: Trigger) -> SafetyAction:
+        return getattr(self, f"{trigger.value}_action")
+
+    def enabled(self, trigger: Trigger) -> bool:
+        return bool(getattr(self, f"{trigger.value}_enabled"))
+
+
+# -- verdict -------------------------------------------------------------------------------------------------------
+
+
+class SafetyVerdict:
+    """The outcome of one ``check``. The layer returns the same object every tick: ``copy()`` what you keep."""
+
+    __slots__ = ("action", "fired", "joint", "ok", "reason", "threshold", "trigger", "value")
+
+    def __init__(self) -> None:
+        self.ok = True
+        """True when nothing fired."""
+        self.trigger = Trigger.NONE
+        """The trigger the verdict reports (the most severe that fired; the first of equals)."""
+        self.action = SafetyAction.NONE
+        """What it asks for."""
+        self.reason = ""
+        """One human-readable line: what fired, where, the value and the threshold."""
+        self.joint = ""
+        """The joint concerned, "" when none."""
+        self.value = math.nan
+        """The offending value, in the trigger's unit (rad, ms, ticks, °C, m, action units)."""
+        self.threshold = math.nan
+        """The threshold it reached, same unit."""
+        self.fired = np.zeros(len(TRIGGERS), dtype=bool)
+        """Every trigger that fired this tick, in TRIGGERS order. Shape: (len(TRIGGERS),)."""
+
+    def clear(self) -> None:
+        if not self.ok:
+            self.ok, self.trigger, self.action, self.reason = True, Trigger.NONE, SafetyAction.NONE, ""
+            self.joint, self.value, self.threshold = "", math.nan, math.nan
+            self.fired.fill(False)
+
+    def fired_triggers(self) -> tuple[Trigger, ...]:
+        return tuple(t for t, f in zip(TRIGGERS, self.fired, strict=True) if f)
+
+    def copy(self) -> SafetyVerdict:
+        out = SafetyVerdict()
+        out.ok, out.trigger, out.action, out.reason = self.ok, self.trigger, self.action, self.reason
+        out.joint, out.value, out.threshold = self.joint, self.value, self.threshold
+        out.fired[:] = self.fired
+        return out
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "ok": self.ok,
+            "trigger": self.trigger.value,
+            "action": self.action.name.lower(),
+            "reason": self.reason,
+            "joint": self.joint,
+            "value": self.value,
+            "threshold": self.threshold,
+            "fired": [t.value for t in self.fired_triggers()],
+        }
+
+    def __repr__(self) -> str:
+        if self.ok:
+            return "SafetyVerdict(ok)"
+        return f"SafetyVerdict({self.action.name} {self.trigger.value}: {self.reason})"
+
+
+# -- the layer -----------------------------------------------------------------------------------------------------
+
+
+class SafetyLayer:
+    """Checks states, observations and actions, and filters every command into the limits (see the module docstring).
+
+    ``limits`` are the backend's (its joint order is the order of every array here). ``robot``, when given, supplies
+    the default pose used as the first hold target for a joint whose state is unusable, and must know every joint.
+    """
+
+    def __init__(self, config: SafetyConfig, limits: JointLimits, robot: RobotSpec | None = None) -> None:
+        self.config = config
+        self.limits = limits
+        self.joint_names = limits.joint_names
+        n = limits.num_joints
+        c = config
+        lower, upper = np.asarray(limits.lower, dtype=np.float64), np.asarray(limits.upper, dtype=np.float64)
+        centre, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
+        factor = c.soft_limit_factor if c.soft_limit_enabled else 1.0
+        self.soft_lower = np.maximum(centre - factor * half, lower)
+        """Position targets are clamped to [soft_lower, soft_upper], rad. Shape: (n,)."""
+        self.soft_upper = np.minimum(centre + factor * half, upper)
+        effort = np.asarray(limits.effort, dtype=np.float64)
+        self.torque_cap = effort * (c.torque_cap_factor if c.torque_cap_enabled else 1.0)
+        """|estimated torque| the filter allows, N·m. Shape: (n,)."""
+        self._cap_safe = np.maximum(self.torque_cap, 1e-12)  # divisor that is never 0
+        self._neg_cap = -self.torque_cap
+        kd_damp = np.minimum(c.damping_kd, np.asarray(limits.kd_max, dtype=np.float64))
+        if robot is not None:
+            missing = [name for name in self.joint_names if name not in robot.joint_names]
+            if missing:
+                raise ValueError(f"robot {robot.variant!r} has no joints {missing}")
+            home = np.array([robot.joint(name).default_pos for name in self.joint_names])
+        else:
+            home = centre.copy()
+        self._home = np.clip(home, self.soft_lower, self.soft_upper)
+
+        # One (5, n) block per command: rows q, dq, kp, kd, tau. Clips of every field are then one numpy call.
+        self._block = np.zeros((5, n))
+        self._out = JointCommand(self.joint_names, *self._block)
+        self._lo_soft = np.stack([self.soft_lower, -limits.velocity, np.zeros(n), np.zeros(n), self._neg_cap])
+        self._hi_soft = np.stack([self.soft_upper, limits.velocity, limits.kp_max, limits.kd_max, self.torque_cap])
+        self._lo_hard = np.stack([lower, -limits.velocity, np.zeros(n), np.zeros(n), -effort])
+        self._hi_hard = np.stack([upper, limits.velocity, limits.kp_max, limits.kd_max, effort])
+        self._fallback = np.zeros((5, n))  # row 0 refreshed with the previous target before use
+        self._fallback[3] = kd_damp
+        self._finite5 = np.zeros((5, n), dtype=bool)
+        self._prev = self._home.copy()  # previous filtered target, rad
+        self._have_prev = False
+        self._win_lo, self._win_hi = np.zeros(n), np.zeros(n)  # rate window, rad
+        self._t = [np.zeros(n) for _ in range(6)]  # scratch
+        self._m = [np.zeros(n, dtype=bool) for _ in range(3)]
+        self._qm, self._dqm = np.zeros(n), np.zeros(n)
+
+        self._damping = JointCommand.damping(self.joint_names, kd_damp)
+        np.clip(0.0, lower, upper, out=self._damping.q)  # irrelevant with kp = 0; kept inside the range
+
+        # check() state
+        self._verdict = SafetyVerdict()
+        self._last_seq: int | None = None
+        self._last_tick: int | None = None
+        self._seq_repeats = 0
+        self._tick_repeats = 0
+        self._unhealthy = 0
+        self._limit_lo = lower - c.joint_limit_margin
+        self._limit_hi = upper + c.joint_limit_margin
+        self._immediate = np.zeros(256, dtype=bool)
+        self._immediate[[int(f) for f in c.bus_immediate_faults]] = True
+        self._u32 = np.zeros(n, dtype=np.uint32)
+        self._error_mask = np.uint32(c.motor_error_mask)
+        self._quat_ok, self._gyro_ok = np.zeros(4, dtype=bool), np.zeros(3, dtype=bool)
+        self._last_logged = Trigger.NONE
+        self._obs_ok = np.zeros(0, dtype=bool)
+        self._act_ok = np.zeros(0, dtype=bool)
+        self.first_trip: SafetyVerdict | None = None
+        """A copy of the first verdict that fired since the last reset (None if none)."""
+        self.filter_stats = {"torque_capped": 0, "sanitized": 0}
+        """Filter interventions since construction, counted per command (telemetry)."""
+
+    # -- lifecycle -------------------------------------------------------------------------------------------------
+
+    def reset(self, state: RobotState | None = None) -> None:
+        """Forget counters and the latched first trip; start the rate limit from ``state.q`` (clipped to soft limits).
+
+        Call when arming. Without a state the rate limit starts from the first filtered command's measured q.
+        """
+        self._verdict.clear()
+        self._last_seq = self._last_tick = None
+        self._seq_repeats = self._tick_repeats = self._unhealthy = 0
+        self.first_trip = None
+        self._last_logged = Trigger.NONE
+        self._have_prev = False
+        if state is not None:
+            self._init_prev(state)
+
+    def _init_prev(self, state: RobotState) -> None:
+        q = state.q
+        ok = np.isfinite(q) & (np.abs(q) < STATE_Q_BOUND)
+        np.copyto(self._prev, np.clip(np.where(ok, q, self._home), self.soft_lower, self.soft_upper))
+        self._have_prev = True
+
+    def damping_command(self) -> JointCommand:
+        """The DAMP command: kp = 0, dq* = 0, τ = 0, kd = damping_kd (≤ kd_max). Shared buffer: do not modify."""
+        return self._damping
+
+    # -- check -----------------------------------------------------------------------------------------------------
+
+    def _fire(
+        self, trigger: Trigger, reason: str, *, joint: str = "", value: float = math.nan, threshold: float = math.nan
+    ) -> None:
+        v = self._verdict
+        action = self.config.action_of(trigger)
+        v.fired[_INDEX[trigger]] = True
+        if v.ok or action > v.action:
+            v.ok, v.trigger, v.action, v.reason = False, trigger, action, reason
+            v.joint, v.value, v.threshold = joint, float(value), float(threshold)
+
+    def _joint_name(self, mask: np.ndarray) -> tuple[int, str]:
+        i = int(np.flatnonzero(mask)[0])
+        return i, self.joint_names[i]
+
+    def check(
+        self,
+        state: RobotState,
+        obs: np.ndarray | None = None,
+        action: np.ndarray | None = None,
+        *,
+        now: float | None = None,
+        base_height: float | None = None,
+    ) -> SafetyVerdict:
+        """Evaluate every enabled trigger on this tick's state, observation and raw action. Call exactly once per tick
+        (the staleness and bus counters count calls).
+
+        now: time.monotonic() of the check, s (default: now). base_height: pelvis height above the floor, m, where an
+        estimator or the simulator knows it. Returns the layer's own SafetyVerdict (overwritten by the next call).
+        """
+        c, v = self.config, self._verdict
+        v.clear()
+        if state.joint_names is not self.joint_names and state.joint_names != self.joint_names:
+            raise ValueError("the RobotState's joints are not the safety layer's (build both from the backend)")
+
+        # Counters advance whether or not their trigger is enabled, so enabling one mid-run starts from the truth.
+        seq = state.seq
+        self._seq_repeats = self._seq_repeats + 1 if seq == self._last_seq else 0
+        self._last_seq = seq
+        tick = state.device_tick
+        if tick >= 0:
+            self._tick_repeats = self._tick_repeats + 1 if tick == self._last_tick else 0
+            self._last_tick = tick
+        self._unhealthy = 0 if state.healthy else self._unhealthy + 1
+
+        if c.nonfinite_enabled:
+            self._check_nonfinite(state, obs, action)
+        if c.stale_enabled:
+            age_ms = ((time.monotonic() if now is None else now) - state.timestamp) * 1e3
+            if not age_ms < c.stale_max_age_ms:  # NaN and −inf timestamps trip too
+                self._fire(
+                    Trigger.STALE,
+                    f"state is {age_ms:.1f} ms old (limit {c.stale_max_age_ms:g} ms)",
+                    value=age_ms,
+                    threshold=c.stale_max_age_ms,
+                )
+            elif self._seq_repeats >= c.stale_max_repeats:
+                self._fire(
+                    Trigger.STALE,
+                    f"state seq {seq} has not advanced for {self._seq_repeats} ticks",
+                    value=self._seq_repeats,
+                    threshold=c.stale_max_repeats,
+                )
+            elif self._tick_repeats >= c.stale_max_repeats:
+                self._fire(
+                    Trigger.STALE,
+                    f"device tick {tick} has not advanced for {self._tick_repeats} ticks",
+                    value=self._tick_repeats,
+                    threshold=c.stale_max_repeats,
+                )
+        if c.bus_enabled:
+            m = self._m[0]
+            self._immediate.take(state.joint_fault, out=m, mode="clip")  # the method: np.take's wrapper costs µs
+            if np.count_nonzero(m):
+                i, name = self._joint_name(m)
+                fault = JointFault(int(state.joint_fault[i])).name
+                self._fire(Trigger.BUS, f"joint {name} reports {fault}", joint=name, value=int(state.joint_fault[i]))
+            elif self._unhealthy >= c.bus_max_unhealthy_ticks:
+                bad = np.flatnonzero(state.joint_fault)
+                detail = ", ".join(
+                    f"{self.joint_names[i]}={JointFault(int(state.joint_fault[i])).name}" for i in bad[:3]
+                )
+                self._fire(
+                    Trigger.BUS,
+                    f"state unhealthy for {self._unhealthy} ticks ({detail or 'no fresh data'})",
+                    value=self._unhealthy,
+                    threshold=c.bus_max_unhealthy_ticks,
+                )
+        if c.motor_error_enabled:
+            np.bitwise_and(state.motor_error, self._error_mask, out=self._u32)
+            if np.count_nonzero(self._u32):
+                i, name = self._joint_name(self._u32 != 0)
+                bits = int(self._u32[i])
+                self._fire(
+                    Trigger.MOTOR_ERROR, f"joint {name} reports motor error bits 0x{bits:08x}", joint=name, value=bits
+                )
+        if c.temperature_enabled:
+            m = self._m[0]
+            np.greater_equal(state.temperature, c.max_temperature_c, out=m)
+            if np.count_nonzero(m):
+                temps = np.where(m, state.temperature, -np.inf)
+                i = int(np.argmax(temps))
+                name, temp = self.joint_names[i], float(state.temperature[i])
+                self._fire(
+                    Trigger.TEMPERATURE,
+                    f"motor {name} at {temp:.1f} °C (limit {c.max_temperature_c:g} °C)",
+                    joint=name,
+                    value=temp,
+                    threshold=c.max_temperature_c,
+                )
+        if c.joint_limit_enabled:
+            lo, hi = self._m[0], self._m[1]
+            np.less_equal(state.q, self._limit_lo, out=lo)
+            np.greater_equal(state.q, self._limit_hi, out=hi)
+            np.logical_or(lo, hi, out=lo)
+            if np.count_nonzero(lo):
+                i, name = self._joint_name(lo)
+                q = float(state.q[i])
+                a, b = float(self.limits.lower[i]), float(self.limits.upper[i])
+                self._fire(
+                    Trigger.JOINT_LIMIT,
+                    f"joint {name} at {q:.4f} rad, beyond [{a:g}, {b:g}] by the {c.joint_limit_margin:g} rad margin",
+                    joint=name,
+                    value=q,
+                    threshold=a - c.joint_limit_margin if q < a else b + c.joint_limit_margin,
+                )
+        if c.fall_enabled:
+            if state.has_imu:
+                w, x, y, z = state.imu_quat.tolist()  # Python floats: no numpy overflow warnings
+                norm2 = w * w + x * x + y * y + z * z
+                if 0.0 < norm2 < math.inf:  # non-finite quaternions are the nonfinite trigger's
+                    # Tilt = angle between the base z axis and world up: cos = R₂₂ = (w² − x² − y² + z²) / |q|².
+                    cos_tilt = min(1.0, max(-1.0, (w * w - x * x - y * y + z * z) / norm2))
+                    tilt = math.acos(cos_tilt)
+                    if tilt >= c.fall_max_tilt:
+                        self._fire(
+                            Trigger.FALL,
+                            f"base tilted {math.degrees(tilt):.1f}° (limit {math.degrees(c.fall_max_tilt):.1f}°)",
+                            value=tilt,
+                            threshold=c.fall_max_tilt,
+                        )
+            if base_height is not None and c.fall_min_height is not None and base_height <= c.fall_min_height:
+                self._fire(
+                    Trigger.FALL,
+                    f"pelvis height {base_height:.3f} m (limit {c.fall_min_height:g} m)",
+                    value=base_height,
+                    threshold=c.fall_min_height,
+                )
+        if c.action_limit_enabled and action is not None and action.size:
+            peak = max(float(_max(action, axis=None)), -float(np.minimum.reduce(action, axis=None)))
+            if peak >= c.max_abs_action:  # NaN compares False: the nonfinite trigger's
+                self._fire(
+                    Trigger.ACTION_LIMIT,
+                    f"raw action reaches {peak:.4g} (limit {c.max_abs_action:g})",
+                    value=peak,
+                    threshold=c.max_abs_action,
+                )
+
+        if v.trigger is not self._last_logged:
+            # Logged when the reported trigger changes: one that stays on must not print 50 lines a second.
+            if not v.ok:
+                log.warning("safety %s → %s: %s", v.trigger.value, v.action.name, v.reason)
+                if self.first_trip is None:
+                    self.first_trip = v.copy()
+            self._last_logged = v.trigger
+        return v
+
+    def _check_nonfinite(self, state: RobotState, obs: np.ndarray | None, action: np.ndarray | None) -> None:
+        m = self._m[0]
+        checks = [("q", state.q, m), ("dq", state.dq, m)]
+        if state.has_imu:
+            checks += [("imu_quat", state.imu_quat, self._quat_ok), ("imu_gyro", state.imu_gyro, self._gyro_ok)]
+        for label, values, buf in checks:
+            np.isfinite(values, out=buf)
+            if np.count_nonzero(buf) != buf.size:
+                i = int(np.flatnonzero(~buf)[0])
+                name = self.joint_names[i] if buf is m else ""
+                where = f"state.{label} of {name}" if name else f"state.{label}[{i}]"
+                self._fire(Trigger.NONFINITE, f"{where} is {float(values[i])!r}", joint=name, value=float(values[i]))
+                return
+        for label, values, attr in (("observation", obs, "_obs_ok"), ("raw action", action, "_act_ok")):
+            if values is None:
+                continue
+            buf = getattr(self, attr)
+            if buf.shape != values.shape:
+                buf = np.zeros(values.shape, dtype=bool)  # once per new shape
+                setattr(self, attr, buf)
+            np.isfinite(values, out=buf)
+            if np.count_nonzero(buf) != buf.size:
+                i = int(np.flatnonzero(~buf.reshape(-1))[0])
+                self._fire(Trigger.NONFINITE, f"{label}[{i}] is {float(values.reshape(-1)[i])!r}")
+                return
+
+    # -- filter ----------------------------------------------------------------------------------------------------
+
+    def filter(self, cmd: JointCommand, state: RobotState) -> JointCommand:
+        """The command, made safe, in the layer's own buffer (overwritten by the next call). See the module docstring.
+
+        ``cmd`` and ``state`` must be in the layer's joint order. Never raises on values (NaN, Inf, negative gains):
+        whatever comes in, every field of the result is finite and within the soft limits, velocity, kp_max, kd_max,
+        effort, and the torque estimate within the cap for every joint with a usable state.
+        """
+        names = self.joint_names
+        if (cmd.joint_names is not names and cmd.joint_names != names) or (
+            state.joint_names is not names and state.joint_names != names
+        ):
+            raise ValueError("command and state must be in the safety layer's joint order (the backend's)")
+        c, block, out = self.config, self._block, self._out
+        t0, t1, t2, t3, t4, _ = self._t
+        changed = self._m[2]
+        if not self._have_prev:
+            self._init_prev(state)
+
+        # 0. Measured state: max |q| below the bound (maximum.reduce propagates NaN, which fails the test).
+        qm, dqm = state.q, state.dq
+        np.abs(qm, out=t0)
+        np.abs(dqm, out=t1)
+        state_ok = _max(t0) < STATE_Q_BOUND and _max(t1) < STATE_DQ_BOUND
+        if not state_ok:
+            state_ok = self._mask_unusable(qm, dqm)
+            if not state_ok:
+                qm, dqm = self._qm, self._dqm
+
+        # 1. Copy in; replace non-finite fields.
+        np.copyto(block[0], cmd.q)
+        np.copyto(block[1], cmd.dq)
+        np.copyto(block[2], cmd.kp)
+        np.copyto(block[3], cmd.kd)
+        np.copyto(block[4], cmd.tau)
+        finite = self._finite5
+        np.isfinite(block, out=finite)
+        if np.count_nonzero(finite) != finite.size:
+            np.copyto(self._fallback[0], self._prev)
+            np.logical_not(finite, out=finite)
+            np.copyto(block, self._fallback, where=finite)
+            self.filter_stats["sanitized"] += 1
+        if not state_ok:
+            np.copyto(self._fallback[0], self._prev)
+            np.copyto(block, self._fallback, where=self._m[0])  # unusable joints: pure damping, hold the target
+
+        # 2. One clip: soft position limits, velocity, gains, feed-forward within the cap.
+        _clip(block, self._lo_soft, self._hi_soft, block)
+        q_t, dq_t, kp, kd, tau = out.q, out.dq, out.kp, out.kd, out.tau
+
+        # 3. Rate limit against the previous filtered target. q* is already inside the soft limits and so is the
+        # previous target, so clipping into [prev − r, prev + r] cannot leave them.
+        if c.rate_limit_enabled:
+            np.subtract(self._prev, c.max_target_rate, out=self._win_lo)
+            np.add(self._prev, c.max_target_rate, out=self._win_hi)
+            _clip(q_t, self._win_lo, self._win_hi, q_t)
+
+        # 4. Torque cap on τ̂ = kp·(q* − q) + kd·(dq* − dq) + τ. Fast path: nothing to do when every joint is within.
+        if c.torque_cap_enabled:
+            np.subtract(q_t, qm, out=t0)
+            np.multiply(kp, t0, out=t1)  # P = kp·(q* − q)
+            np.subtract(dq_t, dqm, out=t2)
+            np.multiply(kd, t2, out=t3)  # D = kd·(dq* − dq)
+            np.add(t1, t3, out=t4)
+            np.add(t4, tau, out=t4)
+            np.abs(t4, out=t4)
+            np.greater(t4, self.torque_cap, out=changed)
+            if np.count_nonzero(changed):
+                self.filter_stats["torque_capped"] += 1
+                self._cap(q_t, kp, kd, tau, qm, t3)
+
+        # 5. Final clip to the hard limits: whatever happened above, nothing beyond them leaves.
+        _clip(block, self._lo_hard, self._hi_hard, block)
+        np.copyto(self._prev, q_t)
+        return out
+
+    def _mask_unusable(self, qm: np.ndarray, dqm: np.ndarray) -> bool:
+        """Slow path: mark joints with a non-finite or absurd measurement in ``self._m[0]``; True if there are none.
+
+        For the torque estimate, unusable joints sit at the held target with dq = 0 (``self._qm`` / ``self._dqm``).
+        """
+        bad, tmp, t = self._m[0], self._m[1], self._t[0]
+        np.abs(qm, out=t)
+        np.less(t, STATE_Q_BOUND, out=bad)  # NaN compares False
+        np.abs(dqm, out=t)
+        np.less(t, STATE_DQ_BOUND, out=tmp)
+        np.logical_and(bad, tmp, out=bad)
+        np.logical_not(bad, out=bad)
+        if not np.count_nonzero(bad):
+            return True
+        np.copyto(self._qm, qm)
+        np.copyto(self._qm, self._prev, where=bad)
+        np.copyto(self._dqm, dqm)
+        np.copyto(self._dqm, 0.0, where=bad)
+        return False
+
+    def _cap(
+        self, q_t: np.ndarray, kp: np.ndarray, kd: np.ndarray, tau: np.ndarray, qm: np.ndarray, d: np.ndarray
+    ) -> None:
+        """The slow path of the torque cap (``d`` holds D = kd·(dq* − dq) on entry). See docs/deploy/safety.md."""
+        cap, t = self.torque_cap, self._t
+        s, lo, hi, e = t[1], t[4], t[5], t[0]
+        kp_pos, changed = self._m[1], self._m[2]
+        # a. |D| ≤ cap: kd ← kd·min(1, cap / |D|). The motor would saturate at this torque anyway.
+        np.abs(d, out=s)
+        np.maximum(s, self._cap_safe, out=s)
+        np.divide(cap, s, out=s)
+        np.multiply(kd, s, out=kd)
+        np.multiply(d, s, out=d)
+        # b. |D + τ| ≤ cap: τ clipped into [−cap − D, cap − D] (an interval holding 0: τ only shrinks towards 0).
+        np.subtract(self._neg_cap, d, out=lo)
+        np.subtract(cap, d, out=hi)
+        self._hold_zero(lo, hi)
+        _clip(tau, lo, hi, tau)
+        np.add(d, tau, out=d)  # R = D + τ, |R| ≤ cap
+        # c. The position term may use P ∈ [−cap − R, cap − R] (holds 0): q* ∈ [q + lo/kp, q + hi/kp] for kp > 0.
+        np.subtract(self._neg_cap, d, out=lo)
+        np.subtract(cap, d, out=hi)
+        self._hold_zero(lo, hi)
+        # A kp at or below KP_EPSILON counts as 0 here (an unbounded interval): dividing by it could overflow.
+        np.greater(kp, KP_EPSILON, out=kp_pos)
+        s.fill(-np.inf)
+        np.divide(lo, kp, out=s, where=kp_pos)
+        np.add(s, qm, out=s)
+        np.maximum(q_t, s, out=q_t)
+        s.fill(np.inf)
+        np.divide(hi, kp, out=s, where=kp_pos)
+        np.add(s, qm, out=s)
+        np.minimum(q_t, s, out=q_t)
+        # … but never out of the soft limits or the rate window: where q itself is outside them, q* stops at the edge.
+        if self.config.rate_limit_enabled:
+            np.maximum(self._win_lo, self.soft_lower, out=self._win_lo)
+            np.minimum(self._win_hi, self.soft_upper, out=self._win_hi)
+            _clip(q_t, self._win_lo, self._win_hi, q_t)
+        else:
+            _clip(q_t, self.soft_lower, self.soft_upper, q_t)
+        # d. Where the window kept q* too far from q, lower kp: kp ← P_allowed / (q* − q) (≤ kp, same sign).
+        np.subtract(q_t, qm, out=e)
+        np.multiply(kp, e, out=s)
+        _clip(s, lo, hi, lo)
+        np.not_equal(s, lo, out=changed)
+        if np.count_nonzero(changed):
+            np.divide(lo, e, out=kp, where=changed)  # e ≠ 0 there: P = 0 is always allowed
+
+    @staticmethod
+    def _hold_zero(lo: np.ndarray, hi: np.ndarray) -> None:
+        """Widen [lo, hi] to contain 0. It does mathematically (|D| ≤ cap, |R| ≤ cap); rounding can put an end a few
+        ulp past 0 when |R| equals the cap, and then P = 0 (q* = q) would look out of bounds."""
+        np.minimum(lo, 0.0, out=lo)
+        np.maximum(hi, 0.0, out=hi)
+
+
+_max = np.maximum.reduce
+"""max of a 1-D array without np.max's Python dispatch; NaN propagates."""
+
+
+def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray) -> None:
+    """``np.clip(x, lo, hi, out=out)`` as two ufunc calls: same result (NaN propagates), without np.clip's ~3 µs
+    Python dispatch. Requires lo ≤ hi."""
+    np.maximum(x, lo, out=out)
+    np.minimum(out, hi, out=out)
