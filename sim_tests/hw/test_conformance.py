@@ -74,13 +74,19 @@ def _hold_command(pair: SimPair, state: RobotState) -> JointCommand:
 
 
 @pytest.fixture
-def active(pair: SimPair) -> tuple[SimPair, JointCommand]:
-    """The pair with its backend active, a first healthy state read, and a command holding that pose."""
+def active(pair: SimPair) -> Iterator[tuple[SimPair, JointCommand]]:
+    """The pair with its backend active, a first healthy state read, and a command holding that pose.
+
+    After every test that uses it — each fault case included — nothing beyond the limits reached the device.
+    """
     pair.backend.configure()
     pair.backend.activate()
     damping = JointCommand.damping(pair.backend.joint_names, 0.5)
     state = _until(pair, damping, lambda s: s.healthy, timeout_s=2.0)
-    return pair, _hold_command(pair, state)
+    yield pair, _hold_command(pair, state)
+    lower, upper = _bounds(pair)
+    assert pair.device.received.within(lower, upper) == []
+    assert pair.device.received.non_finite == 0
 
 
 # -- lifecycle ---------------------------------------------------------------------------------------------------

@@ -1,0 +1,67 @@
+"""`g1stack hw list|selftest|monitor` and `g1stack bench hw` from the command line."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from g1stack.cli import main
+
+
+def test_hw_list_json_names_every_backend(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["hw", "list", "--json"]) == 0
+    rows = {row["name"]: row for row in json.loads(capsys.readouterr().out)}
+    assert set(rows) == {"sim", "unitree_dds", "can", "serial", "dynamixel", "composite"}
+    assert rows["can"]["extra"] == "can"
+    assert all(row["available"] for row in rows.values()), rows  # make install puts every extra in
+
+
+def test_hw_selftest_passes_and_reports_figures(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["hw", "selftest", "--backend", "sim", "--seconds", "0.2", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["ok"] is True
+    assert report["joints"] == 29
+    assert report["healthy_fraction"] > 0.99
+    assert set(report["faults"]) == {"drop_rate", "corrupt_crc_rate", "disconnected"}
+    assert all(f["detected"] and f["recovered"] for f in report["faults"].values())
+    assert report["disabled_on_close"] is True
+    assert report["commands_beyond_limits"] == 0
+    assert 0 < report["round_trip"]["median_us"] <= report["round_trip"]["p99_us"]
+
+
+def test_hw_selftest_text_output(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["hw", "selftest", "--backend", "can", "--seconds", "0.2"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("can: 29 joints, round trip median")
+    assert out.rstrip().endswith("PASS")
+
+
+def test_hw_selftest_unknown_backend_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["hw", "selftest", "--backend", "cann"]) == 2
+    assert "unknown backend 'cann'" in capsys.readouterr().err
+
+
+def test_hw_monitor_prints_the_joint_table(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["hw", "monitor", "--simulated", "serial", "--duration", "0.3", "--rate", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "left_hip_pitch_joint" in out
+    assert "q [rad]" in out
+    assert out.count("seq ") >= 2  # refreshed
+
+
+def test_hw_monitor_missing_profile(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
+    assert main(["hw", "monitor", "--profile", str(tmp_path / "none.yaml"), "--duration", "0.1"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_bench_hw_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "hw", "--json", "--iterations", "200", "--cycles", "20"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    results = report["results"]
+    assert set(results) == {"lowcmd_encode_crc", "lowstate_decode_check", "can_29_motor_exchange",
+                            "rs485_bus_cycle_29_motors_2_ports", "dynamixel_sync_write_read_14_servos"}  # fmt: skip
+    for figures in results.values():
+        assert 0 < figures["median_us"] <= figures["p99_us"]
+        assert figures["median_fraction_of_period"] == pytest.approx(figures["median_us"] / 2000.0, abs=1e-3)
