@@ -1,0 +1,1 @@
+"""g1stack.train.motion: the motion library — reference clips, importers, resampling, generated motions."""
