@@ -19,6 +19,7 @@ from g1stack.version import __version__
 AREAS: dict[str, str] = {
     "assets": "g1stack.assets_cli",
     "robot": "g1stack.sim.cli",
+    "motion": "g1stack.train.motion.cli",
     "hw": "g1stack.hw_drivers.cli",
     "bench": "g1stack.bench_cli",
 }
