@@ -17,7 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Benchmarks report medians and p99s as ratios measured in one run, never a single absolute time:\n"
             "these machines are shared and noisy.\n\n"
             "examples:\n"
-            "  g1stack bench hw --json > bench_hw.json"
+            "  g1stack bench hw --json > bench_hw.json\n"
+            "  g1stack bench deploy --json > bench_deploy.json"
         ),
     )
     areas = bench.add_subparsers(dest="bench_area", metavar="AREA", required=True)
@@ -35,6 +36,38 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     hw.add_argument("--cycles", type=int, default=500, help="timed bus exchanges per backend (default 500)")
     hw.add_argument("--json", action="store_true", help="print JSON (the default output is a short table)")
     hw.set_defaults(handler=_hw)
+
+    dep = areas.add_parser(
+        "deploy",
+        help="per-tick compute vs bare inference, writer period error, fault-to-damping time",
+        formatter_class=HelpFormatter,
+        description=(
+            "1. per-tick compute (observation + inference + safety + encode) of the standing policy and of a\n"
+            "   BeyondMimic-sized MLP, as a ratio to a bare onnxruntime call of the same model (goal <= 2.0) and\n"
+            "   as a fraction of the 20 ms control period;\n"
+            "2. the 500 Hz command writer's period error (median, p99) while the policy loop runs (sim daemon);\n"
+            "3. time from an injected fault (NaN action, disconnected device, stale state) to the damping command."
+        ),
+    )
+    dep.add_argument("--iterations", type=int, default=2000, help="timed ticks per model (default 2000)")
+    dep.add_argument("--seconds", type=float, default=3.0, help="writer timing window, s (default 3)")
+    dep.add_argument("--trials", type=int, default=3, help="injections per fault kind (default 3)")
+    dep.add_argument("--no-daemon", action="store_true", help="only part 1 (no simulator)")
+    dep.add_argument("--realtime", action="store_true", help="SCHED_FIFO for the daemon's threads where permitted")
+    dep.add_argument("--json", action="store_true", help="print JSON (default: the same, indented)")
+    dep.set_defaults(handler=_deploy)
+
+
+def _deploy(args: argparse.Namespace) -> int:
+    from g1stack.contract.errors import G1StackError
+    from g1stack.deploy.bench import run
+
+    if args.iterations < 1 or args.seconds <= 0 or args.trials < 1:
+        raise G1StackError("bench deploy: --iterations and --trials must be >= 1 and --seconds > 0")
+    report = run(iterations=args.iterations, writer_seconds=args.seconds, fault_trials=args.trials,
+                 daemon=not args.no_daemon, realtime=args.realtime)  # fmt: skip
+    print(json.dumps(report, indent=2 if not args.json else None))
+    return 0
 
 
 def _hw(args: argparse.Namespace) -> int:

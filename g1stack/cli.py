@@ -21,6 +21,7 @@ AREAS: dict[str, str] = {
     "robot": "g1stack.sim.cli",
     "motion": "g1stack.train.motion.cli",
     "hw": "g1stack.hw_drivers.cli",
+    "deploy": "g1stack.deploy.cli",  # registers `deploy`, `ctl` and `log`
     "bench": "g1stack.bench_cli",
 }
 

@@ -1,0 +1,294 @@
+"""``g1stack bench deploy``: what one policy tick costs, how steady the 500 Hz writer is, how fast a fault damps.
+
+``run(...) -> dict`` measures, in one process, side by side (ratios, not absolute times: machines are shared):
+
+1. **Per-tick compute** of the daemon's own tick (``loop.PolicyTick`` in RUN: state mailbox, requests, remote,
+   ``PolicyRuntime.step`` — observation and inference —, safety check, state machine, safety filter, publication,
+   blackbox row) plus the LowCmd_ encode + CRC the writer does for the G1 (``hw_drivers.codecs.unitree_hg``),
+   as a ratio to a bare ``session.run`` of the same model (goal ≤ 2.0) and as a fraction of the control period;
+   for the standing policy and a BeyondMimic-sized MLP (obs → 512 → 256 → 128 → 29, ELU).
+2. **Command-writer period error** at 500 Hz while the policy loop runs: the whole daemon on the sim backend in
+   real time (robot on the test stand), |Δt between sends − 2 ms| and send lateness, median and p99.
+3. **Fault → damping**: in that daemon, the time from a fault to the writer sending the damping command, for a NaN
+   action (from the tick that produced it), a stale state (from the moment the device froze; the stale trigger
+   waits ``stale_max_age_ms`` by design), and a disconnected device.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+GOAL_RATIO = 2.0
+"""Per-tick compute over a bare onnxruntime call of the same model that the issue asks for."""
+
+
+def _stats_us(ns: np.ndarray) -> dict[str, float]:
+    ns = np.asarray(ns, dtype=np.float64)
+    return {"median_us": float(np.median(ns) / 1e3), "p99_us": float(np.percentile(ns, 99) / 1e3)}
+
+
+class _NanInjector:
+    """Wraps a PolicyRuntime: once ``armed``, the network outputs NaN (as a diverged policy would)."""
+
+    def __init__(self, runtime: Any) -> None:
+        self._runtime = runtime
+        self.armed = False
+        self.fault_time = math.inf
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._runtime, name)
+
+    def step(self, state: Any, velocity_command: Any = None) -> Any:
+        cmd = self._runtime.step(state, velocity_command)
+        if self.armed:
+            self._runtime.raw_action.fill(np.nan)
+            cmd.q.fill(np.nan)
+            if not math.isfinite(self.fault_time):
+                self.fault_time = time.monotonic()
+        return cmd
+
+
+def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int = 200) -> dict[str, Any]:
+    """Per-tick compute of ``PolicyTick`` in RUN (plus the LowCmd_ encode) vs a bare ``session.run``."""
+    from g1stack.contract.g1_constants import g1_robot_spec
+    from g1stack.deploy.config import RemoteConfig, SafetyConfig, StandConfig
+    from g1stack.deploy.inputs import RemoteChords
+    from g1stack.deploy.loop import CommandMailbox, PolicyTick, StateMailbox
+    from g1stack.deploy.policy_runtime import PolicyRuntime
+    from g1stack.deploy.safety import SafetyLayer
+    from g1stack.deploy.state_machine import Mode, StateMachine
+    from g1stack.deploy.telemetry import Blackbox
+    from g1stack.hw_drivers.codecs.unitree_hg import LowCmdCodec
+    from g1stack.hw_drivers.types import JointLimits, RobotState
+
+    robot = g1_robot_spec("g1_29dof")
+    names = robot.joint_names
+    provides = {"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"}
+    runtime = PolicyRuntime.load(policy_path, backend_joint_names=names, backend_provides=provides, robot=robot,
+                                 control_dt=0.02)  # fmt: skip
+    safety = SafetyLayer(SafetyConfig(), JointLimits.from_robot_spec(robot), robot)
+    kp, kd = StandConfig().gains(robot, names)
+    machine = StateMachine(names, default_q=robot.default_pos, stand_kp=kp, stand_kd=kd,
+                           damping_kd=2.0, stand_s=0.0, run_blend_s=0.0)  # fmt: skip
+    state = RobotState.allocate(names, has_imu=True)
+    state.q[:] = robot.default_pos
+    state.healthy, state.seq, state.timestamp = True, 1, time.monotonic()
+    states, commands = StateMailbox(names, has_imu=True), CommandMailbox(names)
+    states.publish(state, state.timestamp)
+    blackbox = Blackbox(4096, len(names), runtime.spec.obs.dim, runtime.spec.action.num_actions)
+    tick = PolicyTick(runtime=runtime, safety=safety, machine=machine, states=states, commands=commands, writer=None,
+                      blackbox=blackbox, chords=RemoteChords(RemoteConfig()), on_event=lambda *a: None,
+                      startup="passive")  # fmt: skip
+    tick(time.monotonic(), 0.0)  # PASSIVE → consume the startup step
+    tick._transition("stand", time.monotonic(), cause="bench")
+    tick._transition("run", time.monotonic(), cause="bench")
+    assert machine.mode is Mode.RUN
+    codec = LowCmdCodec.for_robot(robot)
+    out = np.empty(iterations, dtype=np.int64)
+    encode_ns = np.empty(iterations, dtype=np.int64)
+    clock = time.perf_counter_ns
+    for i in range(warmup + iterations):
+        state.seq += 1
+        now = time.monotonic()
+        state.timestamp = now
+        states.publish(state, now)  # the writer's job, outside the timed region
+        t0 = clock()
+        tick(now, 0.0)
+        t1 = clock()
+        cmd = safety._out  # the filtered command the tick published
+        codec.encode(cmd.q, cmd.dq, cmd.tau, cmd.kp, cmd.kd, mode_machine=robot.mode_machine)
+        t2 = clock()
+        if i >= warmup:
+            out[i - warmup] = t2 - t0
+            encode_ns[i - warmup] = t2 - t1
+    if machine.mode is not Mode.RUN:
+        raise RuntimeError(f"bench tick left RUN: {tick.safety_events[-1:] or tick.transitions[-1:]}")
+    obs = runtime.obs.copy()
+    feed = {runtime.spec.onnx_input_name: obs}
+    fetch = [runtime.spec.onnx_output_name]
+    bare = np.empty(iterations, dtype=np.int64)
+    for i in range(warmup + iterations):
+        t0 = clock()
+        runtime.session.run(fetch, feed)
+        t1 = clock()
+        if i >= warmup:
+            bare[i - warmup] = t1 - t0
+    period_ns = runtime.spec.control_dt * 1e9
+    tick_stats, bare_stats = _stats_us(out), _stats_us(bare)
+    return {
+        "model": policy_path.name,
+        "obs_dim": runtime.spec.obs.dim,
+        "iterations": iterations,
+        "tick": tick_stats,
+        "encode": _stats_us(encode_ns),
+        "bare_session_run": bare_stats,
+        "ratio_median": tick_stats["median_us"] / bare_stats["median_us"],
+        "ratio_p99": tick_stats["p99_us"] / bare_stats["p99_us"],
+        "fraction_of_period_median": float(np.median(out) / period_ns),
+        "fraction_of_period_p99": float(np.percentile(out, 99) / period_ns),
+        "meets_goal": tick_stats["median_us"] / bare_stats["median_us"] <= GOAL_RATIO,
+    }
+
+
+def measure_daemon(
+    *, writer_seconds: float = 3.0, fault_trials: int = 3, workdir: Path, realtime: bool = False
+) -> dict[str, Any]:
+    """Writer period error while the policy runs, and fault-to-damping times, on the sim backend in real time.
+
+    realtime: run the writer and policy threads SCHED_FIFO (where permitted; the report says what was applied).
+    """
+    from g1stack.contract.g1_constants import g1_robot_spec
+    from g1stack.deploy.config import ControlConfig, default_sim_config
+    from g1stack.deploy.daemon import Daemon, write_standing_policy
+    from g1stack.deploy.policy_runtime import PolicyRuntime
+    from g1stack.deploy.state_machine import Mode
+
+    config = default_sim_config(hold="fixed", name="bench")
+    config = config.replace(control=ControlConfig(enabled=False))
+    if realtime:
+        config = config.replace(realtime=dataclasses.replace(config.realtime, enabled=True))
+    robot_policy = write_standing_policy(g1_robot_spec("g1_29dof"), workdir / "standing.onnx", gains="stand",
+                                         stand=config.stand)  # fmt: skip
+    daemon = Daemon(config, session_dir=workdir / "session", console_log=False)
+    # Built early so the runtime can be wrapped before start (the daemon loads nothing itself then).
+    backend = daemon._build_backend()
+    daemon.backend = backend
+    runtime = PolicyRuntime.load(robot_policy, backend_joint_names=backend.joint_names,
+                                 backend_provides=backend.provides, robot=daemon.robot, control_dt=0.02)  # fmt: skip
+    injector = _NanInjector(runtime)
+    daemon.runtime = injector
+    result: dict[str, Any] = {}
+    try:
+        daemon.start()
+        _wait_mode(daemon, Mode.RUN, 5.0)
+        wl = daemon.writer_log
+        start_count = wl.count
+        time.sleep(writer_seconds)
+        rows = wl.snapshot()
+        n = wl.count - start_count
+        rows = {k: v[-n:] for k, v in rows.items()}
+        sent = rows["w_t"] + rows["w_late"]
+        period = 1.0 / config.loop.writer_rate_hz
+        err = np.abs(np.diff(sent) - period) * 1e9
+        result["writer"] = {
+            "rate_hz": config.loop.writer_rate_hz,
+            "cycles": int(n),
+            "period_error": _stats_us(err),
+            "send_lateness": _stats_us(rows["w_late"].astype(np.float64) * 1e9),
+            "overruns": daemon.writer_loop.overruns,
+            "policy_overruns": daemon.policy_loop.overruns,
+            "policy_tick": _stats_us(daemon.blackbox.snapshot()["t_tick"][-int(writer_seconds * 50) :] * 1e9),
+            "realtime": daemon.writer_loop.realtime_note,
+        }
+        device = backend.device
+        faults: dict[str, list[float]] = {"nan_action": [], "stale_state": [], "disconnected": []}
+        for _ in range(fault_trials):
+            for kind in faults:
+                _rearm(daemon)
+                writer = daemon.writer
+                writer.arm_damping_probe()
+                if kind == "nan_action":
+                    injector.fault_time = math.inf
+                    injector.armed = True
+                    t_fault = None
+                elif kind == "stale_state":
+                    t_fault = time.monotonic()
+                    device.faults.stale = True
+                else:
+                    t_fault = time.monotonic()
+                    device.faults.disconnected = True
+                deadline = time.monotonic() + 2.0
+                while not math.isfinite(writer.first_damping_time) and time.monotonic() < deadline:
+                    time.sleep(0.005)
+                injector.armed = False
+                device.faults.stale = device.faults.disconnected = False
+                if t_fault is None:
+                    t_fault = injector.fault_time
+                faults[kind].append((writer.first_damping_time - t_fault) * 1e3)
+                time.sleep(0.2)
+        result["fault_to_damping_ms"] = {
+            kind: {"median": float(np.median(v)), "max": float(np.max(v)), "trials": [round(x, 2) for x in v]}
+            for kind, v in faults.items()
+        }
+        result["fault_to_damping_ms"]["note"] = (
+            "nan_action: from the tick whose network output was NaN; stale_state and disconnected: from the "
+            "fault injection. stale_state includes the configured stale_max_age_ms "
+            f"({config.safety.stale_max_age_ms:g} ms) by design"
+        )
+    finally:
+        daemon.shutdown(reason="bench end")
+    return result
+
+
+def _wait_mode(daemon: Any, mode: Any, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while daemon.mode is not mode:
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"daemon did not reach {mode.name} (in {daemon.mode.name})")
+        time.sleep(0.01)
+
+
+def _rearm(daemon: Any) -> None:
+    """Back to RUN after a fault: reset (if ESTOP), stand, wait for the blend, run."""
+    from g1stack.deploy.state_machine import Mode
+
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        mode = daemon.mode
+        if mode is Mode.RUN:
+            time.sleep(0.1)  # settle
+            return
+        if mode is Mode.ESTOP:
+            daemon.request("reset")
+        elif mode is not Mode.STAND:
+            daemon.request("stand")
+        else:
+            daemon.request("run")
+        time.sleep(0.05)
+    raise RuntimeError(f"could not re-arm (in {daemon.mode.name})")
+
+
+def run(
+    *,
+    iterations: int = 2000,
+    writer_seconds: float = 3.0,
+    fault_trials: int = 3,
+    daemon: bool = True,
+    realtime: bool = False,
+) -> dict[str, Any]:
+    """The whole benchmark as a JSON-ready dict (``g1stack bench deploy --json``).
+
+    iterations: timed ticks per model; writer_seconds: writer timing window; fault_trials: injections per fault
+    kind; daemon: False skips parts 2 and 3 (no simulator needed); realtime: SCHED_FIFO for the daemon's threads.
+    """
+    from g1stack.contract.g1_constants import g1_robot_spec
+    from g1stack.deploy.standing_policy import build_standing_policy, standing_policy_spec, write_mlp_policy
+
+    robot = g1_robot_spec("g1_29dof")
+    with tempfile.TemporaryDirectory(prefix="g1stack-bench-deploy-") as tmp:
+        folder = Path(tmp)
+        standing = folder / "standing.onnx"
+        build_standing_policy(robot, standing)
+        mlp = folder / "mlp_512_256_128.onnx"
+        write_mlp_policy(standing_policy_spec(robot), mlp, hidden=(512, 256, 128))
+        report: dict[str, Any] = {
+            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+            "goal_ratio": GOAL_RATIO,
+            "tick": {
+                "standing": measure_tick_cost(standing, iterations=iterations),
+                "mlp": measure_tick_cost(mlp, iterations=iterations),
+            },
+        }
+        if daemon:
+            report.update(measure_daemon(writer_seconds=writer_seconds, fault_trials=fault_trials,
+                                         workdir=folder / "daemon", realtime=realtime))  # fmt: skip
+    return report

@@ -1,0 +1,346 @@
+"""``g1stack deploy``, ``g1stack ctl …`` and ``g1stack log plot``: the daemon, its client, its logs.
+
+Mounted by ``g1stack.cli`` through ``register(subparsers)``; ``python -m g1stack.deploy.cli …`` runs the same
+commands standalone. Heavy imports (numpy, onnxruntime, the backends) happen inside the handlers only, so
+``g1stack ctl status`` on the robot starts in milliseconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+CTL_ACTIONS: tuple[tuple[str, str], ...] = (
+    ("status", "mode, policy, per-stage latency (median/p99), overruns, safety events, backend health"),
+    ("stand", "STAND: blend from the measured pose to the default pose (from PASSIVE, DAMP, RUN)"),
+    ("run", "RUN the loaded policy (from a completed STAND)"),
+    ("stop", "DAMP (kp = 0, damping only)"),
+    ("estop", "ESTOP: damping, latched until `ctl reset`"),
+    ("reset", "leave ESTOP for DAMP"),
+)
+
+
+def _formatter():
+    from g1stack.cli import HelpFormatter
+
+    return HelpFormatter
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``deploy``, ``ctl`` and ``log`` to the g1stack command."""
+    fmt = _formatter()
+    _register_deploy(subparsers, fmt)
+    _register_ctl(subparsers, fmt)
+    _register_log(subparsers, fmt)
+
+
+def _register_deploy(subparsers: argparse._SubParsersAction, fmt: type) -> None:
+    deploy = subparsers.add_parser(
+        "deploy",
+        help="run the deploy daemon: an ONNX policy on a backend, behind the safety layer",
+        formatter_class=fmt,
+        description=(
+            "Run the realtime controller: the policy loop at the policy's rate, a 500 Hz command writer, the\n"
+            "safety layer, the PASSIVE/DAMP/STAND/RUN/ESTOP state machine, the control socket (`g1stack ctl`)\n"
+            "and the blackbox. SIGINT/SIGTERM stop it with the damping command. docs/deploy/daemon.md.\n\n"
+            "examples:\n"
+            "  g1stack deploy --profile configs/deploy/g1_real.yaml\n"
+            "  g1stack deploy --profile configs/deploy/sim_standing.yaml --keyboard\n"
+            "  g1stack deploy --backend sim --headless --duration 60 --report out/sim2sim\n"
+            "  g1stack deploy --backend sim --policy walk.onnx --headless --duration 20 --report out/walk\n"
+            "  g1stack deploy --profile configs/deploy/unitree_dds_sim.yaml --headless --duration 5 --report out/dds"
+        ),
+    )
+    source = deploy.add_mutually_exclusive_group(required=True)
+    source.add_argument("--profile", metavar="YAML", help="deploy profile (configs/deploy/<name>.yaml)")
+    source.add_argument(
+        "--backend",
+        choices=("sim",),
+        help="sim: the MuJoCo G1 in real time, STAND gains that stand unaided, the builtin standing policy",
+    )
+    deploy.add_argument("--policy", metavar="ONNX", help="policy to arm (overrides the profile's)")
+    deploy.add_argument(
+        "--hold",
+        choices=("none", "band", "fixed"),
+        help="--backend sim: how the robot is held (default none: it stands by itself; band: elastic band)",
+    )
+    deploy.add_argument(
+        "--headless",
+        action="store_true",
+        help="nobody at the terminal: no keyboard; --backend sim starts straight into STAND → RUN",
+    )
+    deploy.add_argument("--keyboard", action="store_true", help="keys d/s/r/space/x/q control the daemon")
+    deploy.add_argument("--startup", choices=("passive", "damp", "stand", "run"), help="mode to go to by itself")
+    deploy.add_argument("--duration", type=float, metavar="S", help="stop (with damping) after S seconds")
+    deploy.add_argument(
+        "--report",
+        metavar="DIR",
+        help="sim2sim: write report.json, plots and the session outputs into DIR (needs --duration)",
+    )
+    deploy.add_argument("--session-dir", metavar="DIR", help="session outputs here (default: a new folder in runs/)")
+    deploy.add_argument("--socket", metavar="PATH", help="control socket path (default: $XDG_RUNTIME_DIR or /tmp)")
+    deploy.add_argument("--no-control", action="store_true", help="do not open the control socket")
+    deploy.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO (a note says if refused)")
+    deploy.add_argument("--quiet", action="store_true", help="session log to the file only, not the console")
+    deploy.set_defaults(handler=_deploy)
+
+
+def _register_ctl(subparsers: argparse._SubParsersAction, fmt: type) -> None:
+    ctl = subparsers.add_parser(
+        "ctl",
+        help="control a running deploy daemon over its local socket",
+        formatter_class=fmt,
+        description=(
+            "Talk to the deploy daemon on its Unix socket (JSON lines, mode 0600; docs/deploy/daemon.md).\n"
+            "Exit status 0 when the daemon accepted the request, 1 when it refused it, 2 when none is running.\n\n"
+            "examples:\n"
+            "  g1stack ctl status\n"
+            "  g1stack ctl stand && g1stack ctl run\n"
+            "  g1stack ctl set-command --velocity 0.5 0 0\n"
+            "  g1stack ctl stop\n"
+            "  g1stack ctl load-policy runs/export/walk.onnx --json"
+        ),
+    )
+    actions = ctl.add_subparsers(dest="ctl_action", metavar="ACTION", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--socket", metavar="PATH", help="control socket (default: the daemon's default path)")
+        p.add_argument("--json", action="store_true", help="print the daemon's JSON reply")
+        p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the reply (5)")
+
+    for name, text in CTL_ACTIONS:
+        p = actions.add_parser(name, help=text, formatter_class=fmt,
+                               description=f"{text}.\n\nexample:\n  g1stack ctl {name}")  # fmt: skip
+        common(p)
+        p.set_defaults(handler=_ctl, ctl_op=name)
+    lp = actions.add_parser(
+        "load-policy",
+        help="load and check a policy, then swap it in (only in DAMP or PASSIVE)",
+        formatter_class=fmt,
+        description=(
+            "Load an ONNX policy with its PolicySpec, run every contract check against the robot and backend,\n"
+            "and swap it in. Refused (with the field that differs) unless the daemon is in DAMP or PASSIVE.\n\n"
+            "example:\n  g1stack ctl load-policy runs/export/walk.onnx"
+        ),
+    )
+    lp.add_argument("path", help="the ONNX file (resolved here, so a relative path works)")
+    common(lp)
+    lp.set_defaults(handler=_ctl, ctl_op="load-policy")
+    sc = actions.add_parser(
+        "set-command",
+        help="set the velocity command of a policy that reads one",
+        formatter_class=fmt,
+        description=(
+            "Velocity command for policies with a velocity_command observation term: vx m/s, vy m/s, yaw rate\n"
+            "rad/s, clipped to the profile's run.max_velocity. --motion is refused: a policy tracks the one\n"
+            "motion its contract names.\n\n"
+            "examples:\n  g1stack ctl set-command --velocity 0.5 0 0\n  g1stack ctl set-command --velocity 0 0 0"
+        ),
+    )
+    group = sc.add_mutually_exclusive_group(required=True)
+    group.add_argument("--velocity", nargs=3, type=float, metavar=("VX", "VY", "WZ"), help="m/s, m/s, rad/s")
+    group.add_argument("--motion", metavar="NAME", help="motion selection (refused by the current policies)")
+    common(sc)
+    sc.set_defaults(handler=_ctl, ctl_op="set-command")
+
+
+def _register_log(subparsers: argparse._SubParsersAction, fmt: type) -> None:
+    lg = subparsers.add_parser(
+        "log",
+        help="deploy session logs: plots of a blackbox",
+        formatter_class=fmt,
+        description=(
+            "Read a deploy session (its folder or a blackbox*.npz) back.\n\n"
+            "examples:\n  g1stack log plot runs/deploy/20250101-120000-sim2sim -o out/plots"
+        ),
+    )
+    actions = lg.add_subparsers(dest="log_action", metavar="ACTION", required=True)
+    plot = actions.add_parser(
+        "plot",
+        help="PNG plots: joint tracking, commands vs limits, loop timing histogram, safety events",
+        formatter_class=fmt,
+        description=(
+            "Write joint_tracking.png, commands_vs_limits.png, loop_timing.png and safety_events.png from a\n"
+            "session folder (its blackbox.npz, else the newest fault dump) or a blackbox*.npz. Needs matplotlib.\n\n"
+            "examples:\n"
+            "  g1stack log plot runs/deploy/20250101-120000-sim2sim -o out/plots\n"
+            "  g1stack log plot runs/deploy/…/blackbox-1-safety-fall.npz -o out/fall --joints left_knee_joint"
+        ),
+    )
+    plot.add_argument("source", help="session folder or blackbox*.npz")
+    plot.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the PNGs")
+    plot.add_argument("--joints", nargs="+", metavar="JOINT", help="only these joints in the per-joint plots")
+    plot.set_defaults(handler=_log_plot)
+
+
+# -- handlers ------------------------------------------------------------------------------------------------------
+
+
+def _deploy(args: argparse.Namespace) -> int:
+    from g1stack.contract.errors import G1StackError
+    from g1stack.deploy.config import (
+        ControlConfig,
+        PolicyConfig,
+        RealtimeConfig,
+        StartupConfig,
+        default_sim_config,
+        load_deploy_config,
+    )
+
+    if args.report and args.duration is None:
+        raise G1StackError("deploy: --report needs --duration (a sim2sim run has an end)")
+    if args.hold and not args.backend:
+        raise G1StackError("deploy: --hold applies to --backend sim; set hardware.options.hold in the profile")
+    sim = args.backend == "sim"
+    config = default_sim_config(hold=args.hold or "none") if sim else load_deploy_config(args.profile)
+    if args.policy:
+        config = config.replace(policy=PolicyConfig(path=str(Path(args.policy).expanduser().resolve())))
+    if args.startup:
+        config = config.replace(startup=StartupConfig(state=args.startup))
+    elif args.headless and args.backend == "sim":
+        config = config.replace(startup=StartupConfig(state="run"))
+    if args.keyboard and not args.headless:
+        config = config.replace(keyboard=True)
+    elif args.headless:
+        config = config.replace(keyboard=False)
+    if args.socket or args.no_control:
+        control = config.control
+        config = config.replace(
+            control=ControlConfig(
+                enabled=not args.no_control, socket=args.socket or control.socket,
+                max_line_bytes=control.max_line_bytes, request_timeout_s=control.request_timeout_s,
+            )
+        )  # fmt: skip
+    if args.realtime:
+        rt = config.realtime
+        config = config.replace(realtime=RealtimeConfig(True, rt.writer_priority, rt.policy_priority, rt.cpus))
+    if args.report:
+        import signal
+
+        from g1stack.deploy.daemon import Daemon
+        from g1stack.deploy.sim2sim import run_sim2sim
+
+        blackbox_s = max(config.telemetry.blackbox_s, args.duration + 10.0)  # the report reads the whole run
+        config = config.replace(telemetry=dataclasses.replace(config.telemetry, blackbox_s=blackbox_s))
+        daemon = Daemon(config, session_dir=args.report, console_log=not args.quiet)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda signum, _f: daemon.stop(f"signal {signal.Signals(signum).name}"))
+        report = run_sim2sim(config, duration_s=args.duration, report_dir=args.report, daemon=daemon)
+        summary = {k: report.get(k) for k in ("ok", "fell", "max_tilt_deg", "min_pelvis_height_m",
+                                               "safety_event_count", "stop_reason")}  # fmt: skip
+        print(json.dumps(summary, indent=2))
+        print(f"report: {Path(args.report) / 'report.json'}")
+        return 0 if report.get("ok") else 1
+    from g1stack.deploy.daemon import Daemon
+
+    daemon = Daemon(config, session_dir=args.session_dir, console_log=not args.quiet)
+    reason = daemon.run(args.duration)
+    print(f"deploy: stopped ({reason}); session {daemon.session_dir}", file=sys.stderr)
+    return 1 if daemon.exit_error is not None else 0
+
+
+def _ctl(args: argparse.Namespace) -> int:
+    from g1stack.deploy.control_api import request
+
+    op = args.ctl_op
+    extra: dict[str, Any] = {}
+    if op == "load-policy":
+        extra["path"] = str(Path(args.path).expanduser().resolve())
+    elif op == "set-command":
+        if args.velocity is not None:
+            extra["velocity"] = list(args.velocity)
+        else:
+            extra["motion"] = args.motion
+    reply = request(op, socket_path=args.socket, timeout=args.timeout, **extra)
+    if args.json:
+        print(json.dumps(reply, indent=2))
+    elif op == "status" and reply.get("ok"):
+        print(format_status(reply))
+    elif reply.get("ok"):
+        print(f"ok: {reply.get('state', '')}".rstrip(": ") + (" (clipped)" if reply.get("clipped") else ""))
+    else:
+        print(f"refused: {reply.get('error', reply)}", file=sys.stderr)
+    return 0 if reply.get("ok") else 1
+
+
+def format_status(status: dict[str, Any]) -> str:
+    """The human-readable ``ctl status``."""
+    lines = [f"state      {status.get('state')}  (since {_num(status.get('since_s'))} s)"]
+    policy = status.get("policy")
+    lines.append(f"policy     {policy['path'] if policy else 'none'}")
+    loop, writer = status.get("loop", {}), status.get("writer", {})
+    lines.append(
+        f"loop       {1.0 / loop.get('period_s', 0.02):g} Hz, {loop.get('ticks')} ticks, "
+        f"{loop.get('overruns')} overruns, {loop.get('missed_deadlines')} missed deadlines"
+    )
+    lines.append(
+        f"writer     {writer.get('rate_hz'):g} Hz, {writer.get('overruns')} overruns, "
+        f"{writer.get('watchdog_trips')} watchdog trips, last {writer.get('last_kind')}"
+    )
+    lines.append("latency    median / p99 µs")
+    for stage, value in status.get("latency_us", {}).items():
+        lines.append(f"  {stage:<16}{_num(value.get('median_us')):>9} / {_num(value.get('p99_us'))}")
+    safety = status.get("safety", {})
+    lines.append(f"safety     {safety.get('events', 0)} events")
+    for event in safety.get("recent", []):
+        lines.append(f"  {event.get('trigger')} in {event.get('mode')} → {event.get('acted')}: {event.get('reason')}")
+    backend = status.get("backend", {})
+    health = backend.get("health", {})
+    lines.append(
+        f"backend    {backend.get('name')} {backend.get('lifecycle')}, healthy {backend.get('healthy')}, "
+        f"state age {_num(backend.get('state_age_ms'))} ms, faults: {health.get('last_fault') or 'none'}"
+    )
+    return "\n".join(lines)
+
+
+def _num(value: Any) -> str:
+    if isinstance(value, (int, float)) and value == value:
+        return f"{value:.1f}"
+    return "-"
+
+
+def _log_plot(args: argparse.Namespace) -> int:
+    from g1stack.contract.errors import G1StackError
+    from g1stack.deploy.telemetry import plot_log
+
+    try:
+        paths = plot_log(args.source, args.output, joints=args.joints)
+    except FileNotFoundError as exc:
+        raise G1StackError(f"log plot: {exc}") from None
+    except ValueError as exc:
+        raise G1StackError(f"log plot: {exc}") from None
+    for p in paths:
+        print(p)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """A standalone parser with only these commands (``python -m g1stack.deploy.cli``)."""
+    parser = argparse.ArgumentParser(prog="g1stack", formatter_class=_formatter(),
+                                     description="g1stack deploy commands (standalone entry point).")  # fmt: skip
+    sub = parser.add_subparsers(dest="area", metavar="COMMAND", required=True)
+    register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from g1stack.contract.errors import G1StackError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except G1StackError as exc:
+        print(f"g1stack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("g1stack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

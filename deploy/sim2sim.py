@@ -1,0 +1,263 @@
+"""sim2sim: the identical daemon against the MuJoCo backend, headless, with a JSON report and plots.
+
+``g1stack deploy --backend sim --headless --duration S --report DIR`` (or ``--profile
+configs/deploy/sim_standing.yaml``) runs ``Daemon`` unchanged — same loops, safety layer, state machine, control
+API — against the sim backend in real time, samples the simulated pelvis (privileged: position and orientation from
+the physics, only for the report; nothing of it reaches the policy or the safety layer) and writes
+``DIR/report.json``:
+
+==========================  ==================================================================================
+key                         meaning
+==========================  ==================================================================================
+``ok``                      not fell and no safety event
+``fell``                    the pelvis dropped below ``FELL_HEIGHT`` or tilted beyond ``FELL_TILT_DEG``
+``max_tilt_deg``            largest angle between the pelvis z axis and world up, from the IMU, in STAND and RUN, °
+                            (``max_tilt_deg_run``: RUN only; ``max_tilt_deg_simulator``: the simulator's pelvis)
+``min_pelvis_height_m``     lowest pelvis height during the run (simulator), m
+``tracking``                joint error to the command target and to the default pose (rad, RMS and max), and
+                            to the reference motion when the policy has one
+``loop`` / ``writer``       timing: tick compute, wake-up lateness and period error (median/p99 µs), overruns
+``safety_events``           every trigger, with its reason; ``transitions``: every mode change
+==========================  ==================================================================================
+
+plus the blackbox, the session log and the PNG plots of ``g1stack log plot`` (when matplotlib is installed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from g1stack.deploy.config import DeployConfig
+from g1stack.deploy.daemon import Daemon
+from g1stack.deploy.state_machine import Mode
+from g1stack.deploy.telemetry import load_log, stats_us
+
+log = logging.getLogger(__name__)
+
+FELL_HEIGHT = 0.5
+"""A pelvis below this height has fallen, m (standing: 0.75 m; the fall trigger's default is 0.35 m)."""
+FELL_TILT_DEG = 45.0
+"""A pelvis tilted beyond this has fallen, °."""
+
+
+def tilt_deg(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Angle between the body z axis and world up for (…, 4) quaternions (w, x, y, z), °."""
+    q = np.asarray(quat_wxyz, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    norm2 = w * w + x * x + y * y + z * z
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.clip((w * w - x * x - y * y + z * z) / norm2, -1.0, 1.0)
+    return np.degrees(np.arccos(cos))
+
+
+class PelvisMonitor:
+    """Samples the simulator's pelvis pose at ``rate_hz`` on its own thread (report only; never fed back)."""
+
+    def __init__(self, plant: Any, rate_hz: float = 50.0) -> None:
+        self.plant = plant
+        self.period = 1.0 / rate_hz
+        self.t: list[float] = []
+        self.height: list[float] = []
+        self.tilt: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sim2sim-monitor", daemon=True)
+
+    def start(self) -> PelvisMonitor:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            try:
+                pos, quat = self.plant.pelvis_pose()
+            except Exception:  # the plant went away at shutdown
+                return
+            self.t.append(time.monotonic())
+            self.height.append(float(pos[2]))
+            self.tilt.append(float(tilt_deg(quat)))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+
+
+def _plant_of(daemon: Daemon) -> Any | None:
+    plant = getattr(daemon.backend, "plant", None)
+    return plant if plant is not None and hasattr(plant, "pelvis_pose") else None
+
+
+def run_sim2sim(
+    config: DeployConfig,
+    *,
+    duration_s: float,
+    report_dir: str | Path,
+    plots: bool = True,
+    console_log: bool = False,
+    daemon: Daemon | None = None,
+) -> dict[str, Any]:
+    """Run the daemon for ``duration_s`` against the configured (simulated) backend; write and return the report.
+
+    The session outputs (config.yaml, session.log, blackbox.npz) go into ``report_dir`` too. Stops early on a
+    signal or ``ctl stop``-then-quit; the report says why it stopped.
+    """
+    out = Path(report_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if daemon is None:
+        # The blackbox must hold the whole run, start-up included, for the report.
+        blackbox_s = max(config.telemetry.blackbox_s, duration_s + 10.0)
+        config = config.replace(telemetry=dataclasses.replace(config.telemetry, blackbox_s=blackbox_s))
+        daemon = Daemon(config, session_dir=out, console_log=console_log)
+    monitor: PelvisMonitor | None = None
+    wall0 = time.monotonic()
+    try:
+        daemon.start()
+        plant = _plant_of(daemon)
+        if plant is not None:
+            monitor = PelvisMonitor(plant).start()
+        daemon.wait_until_stopped(duration_s)
+    finally:
+        # The pelvis samples end before the shutdown: the robot is damped then, and may sit down.
+        if monitor is not None:
+            monitor.stop()
+        daemon.shutdown(reason=daemon.stop_reason or "sim2sim end")
+    report = build_report(daemon, monitor, wall_s=time.monotonic() - wall0, duration_s=duration_s)
+    if plots:
+        try:
+            from g1stack.deploy.telemetry import plot_log
+
+            report["plots"] = [str(p) for p in plot_log(out, out / "plots")]
+        except Exception as exc:  # missing matplotlib must not lose the report
+            report["plots"] = []
+            report["plots_error"] = str(exc)
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
+    return report
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    return str(value)
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def build_report(daemon: Daemon, monitor: PelvisMonitor | None, *, wall_s: float, duration_s: float) -> dict[str, Any]:
+    """The sim2sim report from a finished daemon (its final blackbox) and the pelvis samples."""
+    if daemon.final_dump is None:
+        return {"ok": False, "error": f"the daemon left no blackbox ({daemon.stop_reason})"}
+    arrays, meta = load_log(daemon.final_dump)
+    mode = arrays["mode"]
+    active = (mode == Mode.STAND) | (mode == Mode.RUN)
+    tilt = tilt_deg(arrays["imu_quat"])
+    error = arrays["q"] - arrays["cmd_q"]
+    default = np.asarray(meta["default_pos"])
+    default_error = arrays["q"] - default
+    run = mode == Mode.RUN
+    tracking: dict[str, Any] = {
+        "ticks": int(np.count_nonzero(active)),
+        "rms_target_error_rad": _rms(error[active]),
+        "max_target_error_rad": _max_abs(error[active]),
+        "rms_default_pose_error_rad": _rms(default_error[run]),
+        "max_default_pose_error_rad": _max_abs(default_error[run]),
+        "motion": None,
+    }
+    runtime = daemon.runtime
+    if runtime is not None and runtime.motion is not None and np.any(run):
+        frames = np.clip(arrays["ref_frame"][run], 0, runtime.motion.num_ticks - 1)
+        names = list(meta["joint_names"])
+        policy_names = list(runtime.spec.robot.joint_names)
+        cols = [policy_names.index(n) for n in names if n in policy_names]
+        joints = [i for i, n in enumerate(names) if n in policy_names]
+        ref = runtime.motion.joint_pos[frames][:, cols]
+        motion_error = arrays["q"][run][:, joints] - ref
+        tracking["motion"] = {
+            "id": runtime.motion.ref.id,
+            "rms_rad": _rms(motion_error),
+            "max_rad": _max_abs(motion_error),
+        }
+
+    tick = daemon.tick
+    start = float(meta.get("start_time", 0.0))
+    events = [{**e.as_dict(), "t_s": e.time - start} for e in tick.safety_events] if tick else []
+    heights = np.asarray(monitor.height) if monitor is not None and monitor.height else np.zeros(0)
+    plant_tilt = np.asarray(monitor.tilt) if monitor is not None and monitor.tilt else np.zeros(0)
+    max_tilt = float(np.nanmax(tilt[active])) if np.any(active) else float("nan")
+    min_height = float(heights.min()) if heights.size else float("nan")
+    fell = bool(
+        (heights.size and min_height < FELL_HEIGHT)
+        or (plant_tilt.size and plant_tilt.max() > FELL_TILT_DEG)
+        or (math.isfinite(max_tilt) and max_tilt > FELL_TILT_DEG)
+    )
+    t = arrays["t"]
+    period = float(meta["control_dt"])
+    policy_loop, writer_loop = daemon.policy_loop, daemon.writer_loop
+    wt = arrays["w_t"]
+    w_sent = wt + arrays["w_late"]
+    writer_period = 1.0 / float(meta["writer_rate_hz"])
+    time_in = {m.name: float(np.count_nonzero(mode == m) * period) for m in Mode}
+    report: dict[str, Any] = {
+        "ok": (not fell) and not events,
+        "fell": fell,
+        "stop_reason": daemon.stop_reason,
+        "duration_s": duration_s,
+        "wall_s": wall_s,
+        "backend": daemon.backend.backend_name if daemon.backend else None,
+        "hardware": daemon.config.hardware.profile if isinstance(daemon.config.hardware.profile, dict) else None,
+        "policy": meta.get("policy"),
+        "time_in_state_s": time_in,
+        "max_tilt_deg": _finite_or_none(max_tilt),
+        "max_tilt_deg_run": _finite_or_none(float(np.nanmax(tilt[run]))) if np.any(run) else None,
+        "max_tilt_deg_simulator": _finite_or_none(float(plant_tilt.max())) if plant_tilt.size else None,
+        "min_pelvis_height_m": _finite_or_none(min_height),
+        "final_pelvis_height_m": float(heights[-1]) if heights.size else None,
+        "tracking": tracking,
+        "loop": {
+            "period_s": period,
+            "ticks": policy_loop.ticks if policy_loop else 0,
+            "overruns": policy_loop.overruns if policy_loop else 0,
+            "missed_deadlines": policy_loop.missed_deadlines if policy_loop else 0,
+            "rebases": policy_loop.rebases if policy_loop else 0,
+            "tick_compute": stats_us(arrays["t_tick"].astype(np.float64)),
+            "wake_lateness": stats_us(arrays["lateness"].astype(np.float64)),
+            "period_error": stats_us(np.abs(np.diff(t) - period)) if t.size > 1 else stats_us(np.zeros(0)),
+            "realtime": policy_loop.realtime_note if policy_loop else "",
+        },
+        "writer": {
+            "rate_hz": float(meta["writer_rate_hz"]),
+            "cycles": writer_loop.ticks if writer_loop else 0,
+            "overruns": writer_loop.overruns if writer_loop else 0,
+            "send_lateness": stats_us(arrays["w_late"].astype(np.float64)),
+            "period_error": stats_us(np.abs(np.diff(w_sent) - writer_period)) if w_sent.size > 1 else None,
+            "read": stats_us(arrays["w_read"].astype(np.float64)),
+            "write": stats_us(arrays["w_write"].astype(np.float64)),
+            "watchdog_trips": daemon.writer.watchdog_trips if daemon.writer else 0,
+        },
+        "safety_event_count": len(events),
+        "safety_events": events,
+        "transitions": [
+            {**e, "t_s": float(e["time"]) - start} for e in meta.get("events", []) if e.get("kind") == "transition"
+        ],
+        "session_dir": str(daemon.session_dir),
+    }
+    return report
+
+
+def _rms(values: np.ndarray) -> float | None:
+    v = values[np.isfinite(values)] if values.size else values
+    return float(np.sqrt(np.mean(v * v))) if v.size else None
+
+
+def _max_abs(values: np.ndarray) -> float | None:
+    v = values[np.isfinite(values)] if values.size else values
+    return float(np.max(np.abs(v))) if v.size else None

@@ -1,0 +1,505 @@
+"""Telemetry: the blackbox ring, the command-writer timing ring, the session log, dumps, and ``g1stack log plot``.
+
+Nothing here does I/O on the policy tick. The tick writes one row of preallocated numpy arrays per policy period
+(``Blackbox``) and the writer one row per cycle (``WriterLog``); a background thread (``TelemetryWorker``) turns
+them into files when asked: on every fault (``blackbox-<n>-<reason>.npz``) and on stop (``blackbox.npz``). The
+session log (``session.log``, text) is written by the logging module's QueueListener thread: the daemon's threads
+only put records on a queue (``logging.handlers.QueueHandler``), and the tick logs only when something happens
+(a transition, a safety trigger), never per tick.
+
+Blackbox rows (``N`` = ticks kept; ``n`` joints in backend order; ``D`` observation size; ``A`` actions):
+
+==================  ==========  ===========================================================================
+key                 shape       meaning
+==================  ==========  ===========================================================================
+``t``               (N,)        time.monotonic() at the start of the tick, s
+``tick``            (N,)        policy tick index since start
+``mode``            (N,)        state_machine.Mode value after the tick
+``seq``             (N,)        RobotState.seq the tick used
+``state_age``       (N,)        age of that state at the tick, s
+``q`` ``dq``        (N, n)      measured joint positions rad, velocities rad/s
+``imu_quat``        (N, 4)      pelvis orientation (w, x, y, z)
+``imu_gyro``        (N, 3)      pelvis angular velocity, rad/s
+``obs``             (N, D)      observation fed to the policy (RUN ticks; NaN otherwise)
+``action``          (N, A)      raw policy output (RUN ticks; NaN otherwise)
+``cmd_q`` …         (N, n)      the command published to the writer: ``cmd_q`` rad, ``cmd_dq`` rad/s,
+``cmd_tau``                     ``cmd_kp`` N·m/rad, ``cmd_kd`` N·m·s/rad, ``cmd_tau`` N·m
+``verdict``         (N,)        index of the safety trigger reported (0 none; 1 + index in safety.TRIGGERS)
+``verdict_action``  (N,)        safety.SafetyAction value
+``lateness``        (N,)        wake-up time − deadline, s
+``t_obs`` …         (N,)        stage durations, s: ``t_obs``, ``t_inference``, ``t_safety`` (check, state
+``t_tick``                      machine, filter), ``t_tick`` (the whole tick)
+``overrun``         (N,)        the tick woke up more than a period late
+``ref_frame``       (N,)        row of the policy's reference motion this tick read (−1: none)
+==================  ==========  ===========================================================================
+
+Writer rows: ``w_t`` (scheduled send time s), ``w_late`` (send − scheduled s), ``w_read`` and ``w_write``
+(backend.read / backend.write durations s), ``w_kind`` (CommandKind of what was sent), ``w_tick`` (policy tick of
+the command). Events (transitions, safety triggers, watchdog, errors) are a list of dicts in ``meta["events"]``.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import logging
+import logging.handlers
+import queue
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+LOGGER_NAME = "g1stack"
+"""The session log collects this logger and its children (g1stack.deploy.*, g1stack.hw_drivers.*)."""
+
+
+class CommandKind(enum.IntEnum):
+    """What kind of command the writer sent (``w_kind``)."""
+
+    NONE = -1
+    """Nothing published yet."""
+    PASSIVE = 0
+    DAMP = 1
+    STAND = 2
+    RUN = 3
+    ESTOP = 4
+    """The damping command, latched by ESTOP."""
+    DECAY = 5
+    """The writer's own blend from the last command towards damping (policy missed K deadlines)."""
+    WATCHDOG = 6
+    """The damping command the writer sends on its own (blend complete, or the policy thread is dead)."""
+    SHUTDOWN = 7
+    """The damping command sent while the daemon stops."""
+
+
+DAMPING_KINDS = frozenset({CommandKind.DAMP, CommandKind.ESTOP, CommandKind.WATCHDOG, CommandKind.SHUTDOWN})
+"""Kinds whose command is the damping command (kp = 0, kd = damping_kd)."""
+
+
+def stats_us(values: np.ndarray) -> dict[str, float]:
+    """Median and p99 of durations given in s, in µs (NaN when empty)."""
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return {"median_us": float("nan"), "p99_us": float("nan")}
+    return {"median_us": float(np.median(v) * 1e6), "p99_us": float(np.percentile(v, 99) * 1e6)}
+
+
+class _Ring:
+    """Preallocated arrays written one row at a time by one thread; snapshots from any other thread.
+
+    ``next_row()`` returns the row index to fill; ``commit()`` publishes it. A snapshot copies the arrays and
+    drops the rows that were (or may have been) overwritten while it copied, so every row it returns is whole.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = int(capacity)
+        self.count = 0
+        """Rows committed since start (the ring holds the last ``capacity``)."""
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def _add(self, name: str, shape: tuple[int, ...], dtype: Any, fill: float = 0.0) -> np.ndarray:
+        a = np.full((self.capacity, *shape), fill, dtype=dtype)
+        self._arrays[name] = a
+        setattr(self, name, a)
+        return a
+
+    def next_row(self) -> int:
+        return self.count % self.capacity
+
+    def commit(self) -> None:
+        self.count += 1
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Copies of every array, oldest row first, only rows that were whole during the copy (a wrapped ring gives
+        at most ``capacity − 1`` rows: the oldest slot is the one the writer may be filling)."""
+        before = self.count
+        copies = {name: a.copy() for name, a in self._arrays.items()}
+        after = self.count
+        cap = self.capacity
+        # Rows numbered before … after (the last one possibly half-written) went into the slots of rows
+        # before − cap … after − cap while we copied: keep only rows older than before and newer than after − cap.
+        order = np.arange(max(0, after + 1 - cap), before) % cap
+        return {name: c[order] for name, c in copies.items()}
+
+
+class Blackbox(_Ring):
+    """The policy tick's ring (see the module docstring for the arrays)."""
+
+    def __init__(self, capacity: int, num_joints: int, obs_dim: int, num_actions: int) -> None:
+        super().__init__(capacity)
+        n = num_joints
+        self.num_joints = n
+        self._add("t", (), np.float64, np.nan)
+        self._add("tick", (), np.int64, -1)
+        self._add("mode", (), np.int8)
+        self._add("seq", (), np.int64)
+        self._add("state_age", (), np.float32, np.nan)
+        for name, width in (("q", n), ("dq", n), ("imu_quat", 4), ("imu_gyro", 3)):
+            self._add(name, (width,), np.float64, np.nan)
+        for name in ("cmd_q", "cmd_dq", "cmd_kp", "cmd_kd", "cmd_tau"):
+            self._add(name, (n,), np.float64, np.nan)
+        self._add("verdict", (), np.int8)
+        self._add("verdict_action", (), np.int8)
+        for name in ("lateness", "t_obs", "t_inference", "t_safety", "t_tick"):
+            self._add(name, (), np.float32, np.nan)
+        self._add("overrun", (), np.bool_)
+        self._add("ref_frame", (), np.int32, -1)
+        self.obs: np.ndarray
+        self.action: np.ndarray
+        self.set_policy_dims(obs_dim, num_actions)
+
+    def set_policy_dims(self, obs_dim: int, num_actions: int) -> None:
+        """(Re)allocate the observation and action columns (at start and when another policy is loaded)."""
+        self._add("obs", (max(obs_dim, 0),), np.float32, np.nan)
+        self._add("action", (max(num_actions, 0),), np.float32, np.nan)
+
+    def policy_columns(self, obs_dim: int, num_actions: int) -> tuple[np.ndarray, np.ndarray]:
+        """New obs/action arrays for a policy about to be swapped in (built off the tick; see ``install``)."""
+        return (
+            np.full((self.capacity, obs_dim), np.nan, dtype=np.float32),
+            np.full((self.capacity, num_actions), np.nan, dtype=np.float32),
+        )
+
+    def install(self, obs: np.ndarray, action: np.ndarray) -> None:
+        """Swap in columns built by ``policy_columns`` (reference assignment only: safe on the tick)."""
+        self._arrays["obs"], self._arrays["action"] = obs, action
+        self.obs, self.action = obs, action
+
+
+class WriterLog(_Ring):
+    """The command writer's ring: one row per cycle."""
+
+    def __init__(self, capacity: int) -> None:
+        super().__init__(capacity)
+        self._add("w_t", (), np.float64, np.nan)
+        self._add("w_late", (), np.float32, np.nan)
+        self._add("w_read", (), np.float32, np.nan)
+        self._add("w_write", (), np.float32, np.nan)
+        self._add("w_kind", (), np.int8, -1)
+        self._add("w_tick", (), np.int64, -1)
+
+
+# -- session log ---------------------------------------------------------------------------------------------------
+
+
+class SessionLog:
+    """``session.log`` (and optionally the console) fed through a queue: callers never wait on a file."""
+
+    FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-7s %(threadName)s %(name)s: %(message)s"
+
+    def __init__(self, path: Path | None, *, level: str = "INFO", console: bool = True) -> None:
+        self.path = path
+        self._queue: queue.SimpleQueue[logging.LogRecord] = queue.SimpleQueue()
+        self._queue_handler = logging.handlers.QueueHandler(self._queue)
+        handlers: list[logging.Handler] = []
+        fmt = logging.Formatter(self.FORMAT, datefmt="%Y-%m-%d %H:%M:%S")
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            file_handler = logging.FileHandler(path, encoding="utf-8")
+            file_handler.setFormatter(fmt)
+            handlers.append(file_handler)
+        if console:
+            stream = logging.StreamHandler()
+            stream.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s", datefmt="%H:%M:%S"))
+            handlers.append(stream)
+        self._handlers = handlers
+        self._listener = logging.handlers.QueueListener(self._queue, *handlers, respect_handler_level=False)
+        self._logger = logging.getLogger(LOGGER_NAME)
+        self._level = getattr(logging, level.upper())
+        self._old_level = self._logger.level
+
+    def start(self) -> SessionLog:
+        self._logger.addHandler(self._queue_handler)
+        self._logger.setLevel(self._level)
+        self._listener.start()
+        return self
+
+    def stop(self) -> None:
+        """Flush everything queued and close the file. Idempotent."""
+        if self._queue_handler in self._logger.handlers:
+            self._logger.removeHandler(self._queue_handler)
+            self._logger.setLevel(self._old_level)
+            self._listener.stop()
+            for h in self._handlers:
+                h.close()
+
+
+# -- dumps ---------------------------------------------------------------------------------------------------------
+
+
+def write_npz(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
+    """Write arrays plus ``meta`` (JSON, key ``meta_json``) atomically (temp file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, meta_json=np.array(json.dumps(meta, default=_json_default)), **arrays)
+    tmp.replace(path)
+    return path
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    if isinstance(value, enum.Enum):
+        return value.name
+    if isinstance(value, Path):
+        return str(value)
+    return repr(value)
+
+
+class TelemetryWorker:
+    """A background thread that writes blackbox dumps on request (the tick only calls ``request_dump``)."""
+
+    def __init__(self, session_dir: Path, collect, *, max_fault_dumps: int = 20) -> None:
+        """``collect()`` → (arrays, meta) for a dump, called on this worker's thread."""
+        self.session_dir = session_dir
+        self._collect = collect
+        self.max_fault_dumps = max_fault_dumps
+        self._requests: queue.SimpleQueue[str] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="deploy-telemetry", daemon=True)
+        self._stop = threading.Event()
+        self.fault_dumps: list[Path] = []
+        self.failed = 0
+
+    def start(self) -> TelemetryWorker:
+        self._thread.start()
+        return self
+
+    def request_dump(self, reason: str) -> None:
+        """Ask for a fault dump (non-blocking; from any thread, the tick included)."""
+        self._requests.put(reason)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                reason = self._requests.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if len(self.fault_dumps) >= self.max_fault_dumps:
+                continue
+            # A fault's aftermath is worth having too: wait a moment so the dump holds the ticks after the trigger.
+            self._stop.wait(0.2)
+            self.dump(f"blackbox-{len(self.fault_dumps) + 1}-{_slug(reason)}.npz", reason=reason)
+
+    def dump(self, name: str, *, reason: str) -> Path | None:
+        """Write one dump now (on the calling thread); returns its path, None if it failed (logged)."""
+        try:
+            arrays, meta = self._collect()
+            meta = {**meta, "dump_reason": reason, "dump_time": time.time()}
+            path = write_npz(self.session_dir / name, arrays, meta)
+        except Exception as exc:  # a failed dump must never take the daemon down
+            self.failed += 1
+            log.error("blackbox dump %s failed: %r", name, exc)
+            return None
+        if name != "blackbox.npz":
+            self.fault_dumps.append(path)
+        log.info("blackbox written: %s (%s)", path, reason)
+        return path
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+
+
+def _slug(text: str) -> str:
+    keep = "".join(c if c.isalnum() else "-" for c in text.lower())
+    return "-".join(p for p in keep.split("-") if p)[:40] or "fault"
+
+
+# -- reading logs back ---------------------------------------------------------------------------------------------
+
+
+def find_blackbox(source: str | Path) -> Path:
+    """The npz to read: ``source`` itself, or in a session folder its ``blackbox.npz`` (else the newest dump)."""
+    path = Path(source).expanduser()
+    if path.is_file():
+        return path
+    if path.is_dir():
+        final = path / "blackbox.npz"
+        if final.is_file():
+            return final
+        dumps = sorted(path.glob("blackbox*.npz"), key=lambda p: p.stat().st_mtime)
+        if dumps:
+            return dumps[-1]
+        raise FileNotFoundError(f"{path} holds no blackbox*.npz (is it a deploy session folder?)")
+    raise FileNotFoundError(f"{path} does not exist")
+
+
+def load_log(source: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """(arrays, meta) of a blackbox dump or a session folder."""
+    path = find_blackbox(source)
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files if k != "meta_json"}
+        meta = json.loads(str(data["meta_json"])) if "meta_json" in data.files else {}
+    meta.setdefault("source", str(path))
+    return arrays, meta
+
+
+# -- plots ---------------------------------------------------------------------------------------------------------
+
+PLOTS: tuple[str, ...] = ("joint_tracking", "commands_vs_limits", "loop_timing", "safety_events")
+"""The PNGs ``plot_log`` writes (``<name>.png``)."""
+
+_MODE_COLOURS = {0: "#dddddd", 1: "#f6d8a8", 2: "#cfe3f7", 3: "#d3f0d0", 4: "#f4b6b6"}
+
+
+def _pyplot():
+    """matplotlib with the Agg backend, imported only here (it is not a core dependency of g1stack)."""
+    try:
+        import matplotlib
+    except ImportError as exc:
+        from g1stack.contract.errors import G1StackError
+
+        raise G1StackError("`g1stack log plot` needs matplotlib: pip install 'matplotlib>=3.7'") from exc
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _shade_modes(ax, t: np.ndarray, mode: np.ndarray) -> None:
+    if t.size == 0:
+        return
+    change = np.flatnonzero(np.diff(mode.astype(np.int64))) + 1
+    starts = np.concatenate([[0], change])
+    ends = np.concatenate([change, [t.size - 1]])
+    for s, e in zip(starts, ends, strict=True):
+        ax.axvspan(t[s], t[e], color=_MODE_COLOURS.get(int(mode[s]), "#ffffff"), alpha=0.5, lw=0)
+
+
+def plot_log(source: str | Path, out_dir: str | Path, *, joints: Sequence[str] | None = None) -> list[Path]:
+    """Write the PLOTS of a blackbox (file or session folder) into ``out_dir``; returns the PNG paths.
+
+    joints: the joints to draw in the per-joint figures (default: all). Needs matplotlib (imported lazily).
+    """
+    arrays, meta = load_log(source)
+    plt = _pyplot()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(meta.get("joint_names", []))
+    t_abs = arrays["t"]
+    t0 = float(meta.get("start_time", t_abs[0] if t_abs.size else 0.0))
+    t = t_abs - t0
+    mode = arrays["mode"]
+    pick = [names.index(j) for j in joints] if joints else list(range(len(names)))
+    cols = 4
+    rows = max(1, -(-len(pick) // cols))
+    mode_names = meta.get("mode_names", {})
+    written: list[Path] = []
+
+    # 1. joint tracking: measured q vs commanded target q*.
+    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 2.2 * rows), sharex=True, squeeze=False)
+    for k, ax in enumerate(axes.flat):
+        if k >= len(pick):
+            ax.axis("off")
+            continue
+        j = pick[k]
+        _shade_modes(ax, t, mode)
+        # Targets of commands without position gain (DAMP, PASSIVE) are not drawn: they command nothing.
+        ax.plot(t, np.where(arrays["cmd_kp"][:, j] > 0.0, arrays["cmd_q"][:, j], np.nan), lw=0.8, label="target q*")
+        ax.plot(t, arrays["q"][:, j], lw=0.8, label="measured q")
+        ax.set_title(names[j].replace("_joint", ""), fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes.flat[0].legend(fontsize=7, loc="best")
+    fig.suptitle("joint tracking [rad] (background: mode)", fontsize=10)
+    fig.supxlabel("time [s]", fontsize=8)
+    fig.tight_layout()
+    written.append(_save(fig, out / "joint_tracking.png", plt))
+
+    # 2. commands vs limits: targets normalised to the hard range, torque estimate vs effort.
+    limits = meta.get("limits", {})
+    lower = np.asarray(limits.get("lower", []), dtype=float)
+    upper = np.asarray(limits.get("upper", []), dtype=float)
+    soft_lo = np.asarray(limits.get("soft_lower", lower), dtype=float)
+    soft_hi = np.asarray(limits.get("soft_upper", upper), dtype=float)
+    effort = np.asarray(limits.get("effort", []), dtype=float)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
+    if lower.size == len(names) and len(names):
+        span = upper - lower
+        # A target without position gain (DAMP, PASSIVE) commands nothing: leave it out.
+        targets = np.where(arrays["cmd_kp"] > 0.0, arrays["cmd_q"], np.nan)
+        rel = (targets - lower) / span
+        for j in pick:
+            ax1.plot(t, rel[:, j], lw=0.6)
+        ax1.axhline(0.0, color="k", lw=1)
+        ax1.axhline(1.0, color="k", lw=1, label="hard limits")
+        ax1.axhline(float(np.min((soft_lo - lower) / span)), color="r", ls="--", lw=0.8, label="soft limits")
+        ax1.axhline(float(np.max((soft_hi - lower) / span)), color="r", ls="--", lw=0.8)
+        ax1.set_ylabel("target (kp > 0) within range\n(0 = lower, 1 = upper)")
+        ax1.legend(fontsize=8, loc="upper right")
+    if effort.size == len(names) and len(names):
+        with np.errstate(invalid="ignore"):
+            tau = (
+                arrays["cmd_kp"] * (arrays["cmd_q"] - arrays["q"])
+                + arrays["cmd_kd"] * (arrays["cmd_dq"] - arrays["dq"])
+                + arrays["cmd_tau"]
+            )
+        for j in pick:
+            ax2.plot(t, tau[:, j] / effort[j], lw=0.6)
+        ax2.axhline(1.0, color="k", lw=1, label="effort limit")
+        ax2.axhline(-1.0, color="k", lw=1)
+        ax2.set_ylabel("estimated torque / effort\nkp(q*−q)+kd(dq*−dq)+τ")
+        ax2.legend(fontsize=8, loc="upper right")
+    ax2.set_xlabel("time [s]")
+    fig.suptitle("commands vs limits (every joint)", fontsize=10)
+    fig.tight_layout()
+    written.append(_save(fig, out / "commands_vs_limits.png", plt))
+
+    # 3. loop timing: tick compute, wake-up lateness, policy period, writer lateness.
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7))
+    period = float(meta.get("control_dt", 0.02))
+    panels = [
+        (axes[0, 0], arrays["t_tick"] * 1e6, "policy tick compute [µs]"),
+        (axes[0, 1], arrays["lateness"] * 1e6, "policy wake-up lateness [µs]"),
+        (axes[1, 0], (np.diff(t_abs) - period) * 1e6 if t_abs.size > 1 else np.zeros(0), "policy period error [µs]"),
+        (axes[1, 1], arrays.get("w_late", np.zeros(0)) * 1e6, "writer send lateness [µs] (500 Hz)"),
+    ]
+    for ax, values, title in panels:
+        v = np.asarray(values, dtype=float)
+        v = v[np.isfinite(v)]
+        if v.size:
+            ax.hist(v, bins=60, color="#4477aa")
+            med, p99 = np.median(v), np.percentile(v, 99)
+            ax.axvline(med, color="k", lw=1, label=f"median {med:.0f}")
+            ax.axvline(p99, color="r", lw=1, label=f"p99 {p99:.0f}")
+            ax.legend(fontsize=8)
+        ax.set_title(title, fontsize=9)
+        ax.set_yscale("log")
+    fig.suptitle(f"loop timing (overruns: {int(np.count_nonzero(arrays['overrun']))} in the ring)", fontsize=10)
+    fig.tight_layout()
+    written.append(_save(fig, out / "loop_timing.png", plt))
+
+    # 4. safety events: mode timeline, verdicts, events.
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(12, 6), sharex=True, height_ratios=[1, 2])
+    ax1.step(t, mode, where="post", color="k")
+    ax1.set_yticks(range(5))
+    ax1.set_yticklabels([mode_names.get(str(i), str(i)) for i in range(5)], fontsize=8)
+    ax1.set_title("mode", fontsize=9)
+    triggers = meta.get("trigger_names", [])
+    ax2.step(t, arrays["verdict"], where="post", color="#aa3377", lw=0.8)
+    ax2.set_yticks(range(len(triggers) + 1))
+    ax2.set_yticklabels(["none", *triggers], fontsize=8)
+    for event in meta.get("events", []):
+        if event.get("kind") in ("safety", "watchdog", "error"):
+            x = float(event.get("time", t0)) - t0
+            ax2.axvline(x, color="r", lw=0.8, ls="--")
+            ax2.text(x, 0.5, str(event.get("reason", ""))[:60], rotation=90, fontsize=7, va="bottom")
+    ax2.set_title(f"safety verdicts and events ({len(meta.get('safety_events', []))} safety events)", fontsize=9)
+    ax2.set_xlabel("time [s]")
+    fig.tight_layout()
+    written.append(_save(fig, out / "safety_events.png", plt))
+    return written
+
+
+def _save(fig, path: Path, plt) -> Path:
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

@@ -1,0 +1,162 @@
+"""The control socket: permissions, garbage from clients (each answered with an error, the server carries on), a stale
+socket, a second daemon, and the client's error when nobody listens."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import stat
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from g1stack.deploy.control_api import (
+    OPS,
+    ControlError,
+    ControlServer,
+    DaemonNotRunning,
+    default_socket_path,
+    parse_request,
+    request,
+)
+
+
+@pytest.fixture
+def short_dir() -> Iterator[Path]:
+    # Unix socket paths must stay under 108 bytes: pytest's tmp_path can be longer.
+    folder = Path(tempfile.mkdtemp(prefix="g1s-"))
+    yield folder
+    for p in folder.iterdir():
+        p.unlink()
+    folder.rmdir()
+
+
+def handler(req: dict) -> dict:
+    if req["op"] == "status":
+        return {"ok": True, "state": "DAMP", "nan": float("nan")}
+    if req["op"] == "run":
+        raise RuntimeError("handler bug")
+    return {"ok": True, "echo": req}
+
+
+@pytest.fixture
+def server(short_dir: Path) -> Iterator[ControlServer]:
+    srv = ControlServer(short_dir / "d.sock", handler, max_line_bytes=1024).start()
+    yield srv
+    srv.stop()
+
+
+def raw_exchange(path: Path, payload: bytes, *, replies: int = 1, timeout: float = 2.0) -> list[dict]:
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+        s.settimeout(timeout)
+        s.connect(str(path))
+        s.sendall(payload)
+        data = b""
+        while data.count(b"\n") < replies:
+            chunk = s.recv(65536)
+            if not chunk:
+                break
+            data += chunk
+    return [json.loads(line) for line in data.splitlines() if line.strip()]
+
+
+def test_socket_is_0600_in_a_private_folder(server: ControlServer) -> None:
+    mode = stat.S_IMODE(os.stat(server.path).st_mode)
+    assert stat.S_ISSOCK(os.stat(server.path).st_mode)
+    assert mode == 0o600
+
+
+def test_requests_and_replies(server: ControlServer) -> None:
+    assert request("status", socket_path=server.path) == {"ok": True, "state": "DAMP", "nan": None, "op": "status"}
+    reply = request("set-command", socket_path=server.path, velocity=[0.5, 0, 0])
+    assert reply["ok"] and reply["echo"]["velocity"] == [0.5, 0, 0]
+
+
+@pytest.mark.parametrize(
+    ("payload", "match"),
+    [
+        (b"this is not json\n", "request is not JSON"),
+        (b"[1, 2, 3]\n", "a request is a JSON object"),
+        (b'{"no_op": 1}\n', "no 'op' string"),
+        (b'{"op": 5}\n', "no 'op' string"),
+        (b'{"op": "self-destruct", "id": 9}\n', "unknown op 'self-destruct'"),
+        (b"\xff\xfe\xfd\n", "not UTF-8"),
+        (b"[" * 100000 + b"\n", "too long"),
+        (b'{"op": "run"}\n', "internal error: RuntimeError: handler bug"),
+    ],
+)
+def test_garbage_gets_an_error_reply_and_the_server_carries_on(
+    server: ControlServer, payload: bytes, match: str
+) -> None:
+    (reply,) = raw_exchange(server.path, payload)
+    assert reply["ok"] is False and match in reply["error"]
+    assert request("ping", socket_path=server.path)["ok"]
+
+
+def test_the_id_is_echoed_and_several_lines_are_answered_in_order(server: ControlServer) -> None:
+    replies = raw_exchange(server.path, b'{"op": "ping", "id": 1}\n\nnope\n{"op": "stop", "id": "b"}\n', replies=3)
+    assert [r.get("id") for r in replies] == [1, None, "b"]
+    assert [r["ok"] for r in replies] == [True, False, True]
+
+
+def test_a_line_without_newline_beyond_the_limit_closes_the_connection(server: ControlServer) -> None:
+    (reply,) = raw_exchange(server.path, b"x" * 5000)
+    assert "too long" in reply["error"]
+    assert server.bad_requests >= 1
+    assert request("ping", socket_path=server.path)["ok"]
+
+
+def test_a_client_that_vanishes_mid_line_does_no_harm(server: ControlServer) -> None:
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+        s.connect(str(server.path))
+        s.sendall(b'{"op": "sta')
+    time.sleep(0.1)
+    assert request("ping", socket_path=server.path)["ok"]
+
+
+def test_a_stale_socket_is_replaced_and_a_live_one_refused(short_dir: Path) -> None:
+    path = short_dir / "d.sock"
+    stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    stale.bind(str(path))
+    stale.close()  # the file stays, nobody listens: what a killed daemon leaves
+    first = ControlServer(path, handler, max_line_bytes=1024).start()
+    try:
+        assert request("ping", socket_path=path)["ok"]
+        with pytest.raises(ControlError, match="already listening"):
+            ControlServer(path, handler, max_line_bytes=1024).start()
+    finally:
+        first.stop()
+    assert not path.exists()
+
+
+def test_client_says_clearly_when_no_daemon_listens(short_dir: Path) -> None:
+    with pytest.raises(DaemonNotRunning, match=r"no deploy daemon is listening.*does not exist"):
+        request("status", socket_path=short_dir / "none.sock")
+    stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    stale.bind(str(short_dir / "stale.sock"))
+    stale.close()
+    with pytest.raises(DaemonNotRunning, match="stale socket"):
+        request("status", socket_path=short_dir / "stale.sock")
+
+
+def test_too_long_socket_paths_are_refused(short_dir: Path) -> None:
+    with pytest.raises(ControlError, match="too long"):
+        ControlServer(short_dir / ("x" * 120), handler, max_line_bytes=1024).start()
+
+
+def test_default_socket_path(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    assert default_socket_path() == tmp_path / "g1stack" / "deploy.sock"
+    monkeypatch.delenv("XDG_RUNTIME_DIR")
+    assert default_socket_path() == Path(f"/tmp/g1stack-{os.getuid()}/deploy.sock")
+
+
+def test_parse_request_accepts_every_op() -> None:
+    for op in OPS:
+        req, err = parse_request(json.dumps({"op": op}).encode())
+        assert err is None and req == {"op": op}
+    assert parse_request(b"   \n") == (None, None)
