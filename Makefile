@@ -1,5 +1,6 @@
 # g1stack — the same verbs everywhere. Every target installs what it needs into .venv first.
-#   make demo    set up, then show the G1: joint table and an offscreen render (out/)
+#   make demo    set up, then show the G1 (joint table, render), self-test the DDS path, and run the deploy
+#                daemon for 10 s in sim with the standing policy (out/)
 #   make test    set up, then lint and run the whole test suite (what CI runs)
 #   make test-fast / lint / format / clean
 
@@ -31,7 +32,10 @@ assets: $(STAMP)
 demo: install
 	$(BIN)/g1stack robot info
 	$(BIN)/g1stack robot render --output out/g1_default_pose.png
-	@echo "demo: joint table above; render written to out/g1_default_pose.png"
+	$(BIN)/g1stack hw selftest --backend unitree_dds
+	$(BIN)/g1stack deploy --backend sim --headless --duration 10 --report out/sim2sim
+	@echo "demo: joint table above; render out/g1_default_pose.png; DDS selftest above;"
+	@echo "      sim2sim of the standing policy through the deploy daemon: out/sim2sim/report.json and plots/"
 
 test: install lint
 	$(BIN)/pytest
