@@ -17,12 +17,22 @@ import math
 import types
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from g1stack.contract.policy_spec import ObsTermSpec
-from g1stack.contract.rotations import projected_gravity, quat_apply_inverse, quat_conjugate, quat_mul
+from g1stack.contract.rotations import (
+    projected_gravity,
+    projected_gravity_floats,
+    quat_apply_inverse,
+    quat_apply_inverse_floats,
+    quat_conjugate,
+    quat_conjugate_floats,
+    quat_mul,
+    quat_mul_floats,
+)
 
 if TYPE_CHECKING:
     from g1stack.contract.policy_spec import PolicySpec
@@ -113,6 +123,12 @@ class TermContext:
     def from_policy(cls, spec: PolicySpec) -> TermContext:
         return cls(spec.robot.num_joints, spec.action.num_actions, spec.robot.default_pos_array)
 
+    @cached_property
+    def _default_pos_row(self) -> np.ndarray:
+        """default_pos as a (1, num_joints) view: subtracting it from (N, J) needs no broadcast of a 1-D operand,
+        which costs a ufunc call about 0.4 µs at N = 1 (the arithmetic is the same)."""
+        return self.default_pos.reshape(1, -1)
+
     def shape_of(self, input_name: str, num_envs: int) -> tuple[int, ...]:
         """Expected shape of ObsInputs field ``input_name`` for ``num_envs`` envs."""
         sym = {"N": num_envs, "J": self.num_joints, "A": self.num_actions}
@@ -137,33 +153,51 @@ def check_inputs(inputs: ObsInputs, names: tuple[str, ...], ctx: TermContext, nu
 
 TermFn = Callable[[ObsInputs, TermContext, np.ndarray], None]
 
+_F64 = np.dtype(np.float64)
+_QUAT_1 = (1, 4)
+_VEC_1 = (1, 3)
+
+
+def _single_f64_quat(q: np.ndarray) -> bool:
+    """True for one float64 quaternion, shape (1, 4): the N = 1 deploy case the ``*_floats`` helpers serve."""
+    return q.dtype is _F64 and q.shape == _QUAT_1
+
+
+# Plain copies are written ``out[...] = value``: the same cast and broadcast as np.copyto, at a third of its call
+# overhead (~0.1 against ~0.35 µs), which is most of a copy term's cost at N = 1.
+
 
 def _base_ang_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
-    np.copyto(out, inputs.base_ang_vel)
+    out[...] = inputs.base_ang_vel
 
 
 def _base_lin_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
-    np.copyto(out, inputs.base_lin_vel)
+    out[...] = inputs.base_lin_vel
 
 
 def _projected_gravity(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
-    projected_gravity(inputs.base_quat_wxyz, out=out)
+    q = inputs.base_quat_wxyz
+    if _single_f64_quat(q):
+        # N = 1: the same float64 arithmetic on Python floats (bit-identical, see rotations), ~8× cheaper.
+        out[0] = projected_gravity_floats(q.tolist()[0])
+        return
+    projected_gravity(q, out=out)
 
 
 def _joint_pos_rel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
-    np.subtract(inputs.joint_pos, ctx.default_pos, out=out)
+    np.subtract(inputs.joint_pos, ctx._default_pos_row, out=out)
 
 
 def _joint_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
-    np.copyto(out, inputs.joint_vel)
+    out[...] = inputs.joint_vel
 
 
 def _last_action(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
-    np.copyto(out, inputs.last_action)
+    out[...] = inputs.last_action
 
 
 def _velocity_command(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
-    np.copyto(out, inputs.velocity_command)
+    out[...] = inputs.velocity_command
 
 
 def _phase(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
@@ -174,23 +208,43 @@ def _phase(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
 
 
 def _motion_joint_pos(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
-    np.copyto(out, inputs.motion_joint_pos)
+    out[...] = inputs.motion_joint_pos
 
 
 def _motion_joint_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
-    np.copyto(out, inputs.motion_joint_vel)
+    out[...] = inputs.motion_joint_vel
 
 
 def _motion_anchor_pos_b(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
     # Reference anchor position in the robot anchor frame: R_robotᵀ (p_ref − p_robot).
-    delta = np.subtract(inputs.motion_anchor_pos_w, inputs.robot_anchor_pos_w)
-    quat_apply_inverse(inputs.robot_anchor_quat_w, delta, out=out)
+    ref, robot, quat = inputs.motion_anchor_pos_w, inputs.robot_anchor_pos_w, inputs.robot_anchor_quat_w
+    if _single_f64_quat(quat) and ref.dtype is _F64 and robot.dtype is _F64 and ref.shape == robot.shape == _VEC_1:
+        # N = 1: the same float64 operations on Python floats (bit-identical), without np.cross's ~10 µs.
+        (rx, ry, rz), (px, py, pz) = ref.tolist()[0], robot.tolist()[0]
+        out[0] = quat_apply_inverse_floats(quat.tolist()[0], (rx - px, ry - py, rz - pz))
+        return
+    delta = np.subtract(ref, robot)
+    quat_apply_inverse(quat, delta, out=out)
 
 
 def _motion_anchor_ori_b(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
     # q_rel = q_robot* ⊗ q_ref; the first two columns of R(q_rel), flattened row by row as BeyondMimic/mjlab do
     # (matrix[..., :2].reshape(N, 6)): [R00, R01, R10, R11, R20, R21].
-    q = quat_mul(quat_conjugate(inputs.robot_anchor_quat_w), inputs.motion_anchor_quat_w)
+    robot, ref = inputs.robot_anchor_quat_w, inputs.motion_anchor_quat_w
+    if _single_f64_quat(robot) and _single_f64_quat(ref):
+        # N = 1: the same float64 operations in the same order on Python floats (bit-identical to the batched
+        # path below); the numpy version costs ~35 µs per tick in 1-element temporaries.
+        w, x, y, z = quat_mul_floats(quat_conjugate_floats(robot.tolist()[0]), ref.tolist()[0])
+        out[0] = (
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+        )
+        return
+    q = quat_mul(quat_conjugate(robot), ref)
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     out[:, 0] = 1.0 - 2.0 * (y * y + z * z)
     out[:, 1] = 2.0 * (x * y - w * z)

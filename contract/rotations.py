@@ -6,9 +6,16 @@ frame into the world frame (``v_world = q ⊗ v_body ⊗ q*``). Inputs are not r
 
 Every function takes arrays with any leading batch shape: quaternions ``(..., 4)``, vectors ``(..., 3)``, and
 broadcasts between them. ``out=`` lets a caller write into a preallocated buffer.
+
+The ``*_floats`` variants do the same for one quaternion given as Python floats (deploy's N = 1). They perform the
+same IEEE double operations in the same order as the batched functions, so their results are bit-identical to a
+float64 row of the batched result (elementwise +, −, × are correctly rounded in numpy and CPython alike); they exist
+because a dozen numpy calls on 1-element arrays cost ~10 µs per tick, the Python arithmetic well under 1 µs.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -38,6 +45,12 @@ def quat_conjugate(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     return res
 
 
+def quat_conjugate_floats(q: Sequence[float]) -> tuple[float, float, float, float]:
+    """``quat_conjugate`` of one quaternion ``(w, x, y, z)`` of Python floats."""
+    w, x, y, z = q
+    return w, -x, -y, -z
+
+
 def quat_mul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Hamilton product ``a ⊗ b`` (apply ``b`` first, then ``a``).
 
@@ -55,6 +68,19 @@ def quat_mul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.
     z = aw * bz + ax * by - ay * bx + az * bw
     res[..., 0], res[..., 1], res[..., 2], res[..., 3] = w, x, y, z
     return res
+
+
+def quat_mul_floats(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
+    """``quat_mul`` of one pair of quaternions of Python floats; bit-identical to the float64 batched product."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    # Same expressions, same left-to-right order as quat_mul.
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
 
 
 def quat_apply(q: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -86,6 +112,19 @@ def quat_apply_inverse(q: np.ndarray, v: np.ndarray, out: np.ndarray | None = No
     # pairwise, leaving the double cross product unchanged).
     res[...] = v - q[..., :1] * t + np.cross(u, t)
     return res
+
+
+def quat_apply_inverse_floats(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
+    """``quat_apply_inverse`` of one quaternion and vector of Python floats; bit-identical to the float64 batched
+    result (np.cross forms a1·b2 − a2·b1, a2·b0 − a0·b2, a0·b1 − a1·b0, as written here)."""
+    w, ux, uy, uz = q
+    vx, vy, vz = v
+    tx, ty, tz = 2.0 * (uy * vz - uz * vy), 2.0 * (uz * vx - ux * vz), 2.0 * (ux * vy - uy * vx)
+    return (
+        vx - w * tx + (uy * tz - uz * ty),
+        vy - w * ty + (uz * tx - ux * tz),
+        vz - w * tz + (ux * ty - uy * tx),
+    )
 
 
 def quat_to_matrix(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -123,6 +162,12 @@ def projected_gravity(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarra
     res[..., 1] = -2.0 * (y * z + w * x)
     res[..., 2] = 2.0 * (x * x + y * y) - 1.0
     return res
+
+
+def projected_gravity_floats(q: Sequence[float]) -> tuple[float, float, float]:
+    """``projected_gravity`` of one quaternion of Python floats; bit-identical to the float64 batched result."""
+    w, x, y, z = q
+    return 2.0 * (w * y - x * z), -2.0 * (y * z + w * x), 2.0 * (x * x + y * y) - 1.0
 
 
 def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:

@@ -459,6 +459,8 @@ class PolicyRuntime:
         j, a = spec.robot.num_joints, spec.action.num_actions
         self._to_policy = JointMap.between(backend_joint_names, spec.robot.joint_names, allow_extra=True)
         self._policy_index = self._to_policy.index  # no missing joints: every entry is a valid backend column
+        # Backend order = policy order (the usual case): a plain copy, a third of a take's cost.
+        self._same_order = bool(np.array_equal(self._policy_index, np.arange(len(backend_joint_names))))
         self._builder = ObsBuilder.from_policy(spec, num_envs=1)  # no rng: deploy never adds noise
         required = self._builder.required_inputs()
         self._needs_imu = bool(required & IMU_INPUTS) or "robot_anchor_quat_w" in required
@@ -470,11 +472,15 @@ class PolicyRuntime:
         self._gyro = np.zeros((1, 3))
         self._last_action = np.zeros((1, a), dtype=np.float32)
         self._velocity_command = np.zeros((1, 3))
-        self._phase = np.zeros(1)
-        self._motion_q = np.zeros((1, j))
-        self._motion_dq = np.zeros((1, j))
-        self._motion_anchor_pos = np.zeros((1, 3))
-        self._motion_anchor_quat = np.array([[1.0, 0.0, 0.0, 0.0]])
+        # Reference motion inputs: column views of one (1, W) row, refilled each tick by one copy of a row of
+        # _motion_table (see below) instead of one copy per field.
+        self._motion_row = np.zeros((1, 2 * j + 8))
+        self._motion_q = self._motion_row[:, :j]
+        self._motion_dq = self._motion_row[:, j : 2 * j]
+        self._motion_anchor_pos = self._motion_row[:, 2 * j : 2 * j + 3]
+        self._motion_anchor_quat = self._motion_row[:, 2 * j + 3 : 2 * j + 7]
+        self._motion_anchor_quat[0, 0] = 1.0
+        self._phase = self._motion_row[:, 2 * j + 7]  # (1,)
         available = {
             "joint_pos": self._q,
             "joint_vel": self._dq,
@@ -491,17 +497,42 @@ class PolicyRuntime:
         }
         self.inputs = ObsInputs(**{name: available[name] for name in sorted(required)})
         """The ObsInputs the latest observation was built from (policy joint order, N = 1)."""
-        has_quat = motion is not None and motion.anchor_quat_w is not None
-        self._motion_quat_table = motion.anchor_quat_w.copy() if has_quat else None  # heading-aligned at reset
+        # Per motion tick k, the whole row the inputs read: joint_pos, joint_vel, anchor position and orientation
+        # (identity / zeros where the clip has none), phase k / K. The orientation columns are heading-aligned at
+        # reset (_motion_quat_table is a view of them).
+        self._motion_table: np.ndarray | None = None
+        self._motion_quat_table: np.ndarray | None = None
+        if motion is not None:
+            k = motion.num_ticks
+            table = np.zeros((k, self._motion_row.shape[1]))
+            table[:, :j] = motion.joint_pos
+            table[:, j : 2 * j] = motion.joint_vel
+            if motion.anchor_pos_w is not None:
+                table[:, 2 * j : 2 * j + 3] = motion.anchor_pos_w
+            table[:, 2 * j + 3] = 1.0
+            if motion.anchor_quat_w is not None:
+                table[:, 2 * j + 3 : 2 * j + 7] = motion.anchor_quat_w
+                self._motion_quat_table = table[:, 2 * j + 3 : 2 * j + 7]
+            table[:, 2 * j + 7] = np.arange(k) / k  # the same division as k / num_ticks in Python
+            self._motion_table = table
+
+        # Row views of the (1, …) inputs, made once: indexing [0] every tick costs ~0.15 µs each.
+        self._q_row, self._dq_row = self._q[0], self._dq[0]
+        self._quat_row, self._gyro_row = self._quat[0], self._gyro[0]
+        self._velocity_row = self._velocity_command[0]
 
         # Inference buffers, bound once: onnxruntime reads obs and writes raw_action in place.
         self._obs = np.zeros((1, spec.obs.dim), dtype=np.float32)
+        self._builder_out = self._builder.out  # the array compute always returns
         self._raw = np.zeros((1, a), dtype=np.float32)
         self._binding = session.io_binding()
         self._binding.bind_ortvalue_input(spec.onnx_input_name, ort.OrtValue.ortvalue_from_numpy(self._obs))
         self._binding.bind_ortvalue_output(spec.onnx_output_name, ort.OrtValue.ortvalue_from_numpy(self._raw))
+        # Finite flags: isfinite into a mask read back as bytes (all 1 = all finite), ~0.1 µs for the comparison
+        # against ~0.3 µs for np.count_nonzero.
         self._obs_ok = np.zeros((1, spec.obs.dim), dtype=bool)
         self._raw_ok = np.zeros((1, a), dtype=bool)
+        self._obs_all_ok, self._raw_all_ok = np.ones_like(self._obs_ok).tobytes(), np.ones_like(self._raw_ok).tobytes()
 
         # Decoded targets live in the first A slots of an extended vector whose tail holds the backend's default
         # pose, so one np.take puts every backend joint in place: driven joints read their target, the others
@@ -513,6 +544,12 @@ class PolicyRuntime:
         self._ext[a:] = [robot.joint(n).default_pos for n in backend_joint_names]
         self._ext_index = np.where(driven, to_backend.index, a + np.arange(nb)).astype(np.int64)
         self._targets = self._ext[None, :a]  # a (1, A) view: ActionSpec.decode writes straight into it
+        # ActionSpec.decode without a clip: the same three steps (widen the float32 action into the targets, × scale,
+        # + offset) on 1-D views, without decode's checks and 2-D operands (~2 µs of the tick).
+        self._decode_fast = spec.action.clip is None
+        self._action_scale = np.array(spec.action.scale, dtype=np.float64)
+        self._action_offset = np.array(spec.action.offset, dtype=np.float64)
+        self._raw_row, self._targets_row = self._raw[0], self._ext[:a]  # 1-D: cheapest ufunc operands
         action_index = {n: i for i, n in enumerate(spec.action.joint_names)}
         self._kp = np.array(
             [spec.action.kp[action_index[n]] if n in action_index else robot.joint(n).kp for n in backend_joint_names]
@@ -522,7 +559,13 @@ class PolicyRuntime:
         )
         self.driven = driven.copy()
         """Per backend joint: True where the policy drives it (else default pose, robot gains). Shape: (nb,)."""
-        self.command = JointCommand.zeros(backend_joint_names)
+        # The command's fields are the rows of one (5, nb) block (q, dq, kp, kd, tau): dq, kp, kd and tau are
+        # refreshed by one copy per tick, and SafetyLayer.filter copies the whole command in one call.
+        self._cmd_block = np.zeros((5, nb))
+        self._cmd_fixed = np.stack([np.zeros(nb), self._kp, self._kd, np.zeros(nb)])
+        self._cmd_rows = tuple(self._cmd_block)
+        self._cmd_tail = self._cmd_block[1:]
+        self.command = JointCommand(tuple(backend_joint_names), *self._cmd_rows)
         """The latest command, backend order (the runtime's own buffer)."""
         self._fill_command()
 
@@ -673,31 +716,36 @@ class PolicyRuntime:
             )
 
     def _fill_inputs(self, state: RobotState) -> None:
-        # JointMap.index with ndarray.take: what JointMap.apply does for a map without missing joints, minus its
-        # checks and np.take's Python wrapper (a few µs per call at 29 joints).
-        state.q.take(self._policy_index, out=self._q[0], mode="clip")
-        state.dq.take(self._policy_index, out=self._dq[0], mode="clip")
+        # Copies are ``dst[...] = src`` (numpy's assignment fast path, ~0.1 µs, against ~0.35 µs for np.copyto).
+        if self._same_order:
+            self._q_row[...] = state.q
+            self._dq_row[...] = state.dq
+        else:
+            # JointMap.index with ndarray.take: what JointMap.apply does for a map without missing joints, minus
+            # its checks and np.take's Python wrapper (a few µs per call at 29 joints).
+            state.q.take(self._policy_index, out=self._q_row, mode="clip")
+            state.dq.take(self._policy_index, out=self._dq_row, mode="clip")
         if self._needs_imu:
             if state.has_imu:
-                np.copyto(self._quat[0], state.imu_quat)
-                np.copyto(self._gyro[0], state.imu_gyro)
+                self._quat_row[...] = state.imu_quat
+                self._gyro_row[...] = state.imu_gyro
             else:
                 # No IMU data: NaN rather than the identity the state holds, so the safety layer sees it.
                 self._quat.fill(np.nan)
                 self._gyro.fill(np.nan)
-        motion = self.motion
-        if motion is not None:
-            k = min(self.tick, motion.num_ticks - 1)
-            np.copyto(self._motion_q[0], motion.joint_pos[k])
-            np.copyto(self._motion_dq[0], motion.joint_vel[k])
-            if motion.anchor_pos_w is not None:
-                np.copyto(self._motion_anchor_pos[0], motion.anchor_pos_w[k])
-            if self._motion_quat_table is not None:
-                np.copyto(self._motion_anchor_quat[0], self._motion_quat_table[k])
-            self._phase[0] = k / motion.num_ticks
+        table = self._motion_table
+        if table is not None:
+            tick, last = self.tick, table.shape[0] - 1
+            self._motion_row[0] = table[tick if tick < last else last]
 
     def _fill_command(self) -> None:
         cmd = self.command
+        rows = self._cmd_rows
+        if cmd.q is rows[0] and cmd.dq is rows[1] and cmd.kp is rows[2] and cmd.kd is rows[3] and cmd.tau is rows[4]:
+            self._ext.take(self._ext_index, out=rows[0], mode="clip")
+            self._cmd_tail[...] = self._cmd_fixed  # dq = 0, kp, kd, tau = 0 in one copy
+            return
+        # Someone replaced a field of the command: refresh it field by field.
         self._ext.take(self._ext_index, out=cmd.q, mode="clip")
         np.copyto(cmd.kp, self._kp)
         np.copyto(cmd.kd, self._kd)
@@ -740,17 +788,25 @@ class PolicyRuntime:
             self.reset(state)
         self._fill_inputs(state)
         if velocity_command is not None:
-            np.copyto(self._velocity_command[0], velocity_command)
-        np.copyto(self._obs, self._builder.compute(self.inputs))
+            self._velocity_row[...] = velocity_command
+        self._builder.compute(self.inputs)
+        self._obs[...] = self._builder_out  # a copy: obs stays what the network last read, even after reset()
         t1 = time.perf_counter()
         self._session_run()
         t2 = time.perf_counter()
+        raw = self._raw
         np.isfinite(self._obs, out=self._obs_ok)
-        self.obs_finite = np.count_nonzero(self._obs_ok) == self._obs_ok.size
-        np.isfinite(self._raw, out=self._raw_ok)
-        self.action_finite = np.count_nonzero(self._raw_ok) == self._raw_ok.size
-        self.spec.action.decode(self._raw, out=self._targets)
-        np.copyto(self._last_action, self._raw)
+        self.obs_finite = self._obs_ok.tobytes() == self._obs_all_ok
+        np.isfinite(raw, out=self._raw_ok)
+        self.action_finite = self._raw_ok.tobytes() == self._raw_all_ok
+        if self._decode_fast:
+            targets = self._targets_row
+            targets[...] = self._raw_row
+            np.multiply(targets, self._action_scale, out=targets)
+            np.add(targets, self._action_offset, out=targets)
+        else:
+            self.spec.action.decode(raw, out=self._targets)
+        self._last_action[...] = raw
         self._fill_command()
         self.tick += 1
         t3 = time.perf_counter()

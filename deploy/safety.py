@@ -64,6 +64,9 @@ STATE_DQ_BOUND = 1e4
 KP_EPSILON = 1e-9
 """Position gains at or below this are treated as 0 when the torque cap moves targets, N·m/rad."""
 
+_F64 = np.dtype(np.float64)
+_F32 = np.dtype(np.float32)
+
 
 class SafetyAction(enum.IntEnum):
     """What a trigger asks for, by severity."""
@@ -360,18 +363,44 @@ class SafetyLayer:
         self._home = np.clip(home, self.soft_lower, self.soft_upper)
 
         # One (5, n) block per command: rows q, dq, kp, kd, tau. Clips of every field are then one numpy call.
-        self._block = np.zeros((5, n))
+        # Rows 5 and 6 of the work array below the block hold the measured q and dq, so that one comparison
+        # screens the command and the state, and one subtraction gives both q* − q and dq* − dq (see filter).
+        self._work = np.zeros((7, n))
+        self._block = self._work[:5]
         self._out = JointCommand(self.joint_names, *self._block)
+        self._work_rows = tuple(self._work)
+        self._work_abs = np.zeros((7, n))
+        self._work_ok = np.zeros((7, n), dtype=bool)
+        # |x| < bound: inf for the command (= finite), the "usable measurement" bounds for q and dq.
+        self._work_bounds = np.concatenate(
+            [np.full((5, n), np.inf), np.full((1, n), STATE_Q_BOUND), np.full((1, n), STATE_DQ_BOUND)]
+        )
+        self._targets_rates, self._measured = self._work[0:2], self._work[5:7]  # (q*, dq*), (q, dq)
+        self._gains = self._work[2:4]  # (kp, kd)
+        self._error = np.zeros((2, n))  # q* − q, dq* − dq
+        self._terms = np.zeros((2, n))  # P = kp·(q* − q), D = kd·(dq* − dq)
+        self._terms_rows = tuple(self._terms)
         self._lo_soft = np.stack([self.soft_lower, -limits.velocity, np.zeros(n), np.zeros(n), self._neg_cap])
         self._hi_soft = np.stack([self.soft_upper, limits.velocity, limits.kp_max, limits.kd_max, self.torque_cap])
         self._lo_hard = np.stack([lower, -limits.velocity, np.zeros(n), np.zeros(n), -effort])
         self._hi_hard = np.stack([upper, limits.velocity, limits.kp_max, limits.kd_max, effort])
+        # Every soft bound lies inside its hard bound (true unless the limits are inconsistent): then, when the
+        # torque cap did not act, the final clip to the hard limits cannot change anything and is skipped (steps
+        # 2–3 only select values between bounds and the previous target, which is itself inside the soft limits).
+        self._soft_in_hard = bool(
+            np.all(self._lo_soft >= self._lo_hard)
+            and np.all(self._hi_soft <= self._hi_hard)
+            and np.all(self._lo_soft <= self._hi_soft)
+        )
+        self._src_rows: tuple[np.ndarray, ...] | None = None  # the latest command's fields (see _source_block)
+        self._src_block: np.ndarray | None = None
         self._fallback = np.zeros((5, n))  # row 0 refreshed with the previous target before use
         self._fallback[3] = kd_damp
         self._finite5 = np.zeros((5, n), dtype=bool)
         self._prev = self._home.copy()  # previous filtered target, rad
         self._have_prev = False
         self._win_lo, self._win_hi = np.zeros(n), np.zeros(n)  # rate window, rad
+        self._rate = np.full(n, c.max_target_rate)
         self._t = [np.zeros(n) for _ in range(6)]  # scratch
         self._m = [np.zeros(n, dtype=bool) for _ in range(3)]
         self._qm, self._dqm = np.zeros(n), np.zeros(n)
@@ -393,6 +422,23 @@ class SafetyLayer:
         self._u32 = np.zeros(n, dtype=np.uint32)
         self._error_mask = np.uint32(c.motor_error_mask)
         self._quat_ok, self._gyro_ok = np.zeros(4, dtype=bool), np.zeros(3, dtype=bool)
+        # Screens (see check): masks read back as bytes, with their row views made once. Thresholds are arrays:
+        # a Python scalar operand costs a ufunc call ~0.3 µs more (the same comparison either way for float64).
+        self._inside = np.ones((3, n), dtype=bool)  # rows: q > low, q < high, dq finite (see _clear)
+        self._inside_rows = tuple(self._inside)
+        self._hot = np.zeros(n, dtype=bool)
+        self._temperature_limit = np.full(n, c.max_temperature_c)
+        self._fall_cos_clear = math.cos(c.fall_max_tilt) + 1e-9
+        self._act_abs = np.zeros(0, dtype=np.float32)
+        # |a| < limit in the action's own precision. For float32 actions the limit is rounded up to a float32:
+        # no float32 lies strictly between the float64 limit and that value, so the comparison is the exact one.
+        # Without the trigger the limit is +inf, which leaves only the finiteness test.
+        limit = c.max_abs_action if c.action_limit_enabled else math.inf
+        with np.errstate(over="ignore"):
+            limit32 = np.float32(limit)
+        if float(limit32) < limit:
+            limit32 = np.nextafter(limit32, np.float32(np.inf))
+        self._action_limit64, self._action_limit32 = np.array(limit), np.array(limit32)  # 0-d: see above
         self._last_logged = Trigger.NONE
         self._obs_ok = np.zeros(0, dtype=bool)
         self._act_ok = np.zeros(0, dtype=bool)
@@ -458,8 +504,9 @@ class SafetyLayer:
         now: time.monotonic() of the check, s (default: now). base_height: pelvis height above the floor, m, where an
         estimator or the simulator knows it. Returns the layer's own SafetyVerdict (overwritten by the next call).
         """
-        c, v = self.config, self._verdict
-        v.clear()
+        v = self._verdict
+        if not v.ok:
+            v.clear()
         if state.joint_names is not self.joint_names and state.joint_names != self.joint_names:
             raise ValueError("the RobotState's joints are not the safety layer's (build both from the backend)")
 
@@ -473,10 +520,130 @@ class SafetyLayer:
             self._last_tick = tick
         self._unhealthy = 0 if state.healthy else self._unhealthy + 1
 
+        now = time.monotonic() if now is None else now
+        if not self._clear(state, obs, action, now, base_height):
+            self._evaluate(state, obs, action, now, base_height)
+
+        if v.trigger is not self._last_logged:
+            # Logged when the reported trigger changes: one that stays on must not print 50 lines a second.
+            if not v.ok:
+                log.warning("safety %s → %s: %s", v.trigger.value, v.action.name, v.reason)
+                if self.first_trip is None:
+                    self.first_trip = v.copy()
+            self._last_logged = v.trigger
+        return v
+
+    def _clear(
+        self,
+        state: RobotState,
+        obs: np.ndarray | None,
+        action: np.ndarray | None,
+        now: float,
+        base_height: float | None,
+    ) -> bool:
+        """True when no enabled trigger can fire on this tick; False: run _evaluate, the exact checks.
+
+        The healthy tick is the one to make cheap: this screen answers it with about seven numpy calls instead of
+        some twenty-five. Each test errs one way only: passing proves the exact check would not fire; failing (a
+        NaN, a value at or near a threshold, a fault) hands the tick to the exact code, which decides. Nothing here
+        raises a floating-point flag (isfinite, abs, comparisons, Python floats): a numpy RuntimeWarning printed
+        from the tick would be I/O. Masks are read back as bytes (``mask.tobytes().strip(_ONE)`` is empty exactly
+        when every element is True).
+        """
+        c = self.config
+        if c.stale_enabled and not (
+            (now - state.timestamp) * 1e3 < c.stale_max_age_ms
+            and self._seq_repeats < c.stale_max_repeats
+            and self._tick_repeats < c.stale_max_repeats
+        ):
+            return False
+        # Bus: every joint OK (code 0, never an immediate fault: all bytes zero), the unhealthy streak short.
+        if c.bus_enabled and (self._unhealthy >= c.bus_max_unhealthy_ticks or state.joint_fault.tobytes().strip(_ZERO)):
+            return False
+        if c.motor_error_enabled and state.motor_error.tobytes().strip(_ZERO):  # no error bit at all, any mask
+            return False
+        quat = state.imu_quat.tolist() if state.has_imu else None  # Python floats: no numpy overflow warnings
+        if c.fall_enabled:
+            if base_height is not None and c.fall_min_height is not None and base_height <= c.fall_min_height:
+                return False
+            if quat is not None:
+                w, x, y, z = quat
+                norm2 = w * w + x * x + y * y + z * z
+                # The exact check's cosine; acos falls at least as fast as its argument rises (|acos′| ≥ 1), so a
+                # cosine 1e-9 above cos(max tilt) is a tilt at least 1e-9 rad below it, far beyond rounding.
+                if 0.0 < norm2 < math.inf and (w * w - x * x - y * y + z * z) / norm2 <= self._fall_cos_clear:
+                    return False
+        has_action = action is not None and action.size > 0
+        if (c.nonfinite_enabled or c.action_limit_enabled) and has_action and not self._action_clear(action):
+            return False
+        if c.nonfinite_enabled or c.joint_limit_enabled:
+            # Rows: lo < q, q < hi (the negations of the joint-limit tests; False for NaN, and for ±inf with finite
+            # limits, so they also prove q finite), dq finite. Without the joint-limit trigger, row 0 is isfinite(q).
+            rows = self._inside_rows
+            if c.joint_limit_enabled:
+                np.greater(state.q, self._limit_lo, out=rows[0])
+                np.less(state.q, self._limit_hi, out=rows[1])
+            else:
+                np.isfinite(state.q, out=rows[0])
+            if c.nonfinite_enabled:
+                np.isfinite(state.dq, out=rows[2])
+            if self._inside.tobytes().strip(_ONE):
+                return False
+        if c.nonfinite_enabled:
+            # A sum of Python floats is finite only if every term is (an overflow merely sends the tick to the
+            # exact check).
+            if quat is not None and not (math.isfinite(sum(quat)) and math.isfinite(sum(state.imu_gyro.tolist()))):
+                return False
+            if obs is not None:
+                buf = self._obs_ok
+                if buf.shape != obs.shape:
+                    buf = self._obs_ok = np.zeros(obs.shape, dtype=bool)  # once per new shape
+                np.isfinite(obs, out=buf)
+                if buf.tobytes().strip(_ONE):
+                    return False
+        if c.temperature_enabled:
+            temperature = state.temperature
+            if temperature.dtype is not _F64:  # the exact check compares in the array's own precision
+                return False
+            np.greater_equal(temperature, self._temperature_limit, out=self._hot)  # NaN (not reported): False
+            if self._hot.tobytes().strip(_ZERO):
+                return False
+        return True
+
+    def _action_clear(self, action: np.ndarray) -> bool:
+        """True when every raw action element is finite and below max_abs_action in magnitude (NaN fails ``<``):
+        then neither the non-finite nor the action-limit check can fire on it."""
+        dtype = action.dtype
+        if dtype is _F32:
+            limit = self._action_limit32
+        elif dtype is _F64:
+            limit = self._action_limit64
+        else:
+            return False
+        buf, ok = self._act_abs, self._act_ok
+        if buf.shape != action.shape or buf.dtype is not dtype:
+            buf = self._act_abs = np.zeros(action.shape, dtype=dtype)  # once per new shape
+        if ok.shape != action.shape:
+            ok = self._act_ok = np.zeros(action.shape, dtype=bool)
+        np.abs(action, out=buf)
+        np.less(buf, limit, out=ok)
+        return not ok.tobytes().strip(_ONE)
+
+    def _evaluate(
+        self,
+        state: RobotState,
+        obs: np.ndarray | None,
+        action: np.ndarray | None,
+        now: float,
+        base_height: float | None,
+    ) -> None:
+        """Every enabled trigger, exactly, in table order (fires into the verdict)."""
+        c = self.config
+        seq, tick = state.seq, state.device_tick
         if c.nonfinite_enabled:
             self._check_nonfinite(state, obs, action)
         if c.stale_enabled:
-            age_ms = ((time.monotonic() if now is None else now) - state.timestamp) * 1e3
+            age_ms = (now - state.timestamp) * 1e3
             if not age_ms < c.stale_max_age_ms:  # NaN and −inf timestamps trip too
                 self._fire(
                     Trigger.STALE,
@@ -586,15 +753,6 @@ class SafetyLayer:
                     threshold=c.max_abs_action,
                 )
 
-        if v.trigger is not self._last_logged:
-            # Logged when the reported trigger changes: one that stays on must not print 50 lines a second.
-            if not v.ok:
-                log.warning("safety %s → %s: %s", v.trigger.value, v.action.name, v.reason)
-                if self.first_trip is None:
-                    self.first_trip = v.copy()
-            self._last_logged = v.trigger
-        return v
-
     def _check_nonfinite(self, state: RobotState, obs: np.ndarray | None, action: np.ndarray | None) -> None:
         m = self._m[0]
         checks = [("q", state.q, m), ("dq", state.dq, m)]
@@ -635,28 +793,71 @@ class SafetyLayer:
             state.joint_names is not names and state.joint_names != names
         ):
             raise ValueError("command and state must be in the safety layer's joint order (the backend's)")
-        c, block, out = self.config, self._block, self._out
-        t0, t1, t2, t3, t4, _ = self._t
-        changed = self._m[2]
+        c, block, out, rows = self.config, self._block, self._out, self._work_rows
         if not self._have_prev:
             self._init_prev(state)
 
-        # 0. Measured state: max |q| below the bound (maximum.reduce propagates NaN, which fails the test).
-        qm, dqm = state.q, state.dq
-        np.abs(qm, out=t0)
-        np.abs(dqm, out=t1)
-        state_ok = _max(t0) < STATE_Q_BOUND and _max(t1) < STATE_DQ_BOUND
-        if not state_ok:
-            state_ok = self._mask_unusable(qm, dqm)
-            if not state_ok:
-                qm, dqm = self._qm, self._dqm
+        # 1. Copy in (one copy when the command's fields are the rows of one block, as the runtime's are), and the
+        # measured state below it.
+        source = self._source_block(cmd)
+        if source is not None:
+            block[...] = source
+        else:
+            rows[0][...] = cmd.q
+            rows[1][...] = cmd.dq
+            rows[2][...] = cmd.kp
+            rows[3][...] = cmd.kd
+            rows[4][...] = cmd.tau
+        rows[5][...] = state.q
+        rows[6][...] = state.dq
+        # Screen, one comparison: every command field finite (|x| < inf) and the state usable (|q| < 1000 rad,
+        # |dq| < 10⁴ rad/s; NaN compares False). Otherwise the exact steps below decide what to replace.
+        np.abs(self._work, out=self._work_abs)
+        np.less(self._work_abs, self._work_bounds, out=self._work_ok)
+        if self._work_ok.tobytes().strip(_ONE):
+            self._sanitize(state)
 
-        # 1. Copy in; replace non-finite fields.
-        np.copyto(block[0], cmd.q)
-        np.copyto(block[1], cmd.dq)
-        np.copyto(block[2], cmd.kp)
-        np.copyto(block[3], cmd.kd)
-        np.copyto(block[4], cmd.tau)
+        # 2. One clip: soft position limits, velocity, gains, feed-forward within the cap.
+        _clip(block, self._lo_soft, self._hi_soft, block)
+        q_t, kp, kd, tau = out.q, out.kp, out.kd, out.tau
+
+        # 3. Rate limit against the previous filtered target. q* is already inside the soft limits and so is the
+        # previous target, so clipping into [prev − r, prev + r] cannot leave them.
+        if c.rate_limit_enabled:
+            np.subtract(self._prev, self._rate, out=self._win_lo)  # the rate as an array: cheaper than a scalar
+            np.add(self._prev, self._rate, out=self._win_hi)
+            _clip(q_t, self._win_lo, self._win_hi, q_t)
+
+        # 4. Torque cap on τ̂ = kp·(q* − q) + kd·(dq* − dq) + τ. Fast path: nothing to do when every joint is within.
+        # The position and velocity terms are computed together on (2, n) rows of the work array.
+        capped = False
+        if c.torque_cap_enabled:
+            t4, changed = self._t[4], self._m[2]
+            p_term, d_term = self._terms_rows
+            np.subtract(self._targets_rates, self._measured, out=self._error)
+            np.multiply(self._gains, self._error, out=self._terms)  # P = kp·(q* − q), D = kd·(dq* − dq)
+            np.add(p_term, d_term, out=t4)
+            np.add(t4, tau, out=t4)
+            np.abs(t4, out=t4)
+            np.greater(t4, self.torque_cap, out=changed)
+            if changed.tobytes().strip(_ZERO):
+                capped = True
+                self.filter_stats["torque_capped"] += 1
+                self._cap(q_t, kp, kd, tau, rows[5], d_term)
+
+        # 5. Final clip to the hard limits: whatever happened above, nothing beyond them leaves. Without the torque
+        # cap's arithmetic every value is already inside the soft limits, which lie inside the hard ones
+        # (_soft_in_hard), so the clip would return its input unchanged.
+        if capped or not self._soft_in_hard:
+            _clip(block, self._lo_hard, self._hi_hard, block)
+        self._prev[...] = q_t
+        return out
+
+    def _sanitize(self, state: RobotState) -> None:
+        """The exact steps 0 and 1 when the screen failed: replace non-finite command fields; find joints whose
+        measurement is unusable, damp them, and put their held target and dq = 0 in the state rows (what the torque
+        estimate uses for them)."""
+        block, t0, t1 = self._block, self._t[0], self._t[1]
         finite = self._finite5
         np.isfinite(block, out=finite)
         if np.count_nonzero(finite) != finite.size:
@@ -664,39 +865,54 @@ class SafetyLayer:
             np.logical_not(finite, out=finite)
             np.copyto(block, self._fallback, where=finite)
             self.filter_stats["sanitized"] += 1
+        # Measured state: max |q| below the bound (maximum.reduce propagates NaN, which fails the test).
+        qm, dqm = state.q, state.dq
+        np.abs(qm, out=t0)
+        np.abs(dqm, out=t1)
+        state_ok = _max(t0) < STATE_Q_BOUND and _max(t1) < STATE_DQ_BOUND
         if not state_ok:
-            np.copyto(self._fallback[0], self._prev)
-            np.copyto(block, self._fallback, where=self._m[0])  # unusable joints: pure damping, hold the target
+            state_ok = self._mask_unusable(qm, dqm)
+            if not state_ok:
+                self._work_rows[5][...] = self._qm
+                self._work_rows[6][...] = self._dqm
+                np.copyto(self._fallback[0], self._prev)
+                np.copyto(block, self._fallback, where=self._m[0])  # unusable joints: pure damping, hold the target
 
-        # 2. One clip: soft position limits, velocity, gains, feed-forward within the cap.
-        _clip(block, self._lo_soft, self._hi_soft, block)
-        q_t, dq_t, kp, kd, tau = out.q, out.dq, out.kp, out.kd, out.tau
+    def _source_block(self, cmd: JointCommand) -> np.ndarray | None:
+        """The (5, n) float64 array whose rows are ``cmd``'s q, dq, kp, kd, tau, in that order, or None.
 
-        # 3. Rate limit against the previous filtered target. q* is already inside the soft limits and so is the
-        # previous target, so clipping into [prev − r, prev + r] cannot leave them.
-        if c.rate_limit_enabled:
-            np.subtract(self._prev, c.max_target_rate, out=self._win_lo)
-            np.add(self._prev, c.max_target_rate, out=self._win_hi)
-            _clip(q_t, self._win_lo, self._win_hi, q_t)
-
-        # 4. Torque cap on τ̂ = kp·(q* − q) + kd·(dq* − dq) + τ. Fast path: nothing to do when every joint is within.
-        if c.torque_cap_enabled:
-            np.subtract(q_t, qm, out=t0)
-            np.multiply(kp, t0, out=t1)  # P = kp·(q* − q)
-            np.subtract(dq_t, dqm, out=t2)
-            np.multiply(kd, t2, out=t3)  # D = kd·(dq* − dq)
-            np.add(t1, t3, out=t4)
-            np.add(t4, tau, out=t4)
-            np.abs(t4, out=t4)
-            np.greater(t4, self.torque_cap, out=changed)
-            if np.count_nonzero(changed):
-                self.filter_stats["torque_capped"] += 1
-                self._cap(q_t, kp, kd, tau, qm, t3)
-
-        # 5. Final clip to the hard limits: whatever happened above, nothing beyond them leaves.
-        _clip(block, self._lo_hard, self._hi_hard, block)
-        np.copyto(self._prev, q_t)
-        return out
+        Checked once per command object (its field arrays are remembered, by identity, with the answer).
+        """
+        rows = self._src_rows
+        if (
+            rows is not None
+            and cmd.q is rows[0]
+            and cmd.dq is rows[1]
+            and cmd.kp is rows[2]
+            and cmd.kd is rows[3]
+            and cmd.tau is rows[4]
+        ):
+            return self._src_block
+        fields = (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
+        base = cmd.q.base
+        block = None
+        if (
+            isinstance(base, np.ndarray)
+            and base.dtype is _F64
+            and base.shape == self._block.shape
+            and base.flags.c_contiguous
+        ):
+            start, step = base.__array_interface__["data"][0], base.strides[0]
+            if all(
+                f.base is base
+                and f.shape == base.shape[1:]
+                and f.strides == base.strides[1:]
+                and f.__array_interface__["data"][0] == start + k * step
+                for k, f in enumerate(fields)
+            ):
+                block = base[...]  # a view of our own: keeps its (5, n) shape whatever happens to base's
+        self._src_rows, self._src_block = fields, block
+        return block
 
     def _mask_unusable(self, qm: np.ndarray, dqm: np.ndarray) -> bool:
         """Slow path: mark joints with a non-finite or absurd measurement in ``self._m[0]``; True if there are none.
@@ -777,9 +993,20 @@ class SafetyLayer:
 _max = np.maximum.reduce
 """max of a 1-D array without np.max's Python dispatch; NaN propagates."""
 
+_ZERO, _ONE = b"\x00", b"\x01"
+"""Bytes of False / True in a bool mask: ``mask.tobytes().strip(_ZERO)`` is empty exactly when nothing is set
+(~0.1 µs, against ~0.3 µs for np.count_nonzero and ~1 µs for mask.any()); the same works for integer arrays."""
+
+# The ufunc np.clip dispatches to (np._core.umath in numpy 2, np.core.umath in 1.x); np.clip itself if neither exists.
+_clip_ufunc = getattr(getattr(getattr(np, "_core", None), "umath", None), "clip", None)
+if _clip_ufunc is None:
+    try:
+        _clip_ufunc = np.core.umath.clip  # type: ignore[attr-defined]
+    except AttributeError:
+        _clip_ufunc = np.clip
+
 
 def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray) -> None:
-    """``np.clip(x, lo, hi, out=out)`` as two ufunc calls: same result (NaN propagates), without np.clip's ~3 µs
-    Python dispatch. Requires lo ≤ hi."""
-    np.maximum(x, lo, out=out)
-    np.minimum(out, hi, out=out)
+    """``np.clip(x, lo, hi, out=out)`` as the one ufunc call np.clip makes: same result (NaN propagates), without
+    its ~2 µs Python dispatch. Requires lo ≤ hi."""
+    _clip_ufunc(x, lo, hi, out=out)
