@@ -76,7 +76,7 @@ class SafetyAction(enum.IntEnum):
     DAMP = 1
     """Send the damping command (kp = 0, kd = damping_kd); recoverable once the operator re-arms."""
     ESTOP = 2
-    """Emergency stop: damp, latch, and require a restart (the state machine also deactivates the backend)."""
+    """Emergency stop: damping, latched by the state machine until an explicit reset (`g1stack ctl reset` → DAMP)."""
 
 
 class Trigger(enum.Enum):
