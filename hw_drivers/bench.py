@@ -25,13 +25,14 @@ EXCHANGES = {"can": "can_29_motor_exchange", "serial": "rs485_bus_cycle_29_motor
              "dynamixel": "dynamixel_sync_write_read_14_servos"}  # fmt: skip
 
 
-def _stats(samples: list[float]) -> dict[str, float]:
+def median_p99(samples: list[float], period_us: float = PERIOD_US) -> dict[str, float]:
+    """Median and p99 of timings in µs, also as fractions of ``period_us`` (the 2 ms period at 500 Hz)."""
     ordered = sorted(samples)
     median = statistics.median(ordered)
     p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
     return {"median_us": round(median, 1), "p99_us": round(p99, 1),
-            "median_fraction_of_period": round(median / PERIOD_US, 4),
-            "p99_fraction_of_period": round(p99 / PERIOD_US, 4), "samples": len(ordered)}  # fmt: skip
+            "median_fraction_of_period": round(median / period_us, 4),
+            "p99_fraction_of_period": round(p99 / period_us, 4), "samples": len(ordered)}  # fmt: skip
 
 
 def exchange_timing(backend: str, cycles: int) -> dict[str, Any]:
@@ -55,7 +56,7 @@ def exchange_timing(backend: str, cycles: int) -> dict[str, Any]:
             state = b.read()
             samples.append((time.perf_counter_ns() - t0) / 1000.0)
             unhealthy += not state.healthy
-        out = _stats(samples)
+        out = median_p99(samples)
         out["joints"] = len(b.joint_names)
         out["unhealthy_reads"] = unhealthy
         return out

@@ -16,6 +16,7 @@ import numpy as np
 
 from g1stack.contract import g1_robot_spec
 from g1stack.hw_drivers import registry
+from g1stack.hw_drivers.bench import median_p99
 from g1stack.hw_drivers.types import JointCommand, RobotState
 
 CYCLE_S = 0.002
@@ -29,15 +30,6 @@ def moderate_gains(joint_names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray
     kp = np.array([2.0 * j.kp if j else 5.0 for j in known])
     kd = np.array([2.0 * j.kd if j else 0.2 for j in known])
     return kp, kd
-
-
-def _percentiles(samples_us: list[float]) -> dict[str, float]:
-    ordered = sorted(samples_us)
-    p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
-    median = statistics.median(ordered)
-    return {"median_us": round(median, 1), "p99_us": round(p99, 1),
-            "median_fraction_of_period": round(median / (CYCLE_S * 1e6), 4),
-            "p99_fraction_of_period": round(p99 / (CYCLE_S * 1e6), 4)}  # fmt: skip
 
 
 def run_selftest(backend: str, *, seconds: float = 1.0, seed: int = 0) -> dict[str, Any]:
@@ -73,7 +65,7 @@ def run_selftest(backend: str, *, seconds: float = 1.0, seed: int = 0) -> dict[s
             round_trips.append(us)
             healthy += state.healthy
             errors.append(float(np.max(np.abs(state.q - cmd.q))))
-        report["round_trip"] = _percentiles(round_trips)
+        report["round_trip"] = median_p99(round_trips, CYCLE_S * 1e6)
         report["healthy_fraction"] = round(healthy / steps, 4)
         report["tracking_error_rad"] = {"median": round(statistics.median(errors), 4), "max": round(max(errors), 4)}
 

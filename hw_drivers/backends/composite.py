@@ -247,13 +247,11 @@ def simulated_pair(
             p.close()
         raise
     composite = CompositeBackend([p.backend for p in pairs])
-    bounds = np.cumsum([0] + [len(j) for _, j in parts])
-    slices = [slice(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
     devices = [p.device for p in pairs]
     device = _JoinedDevice(
         devices=devices,
         faults=_FanOutFaults(devices, [frozenset(j) for _, j in parts]),
-        received=_JoinedLog([d.received for d in devices], slices, composite.joint_names),
+        received=_JoinedLog([d.received for d in devices], composite._slices, composite.joint_names),
     )
     tolerance = max(float(p.notes.get("q_tolerance", 2e-3)) for p in pairs)
     return SimPair(backend=composite, device=device, plant=plant, lock_step=all(p.lock_step for p in pairs),
