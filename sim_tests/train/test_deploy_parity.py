@@ -1,0 +1,80 @@
+"""Parity test 2 of the training issue: the deploy runtime, given the RobotState of a training env, builds the
+training observation bit for bit — and the exported ONNX then gives it the action torch gives the env.
+
+The env runs with encoder bias on (so the RobotState carries biased joint positions, as a robot's encoders do) and
+the observation noise off (deploy never adds noise). Each step the ONNX action deploy computes drives the env, so
+``last_action`` agrees too; 25 steps cover the motion reference rows, the phase and the heading-aligned anchor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from g1stack.contract.g1_constants import g1_robot_spec
+from g1stack.deploy.policy_runtime import PolicyRuntime
+from g1stack.train.env.config import TrackingEnvConfig
+from g1stack.train.env.randomization import DomainRandomizationConfig
+from g1stack.train.env.tracking_env import TrackingEnv
+from g1stack.train.ppo.networks import ActorCritic, PolicyConfig
+from g1stack.train.training import export_policy
+
+STEPS = 25
+
+
+@pytest.fixture(scope="module")
+def parity_setup(tmp_path_factory: pytest.TempPathFactory):
+    dr = dataclasses.replace(DomainRandomizationConfig(), obs_noise=False, push=None)
+    cfg = TrackingEnvConfig(
+        motions=("arm_wave",),
+        num_envs=2,
+        physics_backend="serial",
+        start_mode="start",
+        reset_noise=None,
+        randomization=dr,
+        seed=3,
+    )
+    env = TrackingEnv(cfg)
+    torch.manual_seed(0)
+    policy = ActorCritic(env.obs_dim, env.critic_obs_dim, env.num_actions, PolicyConfig((64, 32), (32,)))
+    policy.eval()
+    with torch.no_grad():  # a non-trivial normaliser, as after training
+        policy.actor_normalizer.mean.uniform_(-0.5, 0.5)
+        policy.actor_normalizer.std.uniform_(0.5, 2.0)
+    onnx_path = export_policy(policy, env, tmp_path_factory.mktemp("parity"))
+    yield env, policy, onnx_path
+    env.close()
+
+
+def test_deploy_observation_equals_training_observation_bit_for_bit(parity_setup) -> None:
+    env, policy, onnx_path = parity_setup
+    robot = g1_robot_spec()
+    runtime = PolicyRuntime.load(
+        onnx_path,
+        backend_joint_names=robot.joint_names,
+        backend_provides={"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"},
+        robot=robot,
+        control_dt=env.cfg.control_dt,
+    )
+    obs, _ = env.reset(seed=5)
+    assert np.any(env.joint_offsets != 0.0), "the encoder bias must be exercised"
+    mismatched_steps = []
+    for k in range(STEPS):
+        runtime.step(env.robot_state(0))
+        if not np.array_equal(runtime.obs[0], obs[0]):
+            mismatched_steps.append((k, float(np.max(np.abs(runtime.obs[0] - obs[0])))))
+        actions = np.zeros((env.num_envs, env.num_actions), dtype=np.float32)
+        actions[0] = runtime.raw_action[0]
+        with torch.no_grad():
+            torch_action = policy.act_inference(torch.from_numpy(obs[:1])).numpy()
+        np.testing.assert_allclose(runtime.raw_action[0], torch_action[0], atol=1e-5, rtol=1e-5)
+        result = env.step(actions)
+        assert not (result.terminated[0] or result.truncated[0]), f"env 0 finished at step {k}; pick a calmer case"
+        obs = result.obs
+    assert mismatched_steps == [], f"(step, max |Δobs|) where deploy differs from training: {mismatched_steps}"
+    assert runtime.tick == STEPS
+    # the reference rows did advance: the phase term is k/K, not constant
+    assert 0.0 < obs[0, -1] < 1.0 or 0.0 < obs[0, -2] < 1.0

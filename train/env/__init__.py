@@ -1,0 +1,2 @@
+"""Batched motion-imitation environment on the MuJoCo G1: physics backends, domain randomisation, reference
+motions, observations, rewards, terminations and resets."""

@@ -1,0 +1,533 @@
+"""The on-policy training loop: collect a rollout, GAE, PPO update, log, checkpoint; resumable after a kill.
+
+One iteration = ``num_steps_per_env`` batched env steps (T·N samples) followed by one PPO update. Per iteration the
+runner appends one JSON line to ``<run_dir>/metrics.jsonl``, writes the same numbers as TensorBoard scalars to
+``<run_dir>/tb`` and shows them on a tqdm bar; every ``save_interval`` iterations and at the end it writes
+``<run_dir>/checkpoints/ckpt_<iteration:06d>.pt`` atomically (see ``checkpoint.py``).
+
+Resuming (``resume=True`` or :meth:`OnPolicyRunner.resume`) restores the model, optimiser, normalisers, counters and
+RNG states from the latest checkpoint, cuts ``metrics.jsonl`` (and the TensorBoard event stream) back to that
+iteration so no curve doubles, and continues. The env is not part of a checkpoint: a resumed run starts fresh episodes
+(env seeded with ``seed + iteration``); episodes in flight at the kill are lost.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from g1stack.contract.errors import G1StackError, SpecError
+from g1stack.train.ppo.checkpoint import (
+    CheckpointError,
+    checkpoint_path,
+    latest_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from g1stack.train.ppo.networks import ActorCritic, PolicyConfig
+from g1stack.train.ppo.ppo import PPO, PPOConfig
+from g1stack.train.ppo.storage import RolloutStorage
+from g1stack.train.ppo.vec_env import VecEnv
+
+CHECKPOINT_FORMAT = 1
+"""Version of the checkpoint payload layout written by the runner."""
+
+METRICS_FILE = "metrics.jsonl"
+"""Per-iteration metrics, one JSON object per line, in the run folder."""
+
+TENSORBOARD_DIR = "tb"
+"""TensorBoard event files, in the run folder."""
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """Length, seeding, logging and checkpoint cadence of a training run."""
+
+    seed: int = 0
+    """Seeds torch's global RNG (network init), numpy's global RNG, the runner's own generators (exploration noise:
+    seed + 1, minibatch shuffle: seed) and ``env.reset``."""
+    num_iterations: int = 1000
+    """Total iterations the run should reach (a resumed run continues up to the same total)."""
+    save_interval: int = 50
+    """Checkpoint every this many iterations (and always after the last)."""
+    log_interval: int = 1
+    """Write a metrics.jsonl row and TensorBoard scalars every this many iterations (and after the last)."""
+    torch_threads: int | None = None
+    """``torch.set_num_threads`` value; None leaves torch's default."""
+    device: str = "cpu"
+    """Torch device for the networks and rollout storage; env data crosses as numpy."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise SpecError("seed", f"must be an integer >= 0, got {self.seed!r}")
+        for name in ("num_iterations", "save_interval", "log_interval"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise SpecError(name, f"must be an integer >= 1, got {value!r}")
+        threads = self.torch_threads
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+            raise SpecError("torch_threads", f"must be an integer >= 1 or None, got {threads!r}")
+        try:
+            torch.device(self.device)
+        except (RuntimeError, TypeError) as err:
+            raise SpecError("device", f"is not a torch device: {self.device!r}") from err
+
+
+class OnPolicyRunner:
+    """Trains ``env`` with PPO, logging and checkpointing into ``run_dir``.
+
+    Args:
+        env: the batched environment.
+        policy_cfg, ppo_cfg, runner_cfg: the configurations (stored in every checkpoint).
+        run_dir: the run folder (created).
+        extra_payload: plain data stored under ``"extra"`` in every checkpoint (e.g. the env/contract snapshot the
+            exporter needs); keep it to dicts, lists, tuples, str, numbers, None and tensors so the checkpoint loads
+            with ``weights_only=True``.
+        resume: load the latest checkpoint in ``run_dir`` if there is one (a fresh start if there is none; see
+            ``resumed_from``). The configs given here are used; the policy config must match the checkpoint's.
+        tensorboard: write TensorBoard scalars to ``run_dir/tb`` (the writer is created on the first log).
+
+    Constructing seeds torch's and numpy's global RNGs with ``runner_cfg.seed``.
+    """
+
+    def __init__(
+        self,
+        env: VecEnv,
+        policy_cfg: PolicyConfig,
+        ppo_cfg: PPOConfig,
+        runner_cfg: RunnerConfig,
+        run_dir: str | os.PathLike[str],
+        extra_payload: dict[str, Any] | None = None,
+        *,
+        resume: bool = False,
+        tensorboard: bool = True,
+    ) -> None:
+        if extra_payload is not None and not isinstance(extra_payload, dict):
+            raise TypeError(f"extra_payload must be a dict or None, got {type(extra_payload).__name__}")
+        self.env = env
+        self.policy_cfg = policy_cfg
+        self.ppo_cfg = ppo_cfg
+        self.runner_cfg = runner_cfg
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.extra_payload = extra_payload
+        self.tensorboard = tensorboard
+        self.device = torch.device(runner_cfg.device)
+        if runner_cfg.torch_threads is not None:
+            torch.set_num_threads(runner_cfg.torch_threads)
+
+        torch.manual_seed(runner_cfg.seed)
+        # numpy's global RNG is seeded and checkpointed for code that uses it (the env itself should own a
+        # np.random.Generator seeded through reset(seed)).
+        np.random.seed(runner_cfg.seed)  # noqa: NPY002
+        # Own generators, so a runner's noise and shuffles do not depend on other users of the global RNG.
+        self.generator = torch.Generator().manual_seed(runner_cfg.seed)
+        """CPU generator of the minibatch shuffle (its state is checkpointed)."""
+        self.action_generator = torch.Generator(device=self.device).manual_seed(runner_cfg.seed + 1)
+        """Generator of the exploration noise, on the training device (its state is checkpointed)."""
+
+        self.policy = ActorCritic(env.obs_dim, env.critic_obs_dim, env.num_actions, policy_cfg).to(self.device)
+        self.ppo = PPO(self.policy, ppo_cfg)
+        self.storage = RolloutStorage(
+            ppo_cfg.num_steps_per_env, env.num_envs, env.obs_dim, env.critic_obs_dim, env.num_actions, self.device
+        )
+        self.iteration = 0
+        """Completed iterations."""
+        self.env_steps = 0
+        """Total env transitions collected (iterations × T × N)."""
+        self.elapsed_s = 0.0
+        """Collection + learning seconds over the whole run, resumed parts included."""
+        self.iteration_callbacks: list[Callable[[int, dict[str, Any]], None]] = []
+        """Called as ``callback(iteration, metrics_row)`` after each iteration (after its checkpoint, if any)."""
+        self.resumed_from: Path | None = None
+        """The checkpoint this runner was restored from, or None."""
+
+        self._obs: torch.Tensor | None = None  # current observations; None: the env must be reset
+        self._critic_obs: torch.Tensor | None = None
+        n = env.num_envs
+        self._ep_return = torch.zeros(n, dtype=torch.float64, device=self.device)  # running return per env
+        self._ep_length = torch.zeros(n, dtype=torch.int64, device=self.device)  # running length per env, steps
+        self._writer: Any = None
+        self._purge_step: int | None = None
+
+        if resume:
+            path = latest_checkpoint(self.run_dir)
+            if path is not None:
+                self.load(path)
+
+    @classmethod
+    def resume(
+        cls,
+        env: VecEnv,
+        run_dir: str | os.PathLike[str],
+        extra_payload: dict[str, Any] | None = None,
+        *,
+        tensorboard: bool = True,
+    ) -> OnPolicyRunner:
+        """A runner rebuilt from the configs stored in ``run_dir``'s latest checkpoint, restored from it.
+
+        ``extra_payload`` defaults to the checkpoint's. Raises CheckpointError when ``run_dir`` has no checkpoint.
+        """
+        path = latest_checkpoint(run_dir)
+        if path is None:
+            raise CheckpointError(f"no checkpoint to resume from in {Path(run_dir) / 'checkpoints'}")
+        payload = load_checkpoint(path)
+        try:
+            configs = payload["config"]
+            policy_cfg = PolicyConfig(**configs["policy"])
+            ppo_cfg = PPOConfig(**configs["ppo"])
+            runner_cfg = RunnerConfig(**configs["runner"])
+        except (KeyError, TypeError) as err:
+            raise CheckpointError(f"checkpoint {path} has no usable 'config' section: {err!r}") from err
+        extra = payload.get("extra") if extra_payload is None else extra_payload
+        runner = cls(env, policy_cfg, ppo_cfg, runner_cfg, run_dir, extra, tensorboard=tensorboard)
+        runner._restore(path, payload)
+        return runner
+
+    # -- training loop --------------------------------------------------------------------------------------------
+
+    def learn(self, num_iterations: int | None = None, progress: bool = True) -> list[dict[str, Any]]:
+        """Train until ``num_iterations`` iterations are complete in total (default ``runner_cfg.num_iterations``).
+
+        Returns the metrics row of every iteration run by this call (empty when the total is already reached).
+        """
+        target = self.runner_cfg.num_iterations if num_iterations is None else num_iterations
+        if isinstance(target, bool) or not isinstance(target, int) or target < 0:
+            raise ValueError(f"num_iterations must be an integer >= 0, got {target!r}")
+        rows: list[dict[str, Any]] = []
+        if self.iteration >= target:
+            return rows
+        if self._obs is None:
+            self._reset_env()
+        self.policy.train()
+        steps_per_iter = self.ppo_cfg.num_steps_per_env * self.env.num_envs
+        bar = tqdm(total=target, initial=self.iteration, disable=not progress, unit="it", dynamic_ncols=True)
+        try:
+            while self.iteration < target:
+                t0 = time.perf_counter()
+                rollout = self._collect()
+                t1 = time.perf_counter()
+                ppo_stats = self.ppo.update(self.storage, self.generator)
+                t2 = time.perf_counter()
+
+                self.iteration += 1
+                self.env_steps += steps_per_iter
+                self.elapsed_s += t2 - t0
+                row: dict[str, Any] = {
+                    "iteration": self.iteration,
+                    "env_steps": self.env_steps,
+                    "wall_time": time.time(),
+                    "elapsed_s": self.elapsed_s,
+                    "collection_s": t1 - t0,
+                    "learn_s": t2 - t1,
+                    "fps": steps_per_iter / max(t2 - t0, 1e-9),
+                    **rollout,
+                    **{f"ppo/{k}": v for k, v in ppo_stats.items()},
+                }
+                rows.append(row)
+                last = self.iteration == target
+                if self.iteration % self.runner_cfg.log_interval == 0 or last:
+                    self._log(row)
+                bar.update(1)
+                bar.set_postfix(
+                    reward=f"{row['mean_reward']:.3f}",
+                    ep_len=_fmt(row["episode_length"], ".1f"),
+                    fps=f"{row['fps']:.0f}",
+                    kl=f"{row['ppo/kl']:.4f}",
+                    refresh=False,
+                )
+                if self.iteration % self.runner_cfg.save_interval == 0 or last:
+                    self.save()
+                for callback in self.iteration_callbacks:
+                    callback(self.iteration, row)
+        finally:
+            bar.close()
+            if self._writer is not None:
+                self._writer.flush()
+        return rows
+
+    def _reset_env(self) -> None:
+        # A resumed run gets a fresh but reproducible env stream.
+        obs, critic_obs = self.env.reset(seed=self.runner_cfg.seed + self.iteration)
+        self._obs = self._tensor(obs, "obs", self.env.obs_dim)
+        self._critic_obs = self._tensor(critic_obs, "critic_obs", self.env.critic_obs_dim)
+        self._ep_return.zero_()
+        self._ep_length.zero_()
+
+    def _tensor(self, array: np.ndarray, name: str, dim: int) -> torch.Tensor:
+        """A float32 copy on the device (the env may reuse its buffers). Shape: (N, dim)."""
+        expected = (self.env.num_envs, dim)
+        if array.shape != expected:
+            raise G1StackError(f"env returned {name} of shape {array.shape}, expected {expected}")
+        return torch.tensor(array, dtype=torch.float32, device=self.device)
+
+    @torch.no_grad()
+    def _collect(self) -> dict[str, Any]:
+        """Fill the storage with one rollout and compute its returns. Returns the rollout's reward/episode stats."""
+        assert self._obs is not None and self._critic_obs is not None
+        env, policy, storage, cfg = self.env, self.policy, self.storage, self.ppo_cfg
+        obs, critic_obs = self._obs, self._critic_obs
+        reward_sum = torch.zeros((), dtype=torch.float64, device=self.device)
+        finished_returns: list[torch.Tensor] = []
+        finished_lengths: list[torch.Tensor] = []
+        info_sums: dict[str, float] = {}
+        info_counts: dict[str, int] = {}
+        storage.clear()
+        for _ in range(cfg.num_steps_per_env):
+            policy.update_normalizers(obs, critic_obs)  # the statistics see each observation before it is used
+            actions, log_probs, means = policy.act(obs, self.action_generator)
+            values = policy.value(critic_obs)
+            # A copy: on the CPU .numpy() shares memory, and an env clipping in place would corrupt the stored actions.
+            result = env.step(actions.cpu().numpy().copy())
+
+            reward = torch.tensor(result.reward, dtype=torch.float32, device=self.device)
+            terminated = torch.tensor(result.terminated, dtype=torch.bool, device=self.device)
+            truncated = torch.tensor(result.truncated, dtype=torch.bool, device=self.device)
+            dones = terminated | truncated
+            timeout = truncated & ~terminated  # terminated wins: a failure is never bootstrapped
+            if bool(timeout.any()):
+                final = self._tensor(result.final_critic_obs, "final_critic_obs", env.critic_obs_dim)
+                bootstrap = torch.where(timeout, policy.value(final), 0.0)
+            else:
+                bootstrap = torch.zeros_like(reward)
+            storage.add(obs, critic_obs, actions, log_probs, means, values, reward, dones, bootstrap)
+
+            reward_sum += reward.sum()
+            self._ep_return += reward
+            self._ep_length += 1
+            if bool(dones.any()):
+                finished_returns.append(self._ep_return[dones])
+                finished_lengths.append(self._ep_length[dones])
+                self._ep_return.masked_fill_(dones, 0.0)
+                self._ep_length.masked_fill_(dones, 0)
+            for key, value in result.info.items():
+                info_sums[key] = info_sums.get(key, 0.0) + float(value)
+                info_counts[key] = info_counts.get(key, 0) + 1
+
+            obs = self._tensor(result.obs, "obs", env.obs_dim)
+            critic_obs = self._tensor(result.critic_obs, "critic_obs", env.critic_obs_dim)
+        self._obs, self._critic_obs = obs, critic_obs
+
+        for name in ("obs", "critic_obs", "rewards", "bootstrap"):
+            if not bool(torch.isfinite(getattr(storage, name)).all()):
+                raise G1StackError(f"rollout {name} contains NaN or inf at iteration {self.iteration + 1}")
+        storage.compute_returns(policy.value(critic_obs), cfg.gamma, cfg.lam, cfg.normalize_advantage)
+
+        stats: dict[str, Any] = {
+            "mean_reward": reward_sum.item() / (cfg.num_steps_per_env * env.num_envs),
+            "episodes": 0,
+            "episode_return": None,
+            "episode_length": None,
+        }
+        if finished_returns:
+            returns = torch.cat(finished_returns)
+            stats["episodes"] = int(returns.numel())
+            stats["episode_return"] = returns.mean().item()
+            stats["episode_length"] = torch.cat(finished_lengths).double().mean().item()
+        stats.update({f"env/{key}": info_sums[key] / info_counts[key] for key in info_sums})
+        return stats
+
+    # -- logging --------------------------------------------------------------------------------------------------
+
+    def _log(self, row: dict[str, Any]) -> None:
+        clean = {key: _json_value(value) for key, value in row.items()}
+        with open(self.run_dir / METRICS_FILE, "a", encoding="utf-8") as f:
+            f.write(json.dumps(clean) + "\n")
+        if self.tensorboard:
+            writer = self._tensorboard_writer()
+            for key, value in clean.items():
+                if key != "iteration" and isinstance(value, (int, float)) and not isinstance(value, bool):
+                    writer.add_scalar(key, value, self.iteration)
+
+    def _tensorboard_writer(self) -> Any:
+        if self._writer is None:
+            from torch.utils.tensorboard import SummaryWriter  # lazy: imports TensorBoard (seconds)
+
+            # purge_step drops events past the resumed iteration left by the killed run.
+            self._writer = SummaryWriter(log_dir=str(self.run_dir / TENSORBOARD_DIR), purge_step=self._purge_step)
+            self._purge_step = None  # once only: a later writer must not purge what this run wrote
+        return self._writer
+
+    def close(self) -> None:
+        """Flush and close the TensorBoard writer (training can continue; a new writer is opened lazily)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    # -- checkpoints ----------------------------------------------------------------------------------------------
+
+    def checkpoint_payload(self) -> dict[str, Any]:
+        """Everything needed to continue or export the run, as plain data (loads with ``weights_only=True``)."""
+        normalizers = None
+        if self.policy_cfg.normalize_obs:
+            normalizers = {
+                "actor": _cpu_state(self.policy.actor_normalizer),
+                "critic": _cpu_state(self.policy.critic_normalizer),
+            }
+        rng: dict[str, Any] = {
+            "torch": torch.get_rng_state(),
+            "numpy": _numpy_rng_state(),
+            "shuffle": self.generator.get_state(),
+            "action": self.action_generator.get_state(),
+        }
+        if self.device.type == "cuda":
+            rng["cuda"] = torch.cuda.get_rng_state(self.device)
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "elapsed_s": self.elapsed_s,
+            "model": _cpu_state(self.policy),
+            "optimizer": self.ppo.optimizer.state_dict(),
+            "learning_rate": self.ppo.learning_rate,
+            "normalizers": normalizers,
+            "rng": rng,
+            "dims": {
+                "obs_dim": self.env.obs_dim,
+                "critic_obs_dim": self.env.critic_obs_dim,
+                "num_actions": self.env.num_actions,
+            },
+            "config": {
+                "policy": dataclasses.asdict(self.policy_cfg),
+                "ppo": dataclasses.asdict(self.ppo_cfg),
+                "runner": dataclasses.asdict(self.runner_cfg),
+            },
+            "extra": self.extra_payload,
+        }
+
+    def save(self) -> Path:
+        """Write ``checkpoints/ckpt_<iteration>.pt`` for the current state. Returns its path."""
+        return save_checkpoint(checkpoint_path(self.run_dir, self.iteration), self.checkpoint_payload())
+
+    def load(self, path: str | os.PathLike[str]) -> None:
+        """Restore the state saved in checkpoint ``path`` and continue from its iteration (see module docstring)."""
+        path = Path(path)
+        self._restore(path, load_checkpoint(path))
+
+    def _restore(self, path: Path, payload: dict[str, Any]) -> None:
+        try:
+            dims = payload["dims"]
+            saved_policy = PolicyConfig(**payload["config"]["policy"])
+        except (KeyError, TypeError) as err:
+            raise CheckpointError(f"checkpoint {path} is not a runner checkpoint: {err!r}") from err
+        if payload.get("format") != CHECKPOINT_FORMAT:
+            found = payload.get("format")
+            raise CheckpointError(f"checkpoint {path} has format {found!r}, this code reads {CHECKPOINT_FORMAT}")
+        ours = {
+            "obs_dim": self.env.obs_dim,
+            "critic_obs_dim": self.env.critic_obs_dim,
+            "num_actions": self.env.num_actions,
+        }
+        for key, value in ours.items():
+            if dims.get(key) != value:
+                raise CheckpointError(f"checkpoint {path} was trained with {key}={dims.get(key)}, this env has {value}")
+        if saved_policy != self.policy_cfg:
+            raise CheckpointError(f"checkpoint {path} has policy config {saved_policy}, this runner {self.policy_cfg}")
+
+        self.policy.load_state_dict(payload["model"])
+        self.ppo.load_state_dict({"optimizer": payload["optimizer"], "learning_rate": payload["learning_rate"]})
+        self.iteration = int(payload["iteration"])
+        self.env_steps = int(payload["env_steps"])
+        self.elapsed_s = float(payload["elapsed_s"])
+        rng = payload["rng"]
+        torch.set_rng_state(rng["torch"])
+        np.random.set_state(_numpy_rng_from(rng["numpy"]))  # noqa: NPY002 (the global stream, see __init__)
+        self.generator.set_state(rng["shuffle"])
+        self.action_generator.set_state(rng["action"])
+        if "cuda" in rng and self.device.type == "cuda":
+            torch.cuda.set_rng_state(rng["cuda"], self.device)
+        self.resumed_from = path
+        self._obs = self._critic_obs = None  # fresh episodes on the next learn()
+        self._truncate_metrics(self.iteration)
+        self.close()
+        self._purge_step = self.iteration + 1
+
+    def _truncate_metrics(self, iteration: int) -> None:
+        """Keep only metrics rows up to ``iteration`` (dropping a line torn by the kill), rewritten atomically."""
+        path = self.run_dir / METRICS_FILE
+        if not path.is_file():
+            return
+        kept = []
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(row, dict) and isinstance(row.get("iteration"), int) and row["iteration"] <= iteration:
+                kept.append(line + "\n")
+        fd, tmp = tempfile.mkstemp(prefix=f".{METRICS_FILE}.", suffix=".tmp", dir=self.run_dir)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.writelines(kept)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+def policy_from_checkpoint(checkpoint: str | os.PathLike[str] | dict[str, Any]) -> ActorCritic:
+    """The ActorCritic stored in a runner checkpoint (a path or an already loaded payload), on the CPU, in eval
+    mode; ``.inference_policy()`` of it is what gets exported."""
+    payload = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
+    try:
+        dims = payload["dims"]
+        cfg = PolicyConfig(**payload["config"]["policy"])
+        policy = ActorCritic(dims["obs_dim"], dims["critic_obs_dim"], dims["num_actions"], cfg)
+        policy.load_state_dict(payload["model"])
+    except (KeyError, TypeError, RuntimeError) as err:
+        raise CheckpointError(f"not a runner checkpoint (dims, config.policy and model needed): {err!r}") from err
+    return policy.eval()
+
+
+# -- helpers ------------------------------------------------------------------------------------------------------
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _json_value(value: Any) -> Any:
+    """JSON-safe: NaN/inf become null (strict JSON has no NaN)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _cpu_state(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {key: value.detach().cpu().clone() for key, value in module.state_dict().items()}
+
+
+def _numpy_rng_state() -> dict[str, Any]:
+    """numpy's global (legacy MT19937) state as plain data: the key array becomes an int64 tensor."""
+    state = np.random.get_state(legacy=False)  # noqa: NPY002 (the global stream, see OnPolicyRunner.__init__)
+    assert isinstance(state, dict)
+    return {
+        "bit_generator": state["bit_generator"],
+        "key": torch.from_numpy(state["state"]["key"].astype(np.int64)),
+        "pos": int(state["state"]["pos"]),
+        "has_gauss": int(state["has_gauss"]),
+        "gauss": float(state["gauss"]),
+    }
+
+
+def _numpy_rng_from(saved: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "bit_generator": saved["bit_generator"],
+        "state": {"key": saved["key"].numpy().astype(np.uint32), "pos": saved["pos"]},
+        "has_gauss": saved["has_gauss"],
+        "gauss": saved["gauss"],
+    }

@@ -1,0 +1,199 @@
+"""One training run, end to end: resolve the config, build the env and the runner, train, export.
+
+A run folder holds everything needed to understand and continue it::
+
+    runs/<name>/
+        config.yaml          the resolved TrainConfig (every default written out), saved before training starts
+        metrics.jsonl        one line per iteration (curves: ``g1stack train plot``)
+        tb/                  TensorBoard scalars
+        checkpoints/         ckpt_<iteration>.pt, written atomically (a killed run resumes from the last one)
+        export/              policy.onnx + <motion>.npz: what ``g1stack deploy --policy`` loads
+        plots/               learning curves (PNG)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from g1stack.train.config_io import ConfigError, from_plain, merge, to_plain
+from g1stack.train.env.config import TrackingEnvConfig
+from g1stack.train.ppo.networks import PolicyConfig
+from g1stack.train.ppo.ppo import PPOConfig
+from g1stack.train.ppo.runner import RunnerConfig
+from g1stack.train.warm_start import WarmStartConfig
+
+METHODS = ("deepmimic",)
+"""Training methods this release implements (AMP and ADD: issue #5)."""
+
+CONFIG_FILE = "config.yaml"
+EXPORT_DIR = "export"
+POLICY_FILE = "policy.onnx"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A whole training run: method, env, networks, PPO and the runner."""
+
+    method: str = "deepmimic"
+    """Imitation method, one of METHODS."""
+    env: TrackingEnvConfig = field(default_factory=TrackingEnvConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    runner: RunnerConfig = field(default_factory=RunnerConfig)
+    warm_start: WarmStartConfig = field(default_factory=WarmStartConfig)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError(
+                f"method: {self.method!r} is not available; this release trains {', '.join(METHODS)} "
+                "(AMP and ADD are planned, see the issue tracker)"
+            )
+
+    def as_dict(self) -> dict[str, Any]:
+        return to_plain(self)
+
+
+def load_config(
+    path: str | os.PathLike[str] | None = None, overrides: list[dict[str, Any]] | None = None
+) -> TrainConfig:
+    """The defaults, then the YAML preset ``path`` (if any), then each override mapping, validated at the end."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"{p}: no such config file (presets: configs/train/*.yaml)")
+        try:
+            loaded = yaml.safe_load(p.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{p}: not valid YAML ({exc})") from None
+        if not isinstance(loaded, dict):
+            raise ConfigError(f"{p}: expected a mapping at the top level, got {type(loaded).__name__}")
+        data = loaded
+    for o in overrides or []:
+        data = merge(data, o)
+    return from_plain(TrainConfig, data)
+
+
+def save_config(cfg: TrainConfig, run_dir: Path) -> Path:
+    """Write the resolved config into the run folder (atomically)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / CONFIG_FILE
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(yaml.safe_dump(cfg.as_dict(), sort_keys=False))
+    os.replace(tmp, path)
+    return path
+
+
+def build_env(cfg: TrainConfig):
+    """The TrackingEnv of ``cfg`` (imports MuJoCo; seconds to build)."""
+    from g1stack.train.env.tracking_env import TrackingEnv
+
+    return TrackingEnv(dataclasses.replace(cfg.env, seed=cfg.runner.seed))
+
+
+def train(
+    cfg: TrainConfig,
+    run_dir: str | os.PathLike[str],
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    tensorboard: bool = True,
+    export: bool = True,
+) -> Path:
+    """Train ``cfg`` into ``run_dir`` (resuming from its last checkpoint if ``resume``); export at the end.
+
+    Returns the run folder. A run folder that already holds checkpoints is refused unless ``resume``.
+    """
+    from g1stack.train.ppo.checkpoint import latest_checkpoint
+    from g1stack.train.ppo.runner import OnPolicyRunner
+
+    run_dir = Path(run_dir)
+    if not resume and latest_checkpoint(run_dir) is not None:
+        raise ConfigError(f"{run_dir} already holds a training run; pass --resume to continue it or pick a new --run")
+    if resume and (run_dir / CONFIG_FILE).is_file():
+        saved = load_config(run_dir / CONFIG_FILE)
+        if saved.as_dict() != cfg.as_dict():
+            cfg = dataclasses.replace(saved, runner=cfg.runner)  # the run's own settings; iterations may grow
+    save_config(cfg, run_dir)
+    env = build_env(cfg)
+    try:
+        runner = OnPolicyRunner(
+            env,
+            cfg.policy,
+            cfg.ppo,
+            cfg.runner,
+            run_dir,
+            extra_payload={"train_config": json.loads(json.dumps(cfg.as_dict()))},
+            resume=resume,
+            tensorboard=tensorboard,
+        )
+        try:
+            if cfg.warm_start.enabled and runner.resumed_from is None and runner.iteration == 0:
+                from g1stack.train.warm_start import warm_start
+
+                figures = warm_start(runner.policy, env, cfg.warm_start, seed=cfg.runner.seed, progress=progress)
+                (run_dir / "warm_start.json").write_text(json.dumps(figures, indent=2) + "\n")
+            runner.learn(progress=progress)
+            runner.save()
+        finally:
+            runner.close()
+        if export:
+            export_policy(runner.policy, env, run_dir / EXPORT_DIR)
+            try:
+                from g1stack.train.plots import plot_learning_curves
+
+                plot_learning_curves(run_dir / "metrics.jsonl", run_dir / "plots")
+            except ValueError:
+                pass  # nothing to plot yet (a zero-iteration run)
+    finally:
+        env.close()
+    return run_dir
+
+
+def export_policy(policy, env, out_dir: str | os.PathLike[str]) -> Path:
+    """Write ``out_dir/policy.onnx`` (normaliser folded in, PolicySpec inside) and its reference motion beside it.
+
+    Single-clip policies only (deploy reads one MotionRef). Returns the ONNX path.
+    """
+    from g1stack.train.env.observations import OBS_ANCHOR_BODY
+    from g1stack.train.export import export_actor_critic, write_motion_for_policy
+
+    out_dir = Path(out_dir)
+    if env.reference.num_clips != 1:
+        raise ConfigError(
+            f"this policy tracks {env.reference.num_clips} clips; deploy runs single-clip policies, so export "
+            "one clip's policy (train with one --motion)"
+        )
+    clip_info = env.reference.clips[0]
+    clip = env.source_clips[0]
+    _, ref = write_motion_for_policy(clip, out_dir, clip_info.name, OBS_ANCHOR_BODY, overwrite=True)
+    spec = env.policy_spec(ref, extra={"method": "deepmimic", "motion": clip_info.name})
+    return export_actor_critic(policy, spec, out_dir / POLICY_FILE)
+
+
+def export_run(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None) -> Path:
+    """Export the latest checkpoint of ``run_dir`` (to ``run_dir/export`` by default). Returns the ONNX path."""
+    from g1stack.train.ppo.checkpoint import latest_checkpoint, load_checkpoint
+    from g1stack.train.ppo.networks import ActorCritic
+
+    run_dir = Path(run_dir)
+    path = latest_checkpoint(run_dir)
+    if path is None:
+        raise ConfigError(f"{run_dir}: no checkpoint to export (train first: g1stack train --run {run_dir})")
+    cfg = load_config(run_dir / CONFIG_FILE)
+    env = build_env(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=1)))
+    try:
+        payload = load_checkpoint(path)
+        policy = ActorCritic(env.obs_dim, env.critic_obs_dim, env.num_actions, cfg.policy)
+        policy.load_state_dict(payload["model"])
+        policy.eval()
+        return export_policy(policy, env, Path(out_dir) if out_dir is not None else run_dir / EXPORT_DIR)
+    finally:
+        env.close()
