@@ -18,7 +18,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "these machines are shared and noisy.\n\n"
             "examples:\n"
             "  g1stack bench hw --json > bench_hw.json\n"
-            "  g1stack bench deploy --json > bench_deploy.json"
+            "  g1stack bench deploy --json > bench_deploy.json\n"
+            "  g1stack bench train --json > bench_train.json"
         ),
     )
     areas = bench.add_subparsers(dest="bench_area", metavar="AREA", required=True)
@@ -57,6 +58,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     dep.add_argument("--json", action="store_true", help="print JSON (default: the same, indented)")
     dep.set_defaults(handler=_deploy)
 
+    tr = areas.add_parser(
+        "train",
+        help="training env steps/s vs bare physics; time to a tracking criterion; sim2sim figures of two runs",
+        formatter_class=HelpFormatter,
+        description=(
+            "1. env throughput: full TrackingEnv policy steps (physics, randomisation, observations, rewards,\n"
+            "   resets; small random actions) vs bare mujoco.rollout stepping of the same model, N and threads,\n"
+            "   interleaved A, B, A, B…: median and p99 per-step time of each, ratio of medians (goal >= 0.85);\n"
+            "2. --run DIR: from DIR/eval.jsonl, the env steps and seconds until success_rate >= 0.9 and\n"
+            "   body_pos_error_m <= 0.05 (null, with the best figures so far, if never reached);\n"
+            "3. --compare RUN_A RUN_B: the sim2sim and evaluation JSON figures of two runs side by side\n"
+            "   (e.g. with and without the actuator + latency randomisation terms). docs/train.md.\n\n"
+            "examples:\n"
+            "  g1stack bench train --json > bench_train.json\n"
+            "  g1stack bench train --num-envs 256 --threads 16 --seconds 10\n"
+            "  g1stack bench train --no-throughput --run runs/arm_wave --compare runs/arm_wave runs/arm_wave_no_act"
+        ),
+    )
+    tr.add_argument("--num-envs", type=int, default=64, help="parallel envs (default 64)")
+    tr.add_argument("--threads", type=int, default=None, help="physics threads, both sides (default: all cores)")
+    tr.add_argument("--seconds", type=float, default=10.0, help="timed seconds, both sides together (default 10)")
+    tr.add_argument("--run", metavar="DIR", help="training run whose eval.jsonl gives the time to the criterion")
+    tr.add_argument("--compare", nargs=2, metavar=("RUN_A", "RUN_B"), help="two runs whose sim2sim figures to tabulate")
+    tr.add_argument("--no-throughput", action="store_true", help="skip part 1 (only --run / --compare)")
+    tr.add_argument("--json", action="store_true", help="print JSON on one line (default: the same, indented)")
+    tr.set_defaults(handler=_train)
+
 
 def _deploy(args: argparse.Namespace) -> int:
     from g1stack.contract.errors import G1StackError
@@ -66,6 +94,20 @@ def _deploy(args: argparse.Namespace) -> int:
         raise G1StackError("bench deploy: --iterations and --trials must be >= 1 and --seconds > 0")
     report = run(iterations=args.iterations, writer_seconds=args.seconds, fault_trials=args.trials,
                  daemon=not args.no_daemon, realtime=args.realtime)  # fmt: skip
+    print(json.dumps(report, indent=2 if not args.json else None))
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from g1stack.contract.errors import G1StackError
+    from g1stack.train.bench import run
+
+    if args.num_envs < 1 or args.seconds <= 0 or (args.threads is not None and args.threads < 1):
+        raise G1StackError("bench train: --num-envs and --threads must be >= 1 and --seconds > 0")
+    if args.no_throughput and args.run is None and args.compare is None:
+        raise G1StackError("bench train: --no-throughput leaves nothing to do without --run or --compare")
+    report = run(num_envs=args.num_envs, threads=args.threads, seconds=args.seconds, run_dir=args.run,
+                 compare=args.compare, throughput=not args.no_throughput)  # fmt: skip
     print(json.dumps(report, indent=2 if not args.json else None))
     return 0
 

@@ -20,6 +20,8 @@ AREAS: dict[str, str] = {
     "assets": "g1stack.assets_cli",
     "robot": "g1stack.sim.cli",
     "motion": "g1stack.train.motion.cli",
+    "train": "g1stack.train.cli",  # registers `train` and `export`
+    "eval": "g1stack.train.eval_cli",
     "hw": "g1stack.hw_drivers.cli",
     "deploy": "g1stack.deploy.cli",  # registers `deploy`, `ctl` and `log`
     "bench": "g1stack.bench_cli",

@@ -30,6 +30,10 @@ Holding the robot (``hold``):
   the standing position, ``F = k·(p* − p) − c·v`` (translation only, applied at the pelvis centre of mass).
 - ``"none"``: free; the robot stands on the floor in the default pose and falls unless controlled.
 
+Model perturbation (``perturbation``, a :class:`ModelPerturbation`): a robot that differs from the nominal model
+the policy was trained on — heavier links, other foot friction, weaker or stiffer motors — for sim2sim checks on
+randomisation the policy never saw. The identity perturbation (the default) changes nothing.
+
 The plant starts in the ``default_pose`` keyframe (upright, the default joint pose, soles on the floor).
 """
 
@@ -49,7 +53,7 @@ from g1stack.contract.g1_constants import g1_robot_spec
 from g1stack.contract.robot_spec import RobotSpec
 from g1stack.hw_drivers.types import HardwareError
 from g1stack.sim.g1_model import DEFAULT_POSE_KEY, ROOT_BODY, G1Indices, build_g1_spec, robot_collision_geoms
-from g1stack.sim.sensors import PELVIS_ACCEL, PELVIS_GYRO, PELVIS_LINVEL, PELVIS_QUAT, sensor_slice
+from g1stack.sim.sensors import FOOT_BODIES, PELVIS_ACCEL, PELVIS_GYRO, PELVIS_LINVEL, PELVIS_QUAT, sensor_slice
 
 HOLDS = ("fixed", "band", "none")
 
@@ -109,6 +113,49 @@ class SensorNoise:
 
 
 @dataclass(frozen=True)
+class ModelPerturbation:
+    """How the simulated robot differs from the nominal model (1.0 / None everywhere: not at all).
+
+    Written into the plant's own model copy once, at construction. The gains and the torque limit act on the motor
+    law: a command with kp, kd is applied as kp·kp_scale, kd·kd_scale and clipped to ±effort·effort_scale — what a
+    motor whose real gains or strength differ from the nominal ones does.
+    """
+
+    mass_scale: float = 1.0
+    """Multiplier of every robot body's mass and rotational inertia (a uniform density change), dimensionless."""
+    foot_friction: float | None = None
+    """Sliding friction coefficient of the foot collision geoms, ABSOLUTE (dimensionless, as the training
+    randomisation's ``friction``); the feet get the highest contact priority so MuJoCo uses it rather than
+    max(floor, foot). None: the model's."""
+    kp_scale: float = 1.0
+    """Multiplier of the stiffness every motor applies (commanded kp and the undriven joints' kp), dimensionless."""
+    kd_scale: float = 1.0
+    """Multiplier of the damping every motor applies (commanded kd and the undriven joints' kd), dimensionless."""
+    effort_scale: float = 1.0
+    """Multiplier of every actuator's torque limit ±effort (motor strength), dimensionless."""
+
+    def __post_init__(self) -> None:
+        for name in ("mass_scale", "kp_scale", "kd_scale", "effort_scale"):
+            value = getattr(self, name)
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and value > 0.0):
+                raise ValueError(f"perturbation {name} must be a finite number > 0, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        f = self.foot_friction
+        if f is not None:
+            number = isinstance(f, (int, float)) and not isinstance(f, bool)
+            if not (number and math.isfinite(f) and f >= 0.0):
+                raise ValueError(f"perturbation foot_friction must be a finite number >= 0 or None, got {f!r}")
+            object.__setattr__(self, "foot_friction", float(f))
+
+    @property
+    def is_identity(self) -> bool:
+        """True when the perturbation changes nothing."""
+        scales = (self.mass_scale, self.kp_scale, self.kd_scale, self.effort_scale)
+        return self.foot_friction is None and all(s == 1.0 for s in scales)
+
+
+@dataclass(frozen=True)
 class PlantConfig:
     """How :func:`make_g1_plant` builds a MuJoCoPlant."""
 
@@ -128,6 +175,8 @@ class PlantConfig:
     """Collide the robot's links with each other (the floor always collides). None: not for ``hold="fixed"``
     (on the stand, bus tests step every joint at once and an arm stepped inward would stop on the hip), yes
     otherwise (as in training)."""
+    perturbation: ModelPerturbation = field(default_factory=ModelPerturbation)
+    """Mass, foot friction, motor gains and strength differing from the nominal model (default: none)."""
 
     @property
     def weightless(self) -> bool:
@@ -142,6 +191,8 @@ class PlantConfig:
             raise ValueError(f"unknown hold {self.hold!r}; known: {', '.join(HOLDS)}")
         if not (math.isfinite(self.fixed_lift) and self.fixed_lift >= 0.0):
             raise ValueError(f"fixed_lift must be >= 0 m, got {self.fixed_lift}")
+        if not isinstance(self.perturbation, ModelPerturbation):
+            raise ValueError(f"perturbation must be a ModelPerturbation, got {type(self.perturbation).__name__}")
 
 
 @functools.lru_cache(maxsize=4)
@@ -246,8 +297,13 @@ class MuJoCoPlant:
             model.geom_conaffinity[robot_geoms] = 0
             world = model.geom_bodyid == 0
             model.geom_conaffinity[world] |= 2
-        self._hw_gainprm = model.actuator_gainprm[:, 0].copy()  # the hardware kp/kd the model was built with
-        self._hw_biasprm = model.actuator_biasprm[:, :3].copy()
+        perturbation = self.config.perturbation
+        self._kp_scale, self._kd_scale = perturbation.kp_scale, perturbation.kd_scale
+        if not perturbation.is_identity:
+            _perturb_model(model, self.data, perturbation)
+        # The hardware kp/kd the model was built with, as the (perturbed) motors apply them: b1 = −kp, b2 = −kd.
+        self._hw_gainprm = model.actuator_gainprm[:, 0] * self._kp_scale
+        self._hw_biasprm = model.actuator_biasprm[:, :3] * np.array([1.0, self._kp_scale, self._kd_scale])
         self.effort = model.actuator_forcerange[self._act, 1].copy()
         n = len(self.joint_names)
         self.cmd_q, self.cmd_dq = np.zeros(n), np.zeros(n)
@@ -332,7 +388,7 @@ class MuJoCoPlant:
     def _apply(self, idx: np.ndarray) -> None:
         """Write the commands of joints ``idx`` into their actuators (lock held)."""
         model, a = self.model, self._act[idx]
-        kp, kd = self.cmd_kp[idx], self.cmd_kd[idx]
+        kp, kd = self.cmd_kp[idx] * self._kp_scale, self.cmd_kd[idx] * self._kd_scale  # the motors' real gains
         model.actuator_gainprm[a, 0] = kp
         model.actuator_biasprm[a, 0] = self.cmd_tau[idx] + kd * self.cmd_dq[idx]
         model.actuator_biasprm[a, 1] = -kp
@@ -405,11 +461,12 @@ class MuJoCoPlant:
         with self.lock:
             np.take(self.data.qpos, self._qadr[idx], out=q)
             np.take(self.data.qvel, self._vadr[idx], out=dq)
-            # τ = clip(tau + kp·(q* − q) + kd·(dq* − dq), ±effort), from the exact state (before noise).
+            # τ = clip(tau + kp·(q* − q) + kd·(dq* − dq), ±effort), from the exact state (before noise), with the
+            # gains the motors really apply (the commanded ones × the perturbation's scales).
             np.subtract(self.cmd_q[idx], q, out=tau)
-            tau *= self.cmd_kp[idx]
+            tau *= self.cmd_kp[idx] * self._kp_scale
             tau += self.cmd_tau[idx]
-            tau += self.cmd_kd[idx] * (self.cmd_dq[idx] - dq)
+            tau += (self.cmd_kd[idx] * self._kd_scale) * (self.cmd_dq[idx] - dq)
             effort = self.effort[idx]
             np.clip(tau, -effort, effort, out=tau)
             if noise.joint_pos_std:
@@ -466,6 +523,26 @@ def _rotate_by_small(quat: np.ndarray, rotvec: np.ndarray) -> None:
     quat /= np.linalg.norm(quat)
 
 
+def _perturb_model(model: mujoco.MjModel, data: mujoco.MjData, p: ModelPerturbation) -> None:
+    """Write the model terms of ``p`` into ``model`` (the plant's own copy; once, before the first reset)."""
+    if p.mass_scale != 1.0:
+        model.body_mass[1:] *= p.mass_scale  # every body but the world
+        model.body_inertia[1:] *= p.mass_scale
+        mujoco.mj_setConst(model, data)  # subtree masses and inverse weights follow the new masses
+    if p.foot_friction is not None:
+        foot_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in FOOT_BODIES.values()]
+        robot_geoms = robot_collision_geoms(model)
+        feet = robot_geoms[np.isin(model.geom_bodyid[robot_geoms], foot_ids)]
+        if feet.size == 0:
+            raise HardwareError("perturbation foot_friction: the model has no foot collision geoms")
+        others = np.setdiff1d(np.arange(model.ngeom), feet)
+        model.geom_friction[feet, 0] = p.foot_friction
+        # Equal priorities mix as max(floor 1.0, foot): a higher priority makes the contact use the foot's value.
+        model.geom_priority[feet] = int(model.geom_priority[others].max(initial=0)) + 1
+    if p.effort_scale != 1.0:
+        model.actuator_forcerange[:] *= p.effort_scale
+
+
 def make_g1_plant(
     joint_names: tuple[str, ...] | None = None,
     *,
@@ -477,6 +554,7 @@ def make_g1_plant(
     seed: int = 0,
     gravity_compensation: bool | None = None,
     self_collision: bool | None = None,
+    perturbation: ModelPerturbation | None = None,
 ) -> MuJoCoPlant:
     """A MuJoCo G1 plant driving ``joint_names`` (default: all joints of ``variant``).
 
@@ -494,6 +572,7 @@ def make_g1_plant(
             seed=seed,
             gravity_compensation=gravity_compensation,
             self_collision=self_collision,
+            perturbation=perturbation if perturbation is not None else defaults.perturbation,
         )
     except ValueError as exc:
         raise HardwareError(f"G1 plant: {exc}") from None

@@ -14,8 +14,10 @@ from typing import Any
 
 import yaml
 
+from g1stack.contract.errors import G1StackError
 
-class ConfigError(ValueError):
+
+class ConfigError(G1StackError, ValueError):
     """A config file or override does not fit the schema; the message names the key path."""
 
 
@@ -66,6 +68,12 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}")
         return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
     if inner is float:
+        if isinstance(value, str):
+            # YAML 1.1 reads 3e-4 (no dot) as a string; a float field takes it as the number it spells.
+            try:
+                value = float(value)
+            except ValueError:
+                raise ConfigError(f"{where}: expected a number, got {value!r}") from None
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         return float(value)

@@ -4,7 +4,8 @@ A run folder holds everything needed to understand and continue it::
 
     runs/<name>/
         config.yaml          the resolved TrainConfig (every default written out), saved before training starts
-        metrics.jsonl        one line per iteration (curves: ``g1stack train plot``)
+        metrics.jsonl        one line per iteration (learning curves in plots/)
+        eval.jsonl           periodic evaluations from frame 0 (``eval.every``): success rate, tracking errors
         tb/                  TensorBoard scalars
         checkpoints/         ckpt_<iteration>.pt, written atomically (a killed run resumes from the last one)
         export/              policy.onnx + <motion>.npz: what ``g1stack deploy --policy`` loads
@@ -38,6 +39,20 @@ POLICY_FILE = "policy.onnx"
 
 
 @dataclass(frozen=True)
+class EvalConfig:
+    """Periodic evaluation during training (what the learning benchmark reads from eval.jsonl)."""
+
+    every: int = 0
+    """Iterations between two evaluations; 0 = off."""
+    episodes: int = 16
+    """Episodes (one per eval env) per evaluation, each from the clip's first frame, fresh randomisation draws."""
+
+    def __post_init__(self) -> None:
+        if self.every < 0 or self.episodes < 1:
+            raise ConfigError(f"eval: every must be >= 0 and episodes >= 1, got {self.every}, {self.episodes}")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """A whole training run: method, env, networks, PPO and the runner."""
 
@@ -48,6 +63,7 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     runner: RunnerConfig = field(default_factory=RunnerConfig)
     warm_start: WarmStartConfig = field(default_factory=WarmStartConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -120,8 +136,13 @@ def train(
     if resume and (run_dir / CONFIG_FILE).is_file():
         saved = load_config(run_dir / CONFIG_FILE)
         if saved.as_dict() != cfg.as_dict():
-            cfg = dataclasses.replace(saved, runner=cfg.runner)  # the run's own settings; iterations may grow
-    save_config(cfg, run_dir)
+            cfg = dataclasses.replace(saved, runner=cfg.runner, eval=cfg.eval)  # the run's own settings but these
+    from g1stack.train.ppo.distributed import DistributedContext
+
+    # Under torchrun every rank runs this function; only rank 0 writes the run folder's files.
+    dist = DistributedContext.from_env(cfg.runner.device)
+    if dist.is_main:
+        save_config(cfg, run_dir)
     env = build_env(cfg)
     try:
         runner = OnPolicyRunner(
@@ -133,18 +154,25 @@ def train(
             extra_payload={"train_config": json.loads(json.dumps(cfg.as_dict()))},
             resume=resume,
             tensorboard=tensorboard,
+            dist=dist,
         )
         try:
             if cfg.warm_start.enabled and runner.resumed_from is None and runner.iteration == 0:
-                from g1stack.train.warm_start import warm_start
+                if dist.is_main:
+                    from g1stack.train.warm_start import warm_start
 
-                figures = warm_start(runner.policy, env, cfg.warm_start, seed=cfg.runner.seed, progress=progress)
-                (run_dir / "warm_start.json").write_text(json.dumps(figures, indent=2) + "\n")
+                    figures = warm_start(runner.policy, env, cfg.warm_start, seed=cfg.runner.seed, progress=progress)
+                    (run_dir / "warm_start.json").write_text(json.dumps(figures, indent=2) + "\n")
+                dist.broadcast_module(runner.policy)  # every rank starts from rank 0's warm-started actor
+            if cfg.eval.every > 0:
+                from g1stack.train.eval import EvalCallback
+
+                runner.iteration_callbacks.append(EvalCallback(cfg, runner, cfg.eval.every, cfg.eval.episodes))
             runner.learn(progress=progress)
             runner.save()
         finally:
             runner.close()
-        if export:
+        if export and dist.is_main:
             export_policy(runner.policy, env, run_dir / EXPORT_DIR)
             try:
                 from g1stack.train.plots import plot_learning_curves
@@ -152,6 +180,7 @@ def train(
                 plot_learning_curves(run_dir / "metrics.jsonl", run_dir / "plots")
             except ValueError:
                 pass  # nothing to plot yet (a zero-iteration run)
+        dist.barrier()
     finally:
         env.close()
     return run_dir

@@ -20,6 +20,11 @@ options:
   gravity_compensation: null     # null = on for hold: fixed only (weightless links)
   self_collision: null           # null = off for hold: fixed only
   latency_s: 0.0                 # s, command latency, rounded up to whole 5 ms physics steps
+  mass_scale: 1.0                # perturbation: body masses and inertias × this
+  foot_friction: null            # perturbation: absolute foot friction; null = the model's
+  kp_scale: 1.0                  # perturbation: applied stiffness = commanded kp × this
+  kd_scale: 1.0                  # perturbation: applied damping = commanded kd × this
+  effort_scale: 1.0              # perturbation: torque limits × this
   joint_pos_noise_std: 0.0       # rad
   joint_vel_noise_std: 0.0       # rad/s
   gyro_noise_std: 0.0            # rad/s

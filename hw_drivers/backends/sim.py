@@ -11,6 +11,9 @@ they are bolted to) talk through function calls, but the device behaves like the
   commands wait in a small preallocated ring; commands that would take effect at the same step are coalesced
   (only the latest counts, as on a real bus where a newer frame overwrites the motor's setpoint).
 - **Sensor noise**: Gaussian, added by the plant to the joint and IMU readings (``*_noise_std``).
+- **Model perturbation** (``mass_scale``, ``foot_friction``, ``kp_scale``, ``kd_scale``, ``effort_scale``): a robot
+  that differs from the nominal model (``mujoco_plant.ModelPerturbation``), for sim2sim on randomisation the policy
+  never saw; with ``latency_s``, the ``g1stack eval --sim2sim --perturb`` knobs.
 - **Holding the robot**: ``hold`` = ``fixed`` (pelvis welded in the air: a test stand), ``band`` (Unitree-style
   elastic band) or ``none``.
 - **Time**: ``mode: realtime`` steps the plant on a PlantRunner thread at ``realtime_factor`` × wall time (for the
@@ -46,7 +49,14 @@ from g1stack.contract.g1_constants import g1_robot_spec
 from g1stack.hw_drivers.base import BackendTiming, HardwareBackend
 from g1stack.hw_drivers.devices.faults import CommandLog, FaultConfig
 from g1stack.hw_drivers.devices.pair import SimPair
-from g1stack.hw_drivers.mujoco_plant import HOLDS, BandConfig, MuJoCoPlant, SensorNoise, make_g1_plant
+from g1stack.hw_drivers.mujoco_plant import (
+    HOLDS,
+    BandConfig,
+    ModelPerturbation,
+    MuJoCoPlant,
+    SensorNoise,
+    make_g1_plant,
+)
 from g1stack.hw_drivers.plant import Plant, PlantRunner
 from g1stack.hw_drivers.profile import BackendProfile, parse_options
 from g1stack.hw_drivers.types import HardwareError, JointCommand, JointFault, JointLimits, RobotState
@@ -95,6 +105,16 @@ class SimBackendConfig:
     """Accelerometer noise per axis, m/s² (std)."""
     quat_noise_std: float = 0.0
     """Orientation noise, rad (std per axis of a small random rotation)."""
+    mass_scale: float = 1.0
+    """Perturbation: every robot body's mass and inertia × this (dimensionless)."""
+    foot_friction: float | None = None
+    """Perturbation: sliding friction of the foot geoms, absolute (dimensionless); null = the model's."""
+    kp_scale: float = 1.0
+    """Perturbation: the stiffness the motors apply = commanded kp × this (dimensionless)."""
+    kd_scale: float = 1.0
+    """Perturbation: the damping the motors apply = commanded kd × this (dimensionless)."""
+    effort_scale: float = 1.0
+    """Perturbation: every torque limit × this (dimensionless)."""
     realtime_factor: float = 1.0
     """``mode: realtime``: simulated seconds per wall-clock second."""
     expose_base_lin_vel: bool = False
@@ -114,6 +134,7 @@ class SimBackendConfig:
         # Build the parts once so their own checks run now (at profile load), not at configure.
         self.band_config()
         self.noise()
+        self.perturbation()
 
     def band_config(self) -> BandConfig:
         return BandConfig(self.band_stiffness, self.band_damping, self.band_height, self.band_lift)
@@ -124,17 +145,21 @@ class SimBackendConfig:
             self.quat_noise_std,
         )  # fmt: skip
 
+    def perturbation(self) -> ModelPerturbation:
+        return ModelPerturbation(self.mass_scale, self.foot_friction, self.kp_scale, self.kd_scale, self.effort_scale)
+
     def build_plant(self, joint_names: tuple[str, ...]) -> MuJoCoPlant:
         return make_g1_plant(
             joint_names, hold=self.hold, variant=self.variant, band=self.band_config(), fixed_lift=self.fixed_lift,
             noise=self.noise(), seed=self.seed, gravity_compensation=self.gravity_compensation,
-            self_collision=self.self_collision,
+            self_collision=self.self_collision, perturbation=self.perturbation(),
         )  # fmt: skip
 
 
 _PLANT_OPTIONS = frozenset(
     {"variant", "hold", "band_stiffness", "band_damping", "band_height", "band_lift", "fixed_lift"}
     | {"gravity_compensation", "self_collision"}
+    | {"mass_scale", "foot_friction", "kp_scale", "kd_scale", "effort_scale"}
     | {f.name for f in fields(SimBackendConfig) if f.name.endswith("_noise_std")}
 )
 """Options that shape the plant; meaningless when simulated_pair is handed a plant."""

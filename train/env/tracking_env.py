@@ -203,6 +203,10 @@ class TrackingEnv:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
             self.start_sampler.rng = self.rng
+            if self._obs_builder.noise_enabled:  # a fresh noise stream too, so a reseeded run repeats exactly
+                self._obs_builder = ObsBuilder(
+                    self.obs_spec, self._obs_builder.ctx, self.num_envs, rng=np.random.default_rng(seed + 1)
+                )
         self._reset_envs(self._env_index)
         self._read_state()
         return self._observe()
@@ -238,14 +242,15 @@ class TrackingEnv:
 
         info: dict[str, float] = {f"reward/{k}": float(np.mean(v)) for k, v in terms.items()}
         for k, v in self.last_errors.items():
-            info[f"error/{k}"] = float(np.mean(v))
+            if np.ndim(v) == 1:  # (N,) figures; the per-joint / per-body arrays are for evaluation
+                info[f"error/{k}"] = float(np.mean(v))
         final_critic = None
         if not np.any(done):
             self.start_sampler.record(self._no_env, self._no_time, self._no_fail)  # the EMA decays every step
         else:
             ids = np.flatnonzero(done)
-            _, critic_before = self._observe()
-            final_critic = critic_before.copy()
+            self._fill_inputs()
+            final_critic = self._critic()
             info["episode/return"] = float(np.mean(self.episode_return[ids]))
             info["episode/length_s"] = float(np.mean(self.episode_steps[ids]) * cfg.control_dt)
             info["episode/terminated_frac"] = float(np.mean(terminated[ids]))
@@ -329,7 +334,7 @@ class TrackingEnv:
         terms["joint_limit"] = limit
         terms["imitation"] = r_imitation
         reward = reward - cfg.action_rate_weight * action_rate - cfg.joint_limit_weight * limit
-        self.last_errors = {k: v for k, v in tracking_errors(ref, rob, self.bodies).items() if np.ndim(v) == 1}
+        self.last_errors = tracking_errors(ref, rob, self.bodies)
         return reward, terms
 
     # -- resets -------------------------------------------------------------------------------------------------
@@ -404,8 +409,22 @@ class TrackingEnv:
         np.divide(np.minimum(self.ticks, rows - 1), rows, out=inp.phase)  # k / K, held at (K − 1) / K
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """(actor obs, critic obs) of the current state; pushes one frame into the actor's history."""
         self._fill_inputs()
         actor = self._obs_builder.compute(self.inputs)
+        if self._skill:
+            return np.concatenate([actor, self._onehot()], axis=1), self._critic()
+        return actor.copy(), self._critic()
+
+    def _onehot(self) -> np.ndarray:
+        onehot = np.zeros((self.num_envs, self.reference.num_clips), dtype=np.float32)
+        onehot[self._env_index, self.clip_ids] = 1.0
+        return onehot
+
+    def _critic(self) -> np.ndarray:
+        """The privileged critic observation of the current state (no noise, no history; leaves the actor's
+        observation history alone, so it can be taken for the final state of finished envs). Call after
+        ``_fill_inputs``."""
         frame = self._critic_builder.compute(self.inputs)
         rob, n = self.robot_state_now, self.num_envs
         root_quat = rob.root_quat
@@ -417,14 +436,9 @@ class TrackingEnv:
         err = (target_pos - rob.body_pos).reshape(-1, 3)
         err_b = quat_apply_inverse(np.repeat(root_quat, b, axis=0), err).reshape(n, b * 3)
         parts = [frame, lin_b, rob.root_pos[:, 2:3], rel_b, err_b]
-        obs = actor
         if self._skill:
-            onehot = np.zeros((n, self.reference.num_clips), dtype=np.float32)
-            onehot[self._env_index, self.clip_ids] = 1.0
-            obs = np.concatenate([actor, onehot], axis=1)
-            parts.insert(1, onehot)
-        critic = np.concatenate(parts, axis=1).astype(np.float32)
-        return (obs if obs is not actor else actor.copy()), critic
+            parts.insert(1, self._onehot())
+        return np.concatenate(parts, axis=1).astype(np.float32)
 
     # -- contract and deploy parity -------------------------------------------------------------------------------
 

@@ -6,6 +6,7 @@
 4. the update: epochs × shuffled minibatches over one rollout.
 
 Rollout collection and GAE live in the runner and ``storage.py``; this file only consumes a filled RolloutStorage.
+In a data-parallel run (``distributed.py``) the update averages the KL estimate and the gradients over ranks.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import torch
 from torch import nn
 
 from g1stack.contract.errors import SpecError
+from g1stack.train.ppo.distributed import DistributedContext
 from g1stack.train.ppo.networks import ActorCritic
 from g1stack.train.ppo.storage import RolloutStorage
 
@@ -168,11 +170,17 @@ def adaptive_learning_rate(lr: float, kl: float, cfg: PPOConfig) -> float:
 
 
 class PPO:
-    """Optimises an ActorCritic on filled rollouts. ``learning_rate`` is the current (possibly adapted) rate."""
+    """Optimises an ActorCritic on filled rollouts. ``learning_rate`` is the current (possibly adapted) rate.
 
-    def __init__(self, actor_critic: ActorCritic, cfg: PPOConfig) -> None:
+    ``dist``: the data-parallel context (default: a single process). With several ranks every minibatch uses the
+    KL averaged over ranks for the learning rate and steps with the gradients averaged over ranks, so ranks that
+    start identical stay identical.
+    """
+
+    def __init__(self, actor_critic: ActorCritic, cfg: PPOConfig, dist: DistributedContext | None = None) -> None:
         self.actor_critic = actor_critic
         self.cfg = cfg
+        self.dist = DistributedContext() if dist is None else dist
         self.learning_rate = cfg.learning_rate
         # Parameters only: with a fixed covariance log_std is a buffer and is not optimised.
         self.optimizer = torch.optim.Adam(actor_critic.parameters(), lr=self.learning_rate)
@@ -211,7 +219,9 @@ class PPO:
             log_prob, entropy, value, mean = policy.evaluate(mb.obs, mb.critic_obs, mb.actions)
 
             with torch.no_grad():
-                kl = gaussian_kl(mb.old_means, old_log_std, mean, policy.log_std).mean().item()
+                kl_mean = gaussian_kl(mb.old_means, old_log_std, mean, policy.log_std).mean()
+                # The mean over ranks, so that every rank adapts its learning rate identically.
+                kl = (self.dist.all_reduce_mean(kl_mean) if self.dist.enabled else kl_mean).item()
             if cfg.schedule == "adaptive":
                 self._set_learning_rate(adaptive_learning_rate(self.learning_rate, kl, cfg))
 
@@ -223,6 +233,7 @@ class PPO:
 
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            self.dist.all_reduce_gradients(policy.parameters())  # mean over ranks; a no-op in a single process
             nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
             self.optimizer.step()
 

@@ -9,6 +9,10 @@ Resuming (``resume=True`` or :meth:`OnPolicyRunner.resume`) restores the model, 
 RNG states from the latest checkpoint, cuts ``metrics.jsonl`` (and the TensorBoard event stream) back to that
 iteration so no curve doubles, and continues. The env is not part of a checkpoint: a resumed run starts fresh episodes
 (env seeded with ``seed + iteration``); episodes in flight at the kill are lost.
+
+Launched by torchrun with WORLD_SIZE > 1, the runner trains data-parallel (``distributed.py``): each rank steps its
+own env copy, seeded with ``seed + rank``; only rank 0 writes logs and checkpoints; ``save`` and resuming are
+collective (every rank calls them).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from g1stack.train.ppo.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from g1stack.train.ppo.distributed import DistributedContext
 from g1stack.train.ppo.networks import ActorCritic, PolicyConfig
 from g1stack.train.ppo.ppo import PPO, PPOConfig
 from g1stack.train.ppo.storage import RolloutStorage
@@ -57,7 +62,7 @@ class RunnerConfig:
 
     seed: int = 0
     """Seeds torch's global RNG (network init), numpy's global RNG, the runner's own generators (exploration noise:
-    seed + 1, minibatch shuffle: seed) and ``env.reset``."""
+    seed + 1, minibatch shuffle: seed) and ``env.reset``; data-parallel rank r uses seed + r in its place."""
     num_iterations: int = 1000
     """Total iterations the run should reach (a resumed run continues up to the same total)."""
     save_interval: int = 50
@@ -67,7 +72,8 @@ class RunnerConfig:
     torch_threads: int | None = None
     """``torch.set_num_threads`` value; None leaves torch's default."""
     device: str = "cpu"
-    """Torch device for the networks and rollout storage; env data crosses as numpy."""
+    """Torch device for the networks and rollout storage; env data crosses as numpy. Under torchrun give "cuda"
+    (no index): each worker then uses GPU LOCAL_RANK."""
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -98,8 +104,10 @@ class OnPolicyRunner:
         resume: load the latest checkpoint in ``run_dir`` if there is one (a fresh start if there is none; see
             ``resumed_from``). The configs given here are used; the policy config must match the checkpoint's.
         tensorboard: write TensorBoard scalars to ``run_dir/tb`` (the writer is created on the first log).
+        dist: the data-parallel context; None reads it from torchrun's environment
+            (``DistributedContext.from_env``), a single process when WORLD_SIZE is unset or 1.
 
-    Constructing seeds torch's and numpy's global RNGs with ``runner_cfg.seed``.
+    Constructing seeds torch's and numpy's global RNGs with ``runner_cfg.seed`` (+ rank in a data-parallel run).
     """
 
     def __init__(
@@ -113,6 +121,7 @@ class OnPolicyRunner:
         *,
         resume: bool = False,
         tensorboard: bool = True,
+        dist: DistributedContext | None = None,
     ) -> None:
         if extra_payload is not None and not isinstance(extra_payload, dict):
             raise TypeError(f"extra_payload must be a dict or None, got {type(extra_payload).__name__}")
@@ -124,29 +133,34 @@ class OnPolicyRunner:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.extra_payload = extra_payload
         self.tensorboard = tensorboard
-        self.device = torch.device(runner_cfg.device)
+        self.dist = DistributedContext.from_env(runner_cfg.device) if dist is None else dist
+        """Rank and world size of a data-parallel run (a single process by default); callbacks that write files
+        should check ``dist.is_main``."""
+        self.device = self.dist.resolve_device(runner_cfg.device)
         if runner_cfg.torch_threads is not None:
             torch.set_num_threads(runner_cfg.torch_threads)
 
-        torch.manual_seed(runner_cfg.seed)
+        self.seed = runner_cfg.seed + self.dist.rank
+        """This rank's seed: ``runner_cfg.seed`` + rank, so data-parallel workers explore differently."""
+        torch.manual_seed(self.seed)
         # numpy's global RNG is seeded and checkpointed for code that uses it (the env itself should own a
         # np.random.Generator seeded through reset(seed)).
-        np.random.seed(runner_cfg.seed)  # noqa: NPY002
+        np.random.seed(self.seed)  # noqa: NPY002
         # Own generators, so a runner's noise and shuffles do not depend on other users of the global RNG.
-        self.generator = torch.Generator().manual_seed(runner_cfg.seed)
+        self.generator = torch.Generator().manual_seed(self.seed)
         """CPU generator of the minibatch shuffle (its state is checkpointed)."""
-        self.action_generator = torch.Generator(device=self.device).manual_seed(runner_cfg.seed + 1)
+        self.action_generator = torch.Generator(device=self.device).manual_seed(self.seed + 1)
         """Generator of the exploration noise, on the training device (its state is checkpointed)."""
 
         self.policy = ActorCritic(env.obs_dim, env.critic_obs_dim, env.num_actions, policy_cfg).to(self.device)
-        self.ppo = PPO(self.policy, ppo_cfg)
+        self.ppo = PPO(self.policy, ppo_cfg, self.dist)
         self.storage = RolloutStorage(
             ppo_cfg.num_steps_per_env, env.num_envs, env.obs_dim, env.critic_obs_dim, env.num_actions, self.device
         )
         self.iteration = 0
         """Completed iterations."""
         self.env_steps = 0
-        """Total env transitions collected (iterations × T × N)."""
+        """Total env transitions collected by all ranks (iterations × T × N × world_size)."""
         self.elapsed_s = 0.0
         """Collection + learning seconds over the whole run, resumed parts included."""
         self.iteration_callbacks: list[Callable[[int, dict[str, Any]], None]] = []
@@ -163,9 +177,11 @@ class OnPolicyRunner:
         self._purge_step: int | None = None
 
         if resume:
-            path = latest_checkpoint(self.run_dir)
+            path = self._agreed_checkpoint(latest_checkpoint(self.run_dir))
             if path is not None:
                 self.load(path)
+        # Every rank starts from rank 0's network and normaliser statistics (a no-op in a single process).
+        self.dist.broadcast_module(self.policy)
 
     @classmethod
     def resume(
@@ -175,10 +191,12 @@ class OnPolicyRunner:
         extra_payload: dict[str, Any] | None = None,
         *,
         tensorboard: bool = True,
+        dist: DistributedContext | None = None,
     ) -> OnPolicyRunner:
         """A runner rebuilt from the configs stored in ``run_dir``'s latest checkpoint, restored from it.
 
         ``extra_payload`` defaults to the checkpoint's. Raises CheckpointError when ``run_dir`` has no checkpoint.
+        In a data-parallel run every rank restores the checkpoint rank 0 found.
         """
         path = latest_checkpoint(run_dir)
         if path is None:
@@ -192,8 +210,13 @@ class OnPolicyRunner:
         except (KeyError, TypeError) as err:
             raise CheckpointError(f"checkpoint {path} has no usable 'config' section: {err!r}") from err
         extra = payload.get("extra") if extra_payload is None else extra_payload
-        runner = cls(env, policy_cfg, ppo_cfg, runner_cfg, run_dir, extra, tensorboard=tensorboard)
+        runner = cls(env, policy_cfg, ppo_cfg, runner_cfg, run_dir, extra, tensorboard=tensorboard, dist=dist)
+        agreed = runner._agreed_checkpoint(path)
+        assert agreed is not None
+        if agreed != path:  # this rank saw another latest checkpoint than rank 0 (e.g. one being written)
+            path, payload = agreed, load_checkpoint(agreed)
         runner._restore(path, payload)
+        runner.dist.broadcast_module(runner.policy)
         return runner
 
     # -- training loop --------------------------------------------------------------------------------------------
@@ -212,8 +235,9 @@ class OnPolicyRunner:
         if self._obs is None:
             self._reset_env()
         self.policy.train()
-        steps_per_iter = self.ppo_cfg.num_steps_per_env * self.env.num_envs
-        bar = tqdm(total=target, initial=self.iteration, disable=not progress, unit="it", dynamic_ncols=True)
+        steps_per_iter = self.ppo_cfg.num_steps_per_env * self.env.num_envs * self.dist.world_size
+        show = progress and self.dist.is_main
+        bar = tqdm(total=target, initial=self.iteration, disable=not show, unit="it", dynamic_ncols=True)
         try:
             while self.iteration < target:
                 t0 = time.perf_counter()
@@ -260,7 +284,7 @@ class OnPolicyRunner:
 
     def _reset_env(self) -> None:
         # A resumed run gets a fresh but reproducible env stream.
-        obs, critic_obs = self.env.reset(seed=self.runner_cfg.seed + self.iteration)
+        obs, critic_obs = self.env.reset(seed=self.seed + self.iteration)
         self._obs = self._tensor(obs, "obs", self.env.obs_dim)
         self._critic_obs = self._tensor(critic_obs, "critic_obs", self.env.critic_obs_dim)
         self._ep_return.zero_()
@@ -286,7 +310,8 @@ class OnPolicyRunner:
         info_counts: dict[str, int] = {}
         storage.clear()
         for _ in range(cfg.num_steps_per_env):
-            policy.update_normalizers(obs, critic_obs)  # the statistics see each observation before it is used
+            # The statistics see each observation before it is used (all ranks' observations, when data-parallel).
+            self.dist.update_normalizers(policy, obs, critic_obs)
             actions, log_probs, means = policy.act(obs, self.action_generator)
             values = policy.value(critic_obs)
             # A copy: on the CPU .numpy() shares memory, and an env clipping in place would corrupt the stored actions.
@@ -342,6 +367,8 @@ class OnPolicyRunner:
     # -- logging --------------------------------------------------------------------------------------------------
 
     def _log(self, row: dict[str, Any]) -> None:
+        if not self.dist.is_main:
+            return  # one writer of the run's logs
         clean = {key: _json_value(value) for key, value in row.items()}
         with open(self.run_dir / METRICS_FILE, "a", encoding="utf-8") as f:
             f.write(json.dumps(clean) + "\n")
@@ -408,8 +435,26 @@ class OnPolicyRunner:
         }
 
     def save(self) -> Path:
-        """Write ``checkpoints/ckpt_<iteration>.pt`` for the current state. Returns its path."""
-        return save_checkpoint(checkpoint_path(self.run_dir, self.iteration), self.checkpoint_payload())
+        """Write ``checkpoints/ckpt_<iteration>.pt`` for the current state. Returns its path.
+
+        Data-parallel: collective (call it on every rank); rank 0 writes the file, adding every rank's RNG states
+        under ``rng_ranks``, and no rank returns before the file is complete.
+        """
+        path = checkpoint_path(self.run_dir, self.iteration)
+        payload = self.checkpoint_payload()
+        if self.dist.enabled:
+            payload["rng_ranks"] = self.dist.all_gather_object(payload["rng"])
+        if self.dist.is_main:
+            save_checkpoint(path, payload)
+        self.dist.barrier()
+        return path
+
+    def _agreed_checkpoint(self, path: Path | None) -> Path | None:
+        """Rank 0's choice of checkpoint, on every rank (collective); ``path`` itself in a single process."""
+        if not self.dist.enabled:
+            return path
+        chosen = self.dist.broadcast_object(None if path is None else str(path))
+        return None if chosen is None else Path(chosen)
 
     def load(self, path: str | os.PathLike[str]) -> None:
         """Restore the state saved in checkpoint ``path`` and continue from its iteration (see module docstring)."""
@@ -441,16 +486,26 @@ class OnPolicyRunner:
         self.iteration = int(payload["iteration"])
         self.env_steps = int(payload["env_steps"])
         self.elapsed_s = float(payload["elapsed_s"])
-        rng = payload["rng"]
-        torch.set_rng_state(rng["torch"])
-        np.random.set_state(_numpy_rng_from(rng["numpy"]))  # noqa: NPY002 (the global stream, see __init__)
-        self.generator.set_state(rng["shuffle"])
-        self.action_generator.set_state(rng["action"])
-        if "cuda" in rng and self.device.type == "cuda":
-            torch.cuda.set_rng_state(rng["cuda"], self.device)
+        rng: dict[str, Any] | None = payload["rng"]
+        if self.dist.enabled:
+            # Each rank continues its own streams when the checkpoint has them for this world size; otherwise rank 0
+            # takes the saved ones and the others keep their fresh seed + rank streams.
+            per_rank = payload.get("rng_ranks")
+            if isinstance(per_rank, list) and len(per_rank) == self.dist.world_size:
+                rng = per_rank[self.dist.rank]
+            elif not self.dist.is_main:
+                rng = None
+        if rng is not None:
+            torch.set_rng_state(rng["torch"])
+            np.random.set_state(_numpy_rng_from(rng["numpy"]))  # noqa: NPY002 (the global stream, see __init__)
+            self.generator.set_state(rng["shuffle"])
+            self.action_generator.set_state(rng["action"])
+            if "cuda" in rng and self.device.type == "cuda":
+                torch.cuda.set_rng_state(rng["cuda"], self.device)
         self.resumed_from = path
         self._obs = self._critic_obs = None  # fresh episodes on the next learn()
-        self._truncate_metrics(self.iteration)
+        if self.dist.is_main:
+            self._truncate_metrics(self.iteration)
         self.close()
         self._purge_step = self.iteration + 1
 

@@ -1,0 +1,239 @@
+"""``g1stack eval``: evaluate a trained tracking policy (batched episodes on the training env, optional sim2sim).
+
+Mounted by ``g1stack.cli`` through ``register(subparsers)``; ``python -m g1stack.train.eval_cli …`` runs it
+standalone. Nothing heavy at import time: numpy, MuJoCo, torch and onnxruntime load inside the handler.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+RANDOMIZATION_CHOICES = ("trained", "default", "none", "no_actuator_latency")
+"""``--randomization``: ``trained`` (the run's own), then the presets of ``train.env.randomization.DR_PRESETS``
+(spelled out here so the parser needs no MuJoCo; a test checks they agree with ``train.eval.RANDOMIZATIONS``)."""
+
+EVAL_JSON = "eval.json"
+SIM2SIM_DIR = "sim2sim"
+
+_ERROR_ROWS = (
+    ("body_pos_error_m", "body position (MPJPE), m"),
+    ("body_pos_rel_error_m", "body position, re-anchored, m"),
+    ("root_pos_error_m", "root position, m"),
+    ("root_rot_error_rad", "root orientation, rad"),
+    ("joint_error_rad", "joint angle, rad"),
+)
+
+
+def _formatter() -> type:
+    from g1stack.cli import HelpFormatter
+
+    return HelpFormatter
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``eval`` to the g1stack command."""
+    p = subparsers.add_parser(
+        "eval",
+        help="evaluate a trained tracking policy: success rate, tracking errors, optional sim2sim",
+        formatter_class=_formatter(),
+        description=(
+            "Evaluate an exported tracking policy (an ONNX file, or a run folder: its export/policy.onnx and\n"
+            "config.yaml). Every episode starts at the clip's first frame without reset noise and runs until\n"
+            "the robot falls or the clip ends; the ONNX runs batched over --episodes envs of the training env,\n"
+            "whose observation and action must equal the policy's contract (else the differing field is named).\n"
+            "Prints success rate, fall rate and the tracking errors (mean / median / p90 over episodes) and\n"
+            "writes DIR/eval.json with per-joint and per-body errors, plus their bar charts.\n\n"
+            "--sim2sim then also runs the policy in the deploy daemon against the MuJoCo backend (real time,\n"
+            "headless, the clip + 1 s), optionally on a robot it never saw (--perturb), into DIR/sim2sim/.\n\n"
+            "examples:\n"
+            "  g1stack eval runs/stand_01\n"
+            "  g1stack eval runs/stand_01/export/policy.onnx --episodes 64 --seed 3 --randomization none\n"
+            "  g1stack eval runs/stand_01 --randomization no_actuator_latency --pushes --json\n"
+            "  g1stack eval runs/stand_01 --sim2sim --perturb mass=1.1,friction=0.6,kp=0.9,latency=0.02 --out out/ev"
+        ),
+    )
+    p.add_argument("policy", metavar="POLICY_OR_RUN", help="an exported policy.onnx, or a training run folder")
+    p.add_argument(
+        "--episodes", type=int, default=32, metavar="N", help="episodes, run as N parallel envs (default 32)"
+    )
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the randomisation draws (default 0)")
+    p.add_argument(
+        "--randomization",
+        choices=RANDOMIZATION_CHOICES,
+        default="trained",
+        help="domain randomisation of the eval env: trained (the run's own; the default preset for a bare ONNX), "
+        "default (every term), none (the nominal robot), no_actuator_latency (default minus kp, kd, effort and "
+        "latency). Pushes are off unless --pushes. Example: --randomization none",
+    )
+    p.add_argument("--pushes", action="store_true", help="keep the random pushes on during the episodes")
+    p.add_argument("--threads", type=int, metavar="N", help="physics threads (default: the run's, else all cores)")
+    p.add_argument(
+        "--sim2sim",
+        action="store_true",
+        help="also run the policy in the deploy daemon on the MuJoCo backend (real time) into DIR/sim2sim",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="--sim2sim run time, s (default: STAND time + clip + 1 s). Example: --duration 10",
+    )
+    p.add_argument(
+        "--perturb",
+        metavar="K=V,...",
+        help="--sim2sim on a robot the policy never saw: mass (× masses and inertias), friction (foot friction, "
+        "absolute), kp / kd (× the gains the motors apply), effort (× torque limits), latency (command latency, "
+        "s). Example: --perturb mass=1.1,friction=0.6,kp=0.9,kd=1.1,effort=0.8,latency=0.02",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output folder (default: <run>/eval for a run or an ONNX in <run>/export, else eval_<stem>/ beside "
+        "the ONNX). Example: --out out/eval_stand",
+    )
+    p.add_argument("--json", action="store_true", help="print the whole report as JSON instead of the table")
+    p.set_defaults(handler=_eval)
+
+
+def default_out_dir(onnx_path: Path) -> Path:
+    """``<run>/eval`` for ``<run>/export/policy.onnx``, else ``eval_<stem>`` beside the ONNX."""
+    if onnx_path.parent.name == "export":
+        return onnx_path.parent.parent / "eval"
+    return onnx_path.parent / f"eval_{onnx_path.stem}"
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from g1stack.train.eval import EvalError, evaluate_onnx, parse_perturbation, perturbation_options, resolve_policy
+
+    if args.episodes < 1:
+        raise EvalError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.threads is not None and args.threads < 1:
+        raise EvalError(f"--threads must be >= 1, got {args.threads}")
+    if (args.perturb or args.duration is not None) and not args.sim2sim:
+        raise EvalError("--perturb and --duration apply to the sim2sim run: add --sim2sim")
+    perturbation = parse_perturbation(args.perturb) if args.perturb else {}
+    perturbation_options(perturbation)  # checked before minutes of evaluation, not after
+    onnx_path, _ = resolve_policy(args.policy)
+    out = Path(args.out) if args.out else default_out_dir(onnx_path)
+    out.mkdir(parents=True, exist_ok=True)
+
+    report = evaluate_onnx(
+        args.policy,
+        episodes=args.episodes,
+        seed=args.seed,
+        randomization=args.randomization,
+        pushes=args.pushes,
+        progress=True,
+        num_threads=args.threads,
+    )
+    status = 0
+    if args.sim2sim:
+        from g1stack.train.eval import sim2sim_eval
+
+        sim = sim2sim_eval(onnx_path, duration_s=args.duration, report_dir=out / SIM2SIM_DIR, perturbation=perturbation)
+        report["sim2sim"] = _sim2sim_summary(sim, out / SIM2SIM_DIR / "report.json")
+        status = 0 if sim.get("ok") else 1
+    report["plots"] = _plots(report, out)
+    path = out / EVAL_JSON
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(format_report(report))
+        print(f"report: {path}")
+    return status
+
+
+def _plots(report: dict[str, Any], out: Path) -> list[str]:
+    from g1stack.train.plots import plot_tracking_errors
+
+    sections = {k: report[k] for k in ("per_joint_error_rad", "per_body_error_m", "title")}
+    if any(v is None for k in ("per_joint_error_rad", "per_body_error_m") for v in sections[k].values()):
+        return []  # an episode set without a single measured row: nothing to draw
+    try:
+        return [str(p) for p in plot_tracking_errors(sections, out)]
+    except (ImportError, ValueError) as exc:  # no matplotlib: the report still counts
+        report["plots_error"] = str(exc)
+        return []
+
+
+def _sim2sim_summary(sim: dict[str, Any], path: Path) -> dict[str, Any]:
+    tracking = sim.get("tracking") or {}
+    motion = tracking.get("motion") or {}
+    keys = ("ok", "fell", "max_tilt_deg", "min_pelvis_height_m", "safety_event_count", "stop_reason", "perturbation")
+    summary = {k: sim.get(k) for k in keys}
+    summary["motion_rms_error_rad"] = motion.get("rms_rad")
+    summary["motion_max_error_rad"] = motion.get("max_rad")
+    summary["safety_events"] = [
+        {k: e.get(k) for k in ("t_s", "trigger", "reason")} for e in sim.get("safety_events", [])
+    ]
+    summary["report"] = str(path)
+    return summary
+
+
+def _num(value: Any, spec: str = ".4f") -> str:
+    return format(value, spec) if isinstance(value, (int, float)) and value == value else "-"
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The human-readable summary of an evaluation report."""
+    lines = [
+        f"policy       {report.get('policy')}",
+        f"motion       {report.get('motion')}   episodes {report['num_episodes']}   randomization "
+        f"{report.get('randomization')}{' + pushes' if report.get('pushes') else ''}   seed {report.get('seed')}",
+        f"success      {100.0 * report['success_rate']:.1f} %   falls {100.0 * report['fall_rate']:.1f} %   "
+        f"mean length {report['mean_episode_length_s']:.2f} s",
+        "",
+        f"{'error':<32}{'mean':>10}{'median':>10}{'p90':>10}",
+    ]
+    for key, label in _ERROR_ROWS:
+        row = report.get(key) or {}
+        lines.append(f"{label:<32}{_num(row.get('mean')):>10}{_num(row.get('median')):>10}{_num(row.get('p90')):>10}")
+    joints = {k: v for k, v in (report.get("per_joint_error_rad") or {}).items() if v is not None}
+    if joints:
+        worst = sorted(joints.items(), key=lambda kv: kv[1], reverse=True)[:3]
+        lines.append("worst joints " + ", ".join(f"{name} {value:.3f} rad" for name, value in worst))
+    sim = report.get("sim2sim")
+    if sim:
+        verdict = "ok" if sim.get("ok") else ("FELL" if sim.get("fell") else "not ok")
+        lines += [
+            "",
+            f"sim2sim      {verdict}   max tilt {_num(sim.get('max_tilt_deg'), '.1f')}°   motion rms "
+            f"{_num(sim.get('motion_rms_error_rad'), '.3f')} rad   safety events {sim.get('safety_event_count')}"
+            f"   perturbation {sim.get('perturbation') or 'none'}",
+            f"             {sim.get('report')}",
+        ]
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """A standalone parser with only ``eval`` (``python -m g1stack.train.eval_cli``)."""
+    parser = argparse.ArgumentParser(prog="g1stack", formatter_class=_formatter(), description="g1stack eval.")
+    sub = parser.add_subparsers(dest="area", metavar="COMMAND", required=True)
+    register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from g1stack.contract.errors import G1StackError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except G1StackError as exc:
+        print(f"g1stack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("g1stack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
