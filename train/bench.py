@@ -6,9 +6,11 @@ machines are shared and noisy):
 1. **Env throughput** (``env_throughput``): the full :class:`TrackingEnv` policy step — action latency, PD targets,
    physics (``decimation`` substeps), domain randomisation, observations, rewards, terminations and auto-resets;
    actions are small Gaussian noise (σ = ``ACTION_NOISE`` raw units) so envs fall and reset as in early training —
-   against bare :class:`RolloutPhysics` stepping of the SAME model (the env's base model: G1 + tracking sensors)
-   with the same N, threads and substeps, every env holding the keyframe's ctrl from the standing keyframe (what
-   :func:`~g1stack.train.env.physics.bare_physics_throughput` measures). The two sides run interleaved in blocks
+   against bare :class:`RolloutPhysics` stepping of the SAME models (the env's own per-env randomised models: G1 +
+   tracking sensors) with the same N, threads and substeps, replaying the states and ctrls the env's physics call
+   received (recorded during the env's block, ~50 kB copied per step), so both sides simulate the same motion —
+   falls, contacts and resets included — and the ratio isolates what the env adds around the physics (actions,
+   randomisation, observations, rewards, terminations, resets). The two sides run interleaved in blocks
    of ``BLOCK_STEPS`` steps (A, B, A, B, …), the same number of steps each, until their timed steps add up to
    ``seconds``; every step is timed. Reported per side:
    ``median_ms`` and ``p99_ms`` of the per-step time, ``policy_steps_per_s`` = N / median; and
@@ -78,7 +80,7 @@ def measure_env_throughput(
     ``seconds``: timed steps of both sides together, s (plus a few seconds to build the env).
     """
     from g1stack.train.env.config import TrackingEnvConfig
-    from g1stack.train.env.physics import RolloutPhysics, clone_models
+    from g1stack.train.env.physics import RolloutPhysics
     from g1stack.train.env.tracking_env import TrackingEnv
 
     if num_envs < 1:
@@ -88,34 +90,36 @@ def measure_env_throughput(
     nthread = threads if threads is not None else (os.cpu_count() or 1)
     cfg = TrackingEnvConfig(motions=(motion,), num_envs=num_envs, num_threads=nthread, seed=seed)
     env = TrackingEnv(cfg)
-    model = env.base_model
-    bare = RolloutPhysics(clone_models(model, num_envs), nthread=nthread)
+    # The bare side steps the env's own (randomised) models, from the very states and with the very ctrls the
+    # env's physics call got, recorded as the env ran: the same dynamics (falls and contacts included), so the
+    # ratio measures only what the env adds around the physics. (Stepping never writes into a model.)
+    bare = RolloutPhysics(list(env.models), nthread=nthread)
     try:
-        ids = np.arange(num_envs)
-        # The standing keyframe and its ctrl, as bare_physics_throughput does.
-        bare.set_state(ids, np.tile(model.key_qpos[0], (num_envs, 1)), np.tile(model.key_qvel[0], (num_envs, 1)))
-        ctrl = np.tile(model.key_ctrl[0], (num_envs, 1))
         rng = np.random.default_rng(seed)
         # A pool of noise actions drawn up front: the draw is not part of the env's cost.
         pool = rng.normal(0.0, ACTION_NOISE, size=(16, num_envs, env.num_actions))
         env.reset(seed=seed)
         decimation = cfg.decimation
-        for i in range(WARMUP_STEPS):
-            env.step(pool[i % len(pool)])
-            bare.step(ctrl, decimation)
-
         clock = time.perf_counter_ns
-        # Time the env's own physics call too: it splits the ratio into dynamics (the env's states step slower or
-        # faster than a standing robot) and the env's Python work around the physics.
         inner_step = env.physics.step
         physics_ns = [0]
+        recorded: list[tuple[np.ndarray, np.ndarray]] = []
 
-        def timed_step(ctrl_: np.ndarray, nstep: int) -> None:
+        def recording_step(ctrl_: np.ndarray, nstep: int) -> None:
+            recorded.append((env.physics.state, ctrl_.copy()))  # ~50 kB copied: µs against a ms-long step
             t = clock()
             inner_step(ctrl_, nstep)
             physics_ns[0] += clock() - t
 
-        env.physics.step = timed_step  # type: ignore[method-assign]
+        env.physics.step = recording_step  # type: ignore[method-assign]
+        for i in range(WARMUP_STEPS):
+            env.step(pool[i % len(pool)])
+        for state, ctrl in recorded:
+            bare.restore_state(state)
+            bare.step(ctrl, decimation)
+        recorded.clear()
+        physics_ns[0] = 0
+
         budget_ns = seconds * 1e9
         env_ns: list[int] = []
         bare_ns: list[int] = []
@@ -132,12 +136,14 @@ def measure_env_throughput(
                 env_total += dt
                 resets += int(np.count_nonzero(result.terminated | result.truncated))
                 k += 1
-            for _ in range(BLOCK_STEPS):
+            for state, ctrl in recorded:
+                bare.restore_state(state)
                 t0 = clock()
                 bare.step(ctrl, decimation)
                 dt = clock() - t0
                 bare_ns.append(dt)
                 bare_total += dt
+            recorded.clear()
         env_arr, bare_arr = np.asarray(env_ns), np.asarray(bare_ns)
     finally:
         bare.close()

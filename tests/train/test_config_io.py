@@ -207,8 +207,8 @@ def test_the_smoke_preset_is_tiny() -> None:
     assert cfg.ppo.num_steps_per_env * cfg.env.num_envs == 32
 
 
-def test_the_ablation_preset_is_the_arm_wave_recipe_minus_actuator_and_latency_terms() -> None:
-    full = load_config(PRESETS / "deepmimic_arm_wave.yaml")
+def test_the_ablation_preset_is_the_squat_recipe_minus_actuator_and_latency_terms() -> None:
+    full = load_config(PRESETS / "deepmimic_squat.yaml")
     control = load_config(PRESETS / "no_actuator_latency_dr.yaml")
     assert full.env.randomization == dr_preset("default")
     assert control.env.randomization == dr_preset("no_actuator_latency")

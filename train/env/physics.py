@@ -241,6 +241,13 @@ class _StatePhysics:
 
     # -- writing --------------------------------------------------------------------------------------------------
 
+    def restore_state(self, state: np.ndarray) -> None:
+        """Overwrite every env's full-physics state with ``state`` (as :attr:`state` returned it), leaving the
+        sensors as they are: for replaying recorded steps (``bench train`` times the env's own physics work on
+        the very states the env stepped). Shape: (num_envs, nstate)."""
+        self._check_open()
+        self._state[...] = self._check_array("state", state, (self.num_envs, self.nstate))
+
     def set_state(
         self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray | None = None
     ) -> None:

@@ -31,7 +31,7 @@ from g1stack.contract.obs_builder import ObsBuilder
 from g1stack.contract.obs_terms import ObsInputs, TermContext
 from g1stack.contract.policy_spec import ActionSpec, MotionRef, PolicySpec, RobotContract
 from g1stack.contract.robot_spec import RobotSpec
-from g1stack.contract.rotations import quat_apply, quat_apply_inverse, quat_mul
+from g1stack.contract.rotations import quat_mul, quat_to_matrix
 from g1stack.sim.physics import PhysicsSettings
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.env.observations import OBS_ANCHOR_BODY, actor_obs_spec, critic_extra_dim
@@ -288,12 +288,13 @@ class TrackingEnv:
         qpos, qvel = self.physics.get_qpos(), self.physics.get_qvel()
         r, v = idx.root_qpos_adr, idx.root_qvel_adr
         root_quat = qpos[:, r + 3 : r + 7]
+        self._rot = quat_to_matrix(root_quat)  # (N, 3, 3) pelvis → world, reused by the critic
         self.robot_state_now = TrackingState(
             joint_pos=qpos[:, idx.qpos_adr],
             joint_vel=qvel[:, idx.qvel_adr],
             root_pos=qpos[:, r : r + 3].copy(),
             root_quat=root_quat.copy(),
-            root_ang_vel=quat_apply(root_quat, qvel[:, v + 3 : v + 6]),  # qvel holds it in the pelvis frame
+            root_ang_vel=np.einsum("nij,nj->ni", self._rot, qvel[:, v + 3 : v + 6]),  # qvel: in the pelvis frame
             body_pos=s[:, lay.body_pos],
             body_quat=s[:, lay.body_quat],
             body_lin_vel=s[:, lay.body_lin_vel],
@@ -427,14 +428,11 @@ class TrackingEnv:
         ``_fill_inputs``."""
         frame = self._critic_builder.compute(self.inputs)
         rob, n = self.robot_state_now, self.num_envs
-        root_quat = rob.root_quat
-        lin_b = quat_apply_inverse(root_quat, self._root_lin_vel_w)
-        b = len(self.tracking.body_names)
-        rel = rob.body_pos - rob.root_pos[:, None, :]
-        rel_b = quat_apply_inverse(np.repeat(root_quat, b, axis=0), rel.reshape(-1, 3)).reshape(n, b * 3)
+        rot = self._rot  # pelvis → world; vectors into the pelvis frame are Rᵀ·v
+        lin_b = np.einsum("nji,nj->ni", rot, self._root_lin_vel_w)
+        rel_b = np.einsum("nji,nbj->nbi", rot, rob.body_pos - rob.root_pos[:, None, :]).reshape(n, -1)
         target_pos, _ = relative_body_targets(self.reference_now, rob, self.bodies)
-        err = (target_pos - rob.body_pos).reshape(-1, 3)
-        err_b = quat_apply_inverse(np.repeat(root_quat, b, axis=0), err).reshape(n, b * 3)
+        err_b = np.einsum("nji,nbj->nbi", rot, target_pos - rob.body_pos).reshape(n, -1)
         parts = [frame, lin_b, rob.root_pos[:, 2:3], rel_b, err_b]
         if self._skill:
             parts.insert(1, self._onehot())
