@@ -22,8 +22,9 @@ op                 arguments                             does
 ``reset``          —                                     ESTOP → DAMP
 ``load-policy``    ``path``                              load, check and swap in a policy (DAMP/PASSIVE)
 ``set-command``    ``velocity: [vx, vy, wz]``            velocity command (m/s, m/s, rad/s), clipped to
-                   or ``motion: NAME``                   run.max_velocity; motion selection is refused
-                                                         (a policy tracks the one motion it names)
+                   or ``motion: NAME``                   run.max_velocity; or restart the policy's motion
+                                                         from its first frame (other names are refused:
+                                                         a policy tracks the one motion it names)
 ``ping``           —                                     {"ok": true}
 =================  ====================================  ==============================================
 

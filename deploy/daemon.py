@@ -283,7 +283,9 @@ class Daemon:
             chords=RemoteChords(cfg.remote) if cfg.remote.enabled else None,
             on_event=self._event, startup=cfg.startup.state, has_imu=has_imu, period_s=self.period_s,
         )  # fmt: skip
-        self.tick.extra_handlers.update(swap_policy=self._swap_policy, quit=self._quit)
+        self.tick.extra_handlers.update(
+            swap_policy=self._swap_policy, quit=self._quit, restart_motion=self._restart_motion
+        )
         self._worker = TelemetryWorker(self.session_dir, self._collect, max_fault_dumps=cfg.telemetry.max_fault_dumps)
         self._worker.start()
 
@@ -407,6 +409,18 @@ class Daemon:
         machine.policy_ready = True
         req.reply(ok=True, state=machine.mode.name, policy=runtime.summary())
 
+    def _restart_motion(self, req: Request, now: float) -> None:
+        tick, machine = self.tick, self.machine
+        if machine.mode == Mode.RUN and tick.runtime is not None:
+            # What entering RUN does: rewind the reference to its first row, re-align its heading with the robot's
+            # and refill the observation history (one-off allocations, as on every RUN entry).
+            tick.runtime.reset(tick.state)
+            req.reply(ok=True, state=machine.mode.name, restarted=True)
+        else:
+            req.reply(
+                ok=True, state=machine.mode.name, restarted=False, note="the motion starts at its first frame on RUN"
+            )
+
     def _quit(self, req: Request, now: float) -> None:
         self.tick._force(Mode.DAMP, now, op="damp", cause=req.cause, reason="quit")
         req.reply(ok=True, state=self.machine.mode.name)
@@ -453,6 +467,21 @@ class Daemon:
             reply["clipped"] = True
         return reply
 
+    def select_motion(self, name: Any) -> dict[str, Any]:
+        """``set-command motion NAME``: restart the loaded policy's motion from its first frame (now, in RUN; else
+        at the next RUN). A policy tracks the one motion its PolicySpec names: any other name is refused, naming it."""
+        runtime = self.runtime
+        motion = runtime.motion if runtime is not None else None
+        if motion is None:
+            return {"ok": False, "error": "the loaded policy tracks no motion (it has no MotionRef)"}
+        if name != motion.ref.id:
+            return {
+                "ok": False,
+                "error": f"the loaded policy tracks only {motion.ref.id!r}, not {name!r}; load-policy a policy "
+                "trained on that motion to track it",
+            }
+        return self.request("restart_motion")
+
     def handle(self, req: dict[str, Any]) -> dict[str, Any]:
         """A control-API request (already envelope-checked) → its reply."""
         op = req["op"]
@@ -469,9 +498,7 @@ class Daemon:
             return self.load_policy(path)
         if op == "set-command":
             if "motion" in req:
-                motion = self.runtime.motion if self.runtime is not None else None
-                which = f"the one it names ({motion.ref.id!r})" if motion is not None else "none"
-                return {"ok": False, "error": f"motion selection is not supported: the loaded policy tracks {which}"}
+                return self.select_motion(req["motion"])
             if "velocity" not in req:
                 return {"ok": False, "error": "set-command needs 'velocity': [vx, vy, wz] (m/s, m/s, rad/s)"}
             return self.set_velocity(req["velocity"])

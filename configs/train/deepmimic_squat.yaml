@@ -19,14 +19,15 @@ policy:
   actor_hidden: [512, 256, 128] # smaller than the notes' 1024-512: a 2-core budget (~1 MB ONNX)
   critic_hidden: [512, 256, 128]
   activation: elu
-  noise_std: 0.3                # fixed action std (DeepMimic), raw action units (scale 0.25·effort/kp per joint)
-  learn_std: false
+  noise_std: 0.3                # initial action std, raw action units (scale 0.25·effort/kp per joint)
+  learn_std: true               # learned (rsl_rl); a fixed 0.3 keeps the velocity term noise-bound and actions jerky
 ppo:
   num_steps_per_env: 24         # 0.48 s of rollout per env per iteration at 50 Hz
   num_learning_epochs: 5
   num_mini_batches: 4
-  learning_rate: 3.0e-4
-  schedule: fixed               # with a fixed std of 0.3, the KL rule (target 0.01) drives the lr to its floor
+  learning_rate: 1.0e-4
+  schedule: fixed               # with a std of 0.3 the KL rule (target 0.01) drives the lr to its floor; 3e-4 clips
+                                # half the samples (clip fraction 0.5)
   entropy_coef: 0.0
   gamma: 0.99
   lam: 0.95
@@ -35,6 +36,9 @@ runner:
   num_iterations: 2000
   save_interval: 25
   torch_threads: 2
+eval:
+  every: 50                     # frame-0 evaluation into RUN/eval.jsonl (the learning benchmark reads it)
+  episodes: 16
 warm_start:                     # fit the actor to the PD-to-reference actions before PPO (train/warm_start.py)
   enabled: true
   steps_per_env: 100            # 128 envs × 100 = 12,800 samples, collected with noise 0.3 on the actions

@@ -296,7 +296,7 @@ def test_socket_garbage_is_answered_and_the_daemon_keeps_running(daemon: Daemon)
 def test_set_command_is_refused_for_a_policy_without_a_velocity_term(daemon: Daemon) -> None:
     reply = ctl(daemon, "set-command", velocity=[0.3, 0.0, 0.0])
     assert reply["ok"] is False and "velocity_command" in reply["error"]
-    assert "not supported" in ctl(daemon, "set-command", motion="dance")["error"]
+    assert "tracks no motion" in ctl(daemon, "set-command", motion="dance")["error"]
 
 
 def test_estop_latches_until_reset(daemon: Daemon) -> None:
