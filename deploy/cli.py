@@ -144,7 +144,11 @@ def _register_ctl(subparsers: argparse._SubParsersAction, fmt: type) -> None:
     )
     group = sc.add_mutually_exclusive_group(required=True)
     group.add_argument("--velocity", nargs=3, type=float, metavar=("VX", "VY", "WZ"), help="m/s, m/s, rad/s")
-    group.add_argument("--motion", metavar="NAME", help="restart the policy's motion NAME from its first frame (other names are refused)")
+    group.add_argument(
+        "--motion",
+        metavar="NAME",
+        help="restart the policy's motion NAME from its first frame (other names are refused)",
+    )
     common(sc)
     sc.set_defaults(handler=_ctl, ctl_op="set-command")
 

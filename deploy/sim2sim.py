@@ -20,7 +20,10 @@ key                         meaning
 ``safety_events``           every trigger, with its reason; ``transitions``: every mode change
 ==========================  ==================================================================================
 
-plus the blackbox, the session log and the PNG plots of ``g1stack log plot`` (when matplotlib is installed).
+plus the blackbox, the session log, the PNG plots of ``g1stack log plot`` (when matplotlib is installed) and
+``DIR/pelvis.npz``, the simulator's pelvis samples for a replay (``g1stack.sim.replay`` renders them; nothing here
+renders): ``t`` (s since the daemon's start, the clock of the blackbox's ``t − meta.start_time``, shape (T,)),
+``pos`` (m, world, (T, 3)) and ``quat`` (w, x, y, z, (T, 4)).
 """
 
 from __future__ import annotations
@@ -59,6 +62,10 @@ def tilt_deg(quat_wxyz: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(cos))
 
 
+PELVIS_FILE = "pelvis.npz"
+"""The pelvis samples in the report folder (see the module docstring)."""
+
+
 class PelvisMonitor:
     """Samples the simulator's pelvis pose at ``rate_hz`` on its own thread (report only; never fed back)."""
 
@@ -66,8 +73,15 @@ class PelvisMonitor:
         self.plant = plant
         self.period = 1.0 / rate_hz
         self.t: list[float] = []
+        """Sample times, s, ``time.monotonic()`` (the daemon's clock)."""
         self.height: list[float] = []
+        """Pelvis height, m."""
         self.tilt: list[float] = []
+        """Pelvis tilt from world up, °."""
+        self.pos: list[np.ndarray] = []
+        """Pelvis position, m, world. Each shape (3,)."""
+        self.quat: list[np.ndarray] = []
+        """Pelvis orientation, w, x, y, z, body → world. Each shape (4,)."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sim2sim-monitor", daemon=True)
 
@@ -81,13 +95,32 @@ class PelvisMonitor:
                 pos, quat = self.plant.pelvis_pose()
             except Exception:  # the plant went away at shutdown
                 return
-            self.t.append(time.monotonic())
+            now = time.monotonic()
+            # Appended value lists first, time last: a reader that sees len(t) samples sees them all complete.
+            self.pos.append(np.asarray(pos, dtype=np.float64))
+            self.quat.append(np.asarray(quat, dtype=np.float64))
             self.height.append(float(pos[2]))
             self.tilt.append(float(tilt_deg(quat)))
+            self.t.append(now)
 
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=1.0)
+
+    def save(self, path: str | Path, start_time: float) -> Path:
+        """Write the samples to ``path`` (npz): ``t`` (s since ``start_time``, a monotonic time), ``pos`` (T, 3) m,
+        ``quat`` (T, 4) w, x, y, z. Call after :meth:`stop`."""
+        n = len(self.t)
+        out = Path(path)
+        tmp = out.with_name(out.name + ".tmp.npz")
+        np.savez(
+            tmp,
+            t=np.asarray(self.t[:n], dtype=np.float64) - float(start_time),
+            pos=np.asarray(self.pos[:n], dtype=np.float64).reshape(n, 3),
+            quat=np.asarray(self.quat[:n], dtype=np.float64).reshape(n, 4),
+        )
+        tmp.replace(out)
+        return out
 
 
 def _plant_of(daemon: Daemon) -> Any | None:
@@ -130,6 +163,9 @@ def run_sim2sim(
             monitor.stop()
         daemon.shutdown(reason=daemon.stop_reason or "sim2sim end")
     report = build_report(daemon, monitor, wall_s=time.monotonic() - wall0, duration_s=duration_s)
+    if monitor is not None and monitor.t:
+        start = getattr(daemon, "started_at", None)
+        report["pelvis_samples"] = str(monitor.save(out / PELVIS_FILE, monitor.t[0] if start is None else start))
     if plots:
         try:
             from g1stack.deploy.telemetry import plot_log

@@ -22,7 +22,8 @@ from g1stack.deploy.daemon import Daemon
 from g1stack.deploy.state_machine import Mode
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.env.tracking_env import TrackingEnv
-from g1stack.train.ppo.networks import ActorCritic, PolicyConfig as NetConfig
+from g1stack.train.ppo.networks import ActorCritic
+from g1stack.train.ppo.networks import PolicyConfig as NetConfig
 from g1stack.train.training import export_policy
 
 
