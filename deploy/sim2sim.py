@@ -164,8 +164,9 @@ def run_sim2sim(
         daemon.shutdown(reason=daemon.stop_reason or "sim2sim end")
     report = build_report(daemon, monitor, wall_s=time.monotonic() - wall0, duration_s=duration_s)
     if monitor is not None and monitor.t:
-        start = getattr(daemon, "started_at", None)
-        report["pelvis_samples"] = str(monitor.save(out / PELVIS_FILE, monitor.t[0] if start is None else start))
+        # The blackbox's clock origin (meta start_time), so a replay joins the two by time.
+        start = float(getattr(daemon, "started_at", math.nan))
+        report["pelvis_samples"] = str(monitor.save(out / PELVIS_FILE, start if math.isfinite(start) else monitor.t[0]))
     if plots:
         try:
             from g1stack.deploy.telemetry import plot_log

@@ -21,7 +21,9 @@ The robot is drawn with one ``mujoco.Renderer`` reused for every frame. An optio
 
 :func:`qpos_from_sim2sim` rebuilds the configurations of a sim2sim report folder: the simulator's pelvis pose
 (``pelvis.npz``, written by ``deploy.sim2sim``) joined, by nearest time, with the joint positions of the daemon's
-blackbox (``blackbox.npz``), mapped into qpos by joint NAME.
+blackbox (``blackbox.npz``), mapped into qpos by joint NAME; :func:`render_sim2sim` renders them into
+``<report>/render`` (also ``python -m g1stack.sim.replay REPORT_DIR``). deploy never imports this module: it needs
+mujoco.
 
 Like :mod:`g1stack.sim.render`, this module imports mujoco only inside its functions: call
 :func:`~g1stack.sim.render.choose_gl_backend` before anything imports mujoco (``render_trajectory`` calls it, which
@@ -342,7 +344,7 @@ def render_trajectory(
         "reference": ref is not None,
     }
     result["contact_sheet"] = str(write_contact_sheet(sheet, out / CONTACT_SHEET, notes))
-    gif, gif_frames = _write_gif(frame_paths, out / GIF_FILE, fps_out, notes)
+    gif, gif_frames = write_gif(frame_paths, out / GIF_FILE, fps_out, notes)
     result["gif"], result["gif_frames"] = (str(gif) if gif else None), gif_frames
     mp4 = _write_mp4(frames_dir, out / MP4_FILE, fps_out, notes)
     result["mp4"] = str(mp4) if mp4 else None
@@ -409,7 +411,7 @@ def write_contact_sheet(frames: Sequence[tuple[float, np.ndarray]], path: Path, 
     return write_png(path, sheet)
 
 
-def _write_gif(frame_paths: Sequence[Path], path: Path, fps_out: float, notes: list[str]) -> tuple[Path | None, int]:
+def write_gif(frame_paths: Sequence[Path], path: Path, fps_out: float, notes: list[str]) -> tuple[Path | None, int]:
     """An endless-loop GIF of the PNG frames at ``fps_out``; (path, frames it holds) or (None, 0) without pillow."""
     try:
         from PIL import Image
@@ -453,3 +455,51 @@ def _write_mp4(frames_dir: Path, path: Path, fps_out: float, notes: list[str]) -
         notes.append(f"no MP4: ffmpeg exited {proc.returncode}: {proc.stderr.strip()[-300:]}")
         return None
     return path
+
+
+RENDER_DIR = "render"
+"""Where :func:`render_sim2sim` writes, inside the sim2sim report folder."""
+
+
+def render_sim2sim(
+    report_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str] | None = None,
+    *,
+    model: mujoco.MjModel | None = None,
+    **kwargs: Any,
+) -> dict[str, Any]:
+    """Replay a sim2sim report folder (:func:`qpos_from_sim2sim`) into ``out_dir`` (default ``report_dir/render``)
+    with :func:`render_trajectory` (its keyword arguments pass through); returns its dict."""
+    choose_gl_backend()
+    if model is None:
+        _import_mujoco()  # a broken GL backend fails here, as a RenderError, not inside the model build
+        from g1stack.sim.g1_model import build_g1_model
+
+        model = build_g1_model()
+    times, qpos = qpos_from_sim2sim(report_dir, model=model)
+    out = Path(out_dir) if out_dir is not None else Path(report_dir) / RENDER_DIR
+    return render_trajectory(qpos, out, times_s=times, model=model, **kwargs)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m g1stack.sim.replay REPORT_DIR [--out DIR] [--fps N]``: render a sim2sim report folder (e.g. the
+    ``out/sim2sim`` of ``make demo``); prints the result as JSON. Exit 2 with the reason when it cannot."""
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m g1stack.sim.replay", description=main.__doc__)
+    parser.add_argument("report_dir", help="a sim2sim report folder (pelvis.npz + blackbox.npz)")
+    parser.add_argument("--out", help="output folder (default REPORT_DIR/render)")
+    parser.add_argument("--fps", type=float, default=10.0, help="frames per second of the replay (default 10)")
+    args = parser.parse_args(argv)
+    try:
+        result = render_sim2sim(args.report_dir, args.out, fps_out=args.fps)
+    except (RenderError, FileNotFoundError, ValueError) as exc:
+        print(f"g1stack: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

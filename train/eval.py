@@ -50,6 +50,13 @@ key                            meaning
 :func:`evaluate_onnx` adds ``policy``, ``motion``, ``randomization``, ``pushes``, ``seed`` and ``env_config``
 (where the env settings came from). :class:`EvalCallback` evaluates the policy being trained every few
 iterations and appends one line per evaluation to ``<run>/eval.jsonl``.
+
+Rendering (opt-in, ``g1stack eval --render``): an :class:`EpisodeRecorder` handed to :func:`evaluate` keeps one
+env's episode (robot and reference pose per row) and :meth:`EpisodeRecorder.render` replays it with
+:func:`g1stack.sim.replay.render_trajectory` (frames, contact sheet, GIF; the reference as a translucent ghost);
+``evaluate_onnx(render_dir=…)`` renders env 0's episode and ``sim2sim_eval(render=True)`` the sim2sim run
+(``<report_dir>/render``). A rendering failure (no OpenGL) never loses the report: ``report["render"]`` then holds
+``{"error": …}``.
 """
 
 from __future__ import annotations
@@ -74,6 +81,7 @@ from g1stack.train.training import CONFIG_FILE, EXPORT_DIR, POLICY_FILE, TrainCo
 
 if TYPE_CHECKING:
     from g1stack.contract.policy_spec import PolicySpec
+    from g1stack.contract.robot_spec import RobotSpec
     from g1stack.train.env.tracking_env import TrackingEnv
 
 EVAL_FILE = "eval.jsonl"
@@ -162,12 +170,14 @@ def evaluate(
     *,
     seed: int | None = None,
     progress: bool = False,
+    recorder: EpisodeRecorder | None = None,
 ) -> dict[str, Any]:
     """One episode per env of ``env`` with the policy ``act``; the report of the module docstring.
 
     ``act`` maps observations (N, obs_dim) float32 to raw actions (N, num_actions), batched over every env (envs
     whose episode has ended keep being stepped, and their results ignored). ``seed`` reseeds the env's reset draws
-    (None: the env's generator as it is). ``progress``: a tqdm bar over the policy steps.
+    (None: the env's generator as it is). ``progress``: a tqdm bar over the policy steps. ``recorder``: keeps one
+    env's episode for a replay (None: nothing recorded, the loop does no extra work).
 
     The env must start every episode at frame 0 without noise: build its config with :func:`eval_env_config`.
     """
@@ -198,6 +208,8 @@ def evaluate(
     joint_sum = np.zeros((n, len(joint_names)))  # rad
     body_sum = np.zeros((n, len(body_names)))  # m
     detail_counted = np.zeros(n, dtype=np.int64)
+    if recorder is not None:
+        recorder.begin(env, max_steps)
 
     with tqdm(total=max_steps, disable=not progress, unit="step", desc="eval", dynamic_ncols=True) as bar:
         for _ in range(max_steps):
@@ -218,6 +230,8 @@ def evaluate(
                 joint_sum[fresh] += errors["joint_pos_per_joint"][fresh]
                 body_sum[fresh] += errors["body_pos_per_body"][fresh]
                 detail_counted += fresh
+            if recorder is not None:
+                recorder.after_step(env, running, done)
             ended = running & done
             terminated[ended] = result.terminated[ended]
             running &= ~done
@@ -308,6 +322,107 @@ def _summary(values: np.ndarray) -> dict[str, float | None]:
         "median": float(np.median(finite)),
         "p90": float(np.percentile(finite, 90.0)),
     }
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Recording one episode for a replay
+# ---------------------------------------------------------------------------------------------------------------------
+
+
+class EpisodeRecorder:
+    """Keeps env ``env_id``'s first episode during :func:`evaluate`: the robot's and the reference's pelvis pose
+    and joint angles at every row the env still shows that episode.
+
+    Rows: the reset state (row 0), then one per policy step until the episode ends. The step that ends it is not
+    recorded: the env has already auto-reset that env's state to the next episode. Buffers are allocated once, in
+    :meth:`begin` (``max_steps + 1`` rows); per step only one env's row is copied.
+    """
+
+    def __init__(self, env_id: int = 0) -> None:
+        if isinstance(env_id, bool) or not isinstance(env_id, int) or env_id < 0:
+            raise EvalError(f"EpisodeRecorder env_id must be an integer >= 0, got {env_id!r}")
+        self.env_id = env_id
+        self.count = 0
+        """Rows recorded."""
+        self.control_dt = math.nan
+        """Time between rows, s (the env's policy period)."""
+        self.joint_names: tuple[str, ...] = ()
+        self.clip = ""
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def begin(self, env: TrackingEnv, max_steps: int) -> None:
+        """Allocate ``max_steps + 1`` rows and record row 0 (call right after ``env.reset``)."""
+        if self.env_id >= env.num_envs:
+            raise EvalError(f"EpisodeRecorder env_id {self.env_id} is out of range for {env.num_envs} envs")
+        j, rows = env.robot.num_joints, max_steps + 1
+        self._arrays = {
+            f"{who}_{part}": np.zeros((rows, width))
+            for who in ("robot", "reference")
+            for part, width in (("root_pos", 3), ("root_quat", 4), ("joint_pos", j))
+        }
+        self.count = 0
+        self.control_dt = float(env.cfg.control_dt)
+        self.joint_names = tuple(env.robot.joint_names)
+        self.clip = env.reference.clips[int(env.clip_ids[self.env_id])].name
+        self._record(env)
+
+    def after_step(self, env: TrackingEnv, running: np.ndarray, done: np.ndarray) -> None:
+        """Record this step's row while the env still runs its first episode (``running``, ``done``: (N,) bool,
+        ``running`` as it was before this step)."""
+        e = self.env_id
+        if running[e] and not done[e]:
+            self._record(env)
+
+    def _record(self, env: TrackingEnv) -> None:
+        e, k = self.env_id, self.count
+        if k >= next(iter(self._arrays.values())).shape[0]:
+            return  # cannot happen within evaluate's step budget; never overrun the buffers
+        for who, state in (("robot", env.robot_state_now), ("reference", env.reference_now)):
+            self._arrays[f"{who}_root_pos"][k] = state.root_pos[e]
+            self._arrays[f"{who}_root_quat"][k] = state.root_quat[e]
+            self._arrays[f"{who}_joint_pos"][k] = state.joint_pos[e]
+        self.count = k + 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The recorded rows: ``{robot,reference}_{root_pos (T, 3) m, root_quat (T, 4) wxyz, joint_pos (T, J) rad}``
+        (robot joint order, :attr:`joint_names`) and ``t`` (T,), s since the reset."""
+        out = {k: v[: self.count].copy() for k, v in self._arrays.items()}
+        out["t"] = np.arange(self.count) * self.control_dt
+        return out
+
+    def render(
+        self, out_dir: str | os.PathLike[str], *, robot: RobotSpec | None = None, **kwargs: Any
+    ) -> dict[str, Any]:
+        """Replay the episode into ``out_dir`` with :func:`g1stack.sim.replay.render_trajectory` (its keyword
+        arguments pass through), the reference as a translucent ghost; returns its dict plus ``clip``, ``env``."""
+        from g1stack.sim.g1_model import build_g1_model
+        from g1stack.sim.replay import qpos_from_parts, render_trajectory
+
+        if self.count == 0:
+            raise EvalError("the recorder holds no rows: run evaluate(..., recorder=...) first")
+        a = self.arrays()
+        model = kwargs.pop("model", None)
+        if model is None:
+            model = build_g1_model(robot)
+
+        def qpos(who: str) -> np.ndarray:
+            parts = (a[f"{who}_root_pos"], a[f"{who}_root_quat"], a[f"{who}_joint_pos"])
+            return qpos_from_parts(model, *parts, self.joint_names)
+
+        result = render_trajectory(
+            qpos("robot"), out_dir, times_s=a["t"], reference_qpos=qpos("reference"), model=model, **kwargs
+        )
+        return {**result, "clip": self.clip, "env": self.env_id}
+
+
+def _render_or_error(render: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """``render()``, or ``{"error": message}`` when it fails: a replay must never lose an evaluation's report."""
+    from g1stack.sim.errors import RenderError
+
+    try:
+        return render()
+    except (RenderError, ValueError, OSError) as exc:
+        return {"error": f"{type(exc).__name__}: {exc}"}
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -423,8 +538,12 @@ def evaluate_onnx(
     pushes: bool = False,
     progress: bool = False,
     num_threads: int | None = None,
+    render_dir: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Evaluate an exported policy (an ONNX file or a run folder) on the training env, batched: :func:`evaluate`.
+
+    ``render_dir``: also record env 0's episode and render it there (``report["render"]``: the dict of
+    :meth:`EpisodeRecorder.render`, or ``{"error": …}`` when rendering is not possible here).
 
     Reads the PolicySpec from the ONNX, loads the reference motion next to it (``<MotionRef.id>.npz``, its sha256
     checked), builds a TrackingEnv of ``episodes`` envs on that motion (the run's config.yaml when there is one,
@@ -432,6 +551,10 @@ def evaluate_onnx(
     action equal the policy's contract (ContractMismatch naming the first field that differs) and runs the ONNX
     with onnxruntime on all envs at once. ``randomization``: one of :data:`RANDOMIZATIONS`.
     """
+    if render_dir is not None:
+        from g1stack.sim.render import choose_gl_backend
+
+        choose_gl_backend()  # before the env imports mujoco (no effect once it has)
     import onnxruntime as ort
 
     from g1stack.deploy.policy_runtime import read_policy_spec, sha256_file
@@ -482,9 +605,12 @@ def evaluate_onnx(
         def act(obs: np.ndarray) -> np.ndarray:
             return session.run([out_name], {in_name: np.ascontiguousarray(obs, dtype=np.float32)})[0]
 
-        report = evaluate(act, env, seed=seed, progress=progress)
+        recorder = EpisodeRecorder(0) if render_dir is not None else None
+        report = evaluate(act, env, seed=seed, progress=progress, recorder=recorder)
     finally:
         env.close()
+    if recorder is not None:
+        report["render"] = _render_or_error(lambda: recorder.render(render_dir, robot=env.robot))
     report.update(
         policy=str(onnx_path),
         motion=spec.motion.id,
@@ -675,13 +801,20 @@ def sim2sim_eval(
     report_dir: str | os.PathLike[str],
     perturbation: Mapping[str, float] | None = None,
     plots: bool = True,
+    render: bool = False,
 ) -> dict[str, Any]:
     """Run the policy in the deploy daemon against the MuJoCo backend (real time, headless: STAND then RUN) and
     return the sim2sim report (``deploy.sim2sim``: ``ok``, ``fell``, ``max_tilt_deg``, ``tracking`` with the
     joint error to the reference motion, ``safety_events``, …) plus ``perturbation`` (the mapping applied).
 
     ``duration_s``: None = the STAND time + the clip + 1 s. The session outputs go into ``report_dir``.
+    ``render``: replay the run (pelvis samples + blackbox joints) into ``report_dir/render``
+    (:func:`g1stack.sim.replay.render_sim2sim`); ``report["render"]`` holds its dict or ``{"error": …}``.
     """
+    if render:
+        from g1stack.sim.render import choose_gl_backend
+
+        choose_gl_backend()  # before the sim backend imports mujoco (no effect once it has)
     from g1stack.deploy.policy_runtime import read_policy_spec
     from g1stack.deploy.sim2sim import run_sim2sim
 
@@ -694,4 +827,8 @@ def sim2sim_eval(
         raise EvalError(f"sim2sim duration must be > 0 s, got {duration_s!r}")
     report = run_sim2sim(config, duration_s=duration_s, report_dir=report_dir, plots=plots)
     report["perturbation"] = dict(perturbation or {})
+    if render:
+        from g1stack.sim.replay import render_sim2sim
+
+        report["render"] = _render_or_error(lambda: render_sim2sim(report_dir))
     return report

@@ -19,6 +19,8 @@ RANDOMIZATION_CHOICES = ("trained", "default", "none", "no_actuator_latency")
 
 EVAL_JSON = "eval.json"
 SIM2SIM_DIR = "sim2sim"
+RENDER_DIR = "render"
+"""``--render``: DIR/render (env 0's episode) and DIR/sim2sim/render (the sim2sim run)."""
 
 _ERROR_ROWS = (
     ("body_pos_error_m", "body position (MPJPE), m"),
@@ -50,11 +52,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "writes DIR/eval.json with per-joint and per-body errors, plus their bar charts.\n\n"
             "--sim2sim then also runs the policy in the deploy daemon against the MuJoCo backend (real time,\n"
             "headless, the clip + 1 s), optionally on a robot it never saw (--perturb), into DIR/sim2sim/.\n\n"
+            "--render replays env 0's episode offscreen into DIR/render/ (frames/, contact_sheet.png, run.gif;\n"
+            "the reference motion as a translucent green ghost) and, with --sim2sim, the sim2sim run into\n"
+            "DIR/sim2sim/render/. run.mp4 only when ffmpeg is installed. Needs EGL or OSMesa without a display.\n\n"
             "examples:\n"
             "  g1stack eval runs/stand_01\n"
             "  g1stack eval runs/stand_01/export/policy.onnx --episodes 64 --seed 3 --randomization none\n"
             "  g1stack eval runs/stand_01 --randomization no_actuator_latency --pushes --json\n"
-            "  g1stack eval runs/stand_01 --sim2sim --perturb mass=1.1,friction=0.6,kp=0.9,latency=0.02 --out out/ev"
+            "  g1stack eval runs/stand_01 --sim2sim --perturb mass=1.1,friction=0.6,kp=0.9,latency=0.02 --out out/ev\n"
+            "  g1stack eval runs/stand_01 --sim2sim --render"
         ),
     )
     p.add_argument("policy", metavar="POLICY_OR_RUN", help="an exported policy.onnx, or a training run folder")
@@ -91,6 +97,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "s). Example: --perturb mass=1.1,friction=0.6,kp=0.9,kd=1.1,effort=0.8,latency=0.02",
     )
     p.add_argument(
+        "--render",
+        action="store_true",
+        help="replay env 0's episode to DIR/render/ (PNG frames, contact_sheet.png, run.gif) and, with --sim2sim, "
+        "the sim2sim run to DIR/sim2sim/render/; a rendering failure is reported, the evaluation still counts",
+    )
+    p.add_argument(
         "--out",
         metavar="DIR",
         help="output folder (default: <run>/eval for a run or an ONNX in <run>/export, else eval_<stem>/ beside "
@@ -116,6 +128,10 @@ def _eval(args: argparse.Namespace) -> int:
         raise EvalError(f"--threads must be >= 1, got {args.threads}")
     if (args.perturb or args.duration is not None) and not args.sim2sim:
         raise EvalError("--perturb and --duration apply to the sim2sim run: add --sim2sim")
+    if args.render:
+        from g1stack.sim.render import choose_gl_backend
+
+        choose_gl_backend()  # MuJoCo reads $MUJOCO_GL once, at import: before the env or the daemon loads it
     perturbation = parse_perturbation(args.perturb) if args.perturb else {}
     perturbation_options(perturbation)  # checked before minutes of evaluation, not after
     onnx_path, _ = resolve_policy(args.policy)
@@ -130,14 +146,24 @@ def _eval(args: argparse.Namespace) -> int:
         pushes=args.pushes,
         progress=True,
         num_threads=args.threads,
+        render_dir=out / RENDER_DIR if args.render else None,
     )
     status = 0
     if args.sim2sim:
         from g1stack.train.eval import sim2sim_eval
 
-        sim = sim2sim_eval(onnx_path, duration_s=args.duration, report_dir=out / SIM2SIM_DIR, perturbation=perturbation)
+        sim = sim2sim_eval(
+            onnx_path,
+            duration_s=args.duration,
+            report_dir=out / SIM2SIM_DIR,
+            perturbation=perturbation,
+            render=args.render,
+        )
         report["sim2sim"] = _sim2sim_summary(sim, out / SIM2SIM_DIR / "report.json")
         status = 0 if sim.get("ok") else 1
+    for render in (report.get("render"), (report.get("sim2sim") or {}).get("render")):
+        if render and "error" in render:
+            print(f"g1stack: warning: rendering failed (the report is kept): {render['error']}", file=sys.stderr)
     report["plots"] = _plots(report, out)
     path = out / EVAL_JSON
     tmp = path.with_name(f".{path.name}.tmp")
@@ -175,6 +201,8 @@ def _sim2sim_summary(sim: dict[str, Any], path: Path) -> dict[str, Any]:
         {k: e.get(k) for k in ("t_s", "trigger", "reason")} for e in sim.get("safety_events", [])
     ]
     summary["report"] = str(path)
+    if "render" in sim:
+        summary["render"] = sim["render"]
     return summary
 
 
@@ -200,6 +228,8 @@ def format_report(report: dict[str, Any]) -> str:
     if joints:
         worst = sorted(joints.items(), key=lambda kv: kv[1], reverse=True)[:3]
         lines.append("worst joints " + ", ".join(f"{name} {value:.3f} rad" for name, value in worst))
+    if report.get("render"):
+        lines.append(f"render       {_render_line(report['render'])}")
     sim = report.get("sim2sim")
     if sim:
         verdict = "ok" if sim.get("ok") else ("FELL" if sim.get("fell") else "not ok")
@@ -210,7 +240,17 @@ def format_report(report: dict[str, Any]) -> str:
             f"   perturbation {sim.get('perturbation') or 'none'}",
             f"             {sim.get('report')}",
         ]
+        if sim.get("render"):
+            lines.append(f"             render {_render_line(sim['render'])}")
     return "\n".join(lines)
+
+
+def _render_line(render: dict[str, Any]) -> str:
+    """One line about a replay: where its GIF (or frames) went, or why there is none."""
+    if "error" in render:
+        return f"failed: {render['error']}"
+    where = render.get("mp4") or render.get("gif") or render.get("frames_dir")
+    return f"{render.get('frames')} frames, {where}, sheet {render.get('contact_sheet')}"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -163,7 +163,7 @@ def test_an_exponent_without_a_dot_is_a_number() -> None:
     # PyYAML (YAML 1.1) reads 3e-4 as the string '3e-4'; a float field takes it as the number it spells
     cfg = load_config(None, [parse_override("ppo.learning_rate=3e-4")])
     assert cfg.ppo.learning_rate == 3e-4
-    with pytest.raises(ConfigError, match="ppo.learning_rate: expected a number"):
+    with pytest.raises(ConfigError, match=r"ppo\.learning_rate: expected a number"):
         load_config(None, [parse_override("ppo.learning_rate=fast")])
 
 
