@@ -6,7 +6,8 @@ Module level stays light (argparse only): the handlers import the training code 
 1. the TrainConfig defaults;
 2. ``--config configs/train/<preset>.yaml`` (or, with ``--resume`` and no ``--config``, the run's own
    ``config.yaml``);
-3. the flags (``--motion``, ``--iterations``, ``--num-envs``, ``--seed``, ``--reward``, ``--randomization``);
+3. the flags (``--method``, ``--motion``, ``--iterations``, ``--num-envs``, ``--seed``, ``--reward``,
+   ``--randomization``);
 4. each ``--set key.path=value``, in order.
 
 Every config error (unknown key, wrong type, invalid value) exits with status 2 and one line naming the key path.
@@ -26,6 +27,8 @@ if TYPE_CHECKING:
 DEFAULT_RUNS_DIR = "runs"
 """Where a run folder goes when --run is not given: ``runs/<motion>-<YYYYmmdd-HHMMSS>``."""
 
+METHOD_CHOICES = ("deepmimic", "amp", "add")
+"""Mirrors ``g1stack.train.training.METHODS`` (importing it here would import torch)."""
 REWARD_CHOICES = ("deepmimic", "anchor_tracking")
 """Mirrors ``g1stack.train.env.config.REWARD_PRESETS`` (importing it here would import MuJoCo)."""
 RANDOMIZATION_CHOICES = ("default", "none", "no_actuator_latency")
@@ -52,10 +55,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "  g1stack train --motion squat --iterations 500 --num-envs 128 --run runs/squat\n"
             "  g1stack train --run runs/squat --resume --iterations 800              # continue to 800\n"
             "  g1stack train --config configs/train/anchor_tracking.yaml --set ppo.learning_rate=5.0e-4\n"
+            "  g1stack train --method amp --motion arm_wave squat --no-export --set amp.task=heading_velocity\n"
+            "  g1stack train --method add --motion squat --run runs/squat-add\n"
             "  g1stack train --motion walk.npz --randomization no_actuator_latency --print-config"
         ),
     )
     train.add_argument("--config", metavar="YAML", help="training preset (configs/train/<preset>.yaml)")
+    train.add_argument(
+        "--method",
+        choices=METHOD_CHOICES,
+        help="deepmimic (imitation reward), amp (style reward from a motion-data discriminator, amp.*) or add "
+        "(differential discriminator on the tracking error, add.*); sets method",
+    )
     train.add_argument(
         "--motion",
         nargs="+",
@@ -112,6 +123,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     export.add_argument("run", metavar="RUN", help="run folder (holds config.yaml and checkpoints/)")
     export.add_argument("-o", "--output", metavar="DIR", help="folder to write into (default RUN/export)")
+    export.add_argument(
+        "--iteration", type=_nonnegative_int, metavar="N", help="export the checkpoint of iteration N (default: latest)"
+    )
     export.set_defaults(handler=_export)
 
 
@@ -140,6 +154,8 @@ def flag_overrides(args: argparse.Namespace) -> dict[str, Any]:
     out: dict[str, Any] = {}
     env: dict[str, Any] = {}
     runner: dict[str, Any] = {}
+    if getattr(args, "method", None) is not None:
+        out["method"] = args.method
     if args.motion:
         env["motions"] = list(args.motion)
     if args.num_envs is not None:
@@ -296,7 +312,8 @@ def _print_plan(cfg: TrainConfig, run_dir: Path, *, resume: bool) -> None:
     terms = env.randomization.active_terms()
     samples = ppo.num_steps_per_env * env.num_envs
     print(f"run: {run_dir}{' (resuming)' if resume else ''}")
-    print(f"  motions: {', '.join(env.motions)}   reward: {env.reward}   start: {env.start_mode}")
+    reward = env.reward if cfg.method == "deepmimic" else cfg.method
+    print(f"  method: {cfg.method}   motions: {', '.join(env.motions)}   reward: {reward}   start: {env.start_mode}")
     print(f"  envs: {env.num_envs}   iterations: {runner.num_iterations}   samples/iteration: {samples}")
     print(f"  randomisation: {', '.join(terms) if terms else 'off'}")
     if cfg.warm_start.enabled and not resume:
@@ -344,7 +361,7 @@ def _export(args: argparse.Namespace) -> int:
     if not (run_dir / CONFIG_FILE).is_file():
         raise G1StackError(f"{run_dir}: not a training run (no {CONFIG_FILE}); train one with `g1stack train`")
     try:
-        onnx = export_run(run_dir, args.output)
+        onnx = export_run(run_dir, args.output, iteration=args.iteration)
     except ConfigError as exc:
         raise G1StackError(str(exc)) from None
     print(f"policy: {onnx}")

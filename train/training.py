@@ -23,6 +23,7 @@ from typing import Any
 
 import yaml
 
+from g1stack.train.adversarial.config import ADDConfig, AMPConfig
 from g1stack.train.config_io import ConfigError, from_plain, merge, to_plain
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.ppo.networks import PolicyConfig
@@ -30,8 +31,10 @@ from g1stack.train.ppo.ppo import PPOConfig
 from g1stack.train.ppo.runner import RunnerConfig
 from g1stack.train.warm_start import WarmStartConfig
 
-METHODS = ("deepmimic",)
-"""Training methods this release implements (AMP and ADD: issue #5)."""
+METHODS = ("deepmimic", "amp", "add")
+"""Training methods: ``deepmimic`` (the env's imitation reward), ``amp`` (a style reward from a discriminator on
+motion-data transitions, plus an optional task reward; ``TrainConfig.amp``), ``add`` (the reward of a
+discriminator on the tracking-error vector; ``TrainConfig.add``). docs/train.md, "AMP and ADD"."""
 
 CONFIG_FILE = "config.yaml"
 EXPORT_DIR = "export"
@@ -57,20 +60,32 @@ class TrainConfig:
     """A whole training run: method, env, networks, PPO and the runner."""
 
     method: str = "deepmimic"
-    """Imitation method, one of METHODS."""
+    """Imitation method, one of METHODS. With ``amp`` / ``add`` the method's reward replaces the env's imitation
+    reward: leave ``env.imitation_weight`` and ``env.task_weight`` at their defaults (the AMP weights are
+    ``amp.style_weight`` and ``amp.task_weight``)."""
     env: TrackingEnvConfig = field(default_factory=TrackingEnvConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     runner: RunnerConfig = field(default_factory=RunnerConfig)
     warm_start: WarmStartConfig = field(default_factory=WarmStartConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    amp: AMPConfig = field(default_factory=AMPConfig)
+    """AMP settings (used when ``method: amp``)."""
+    add: ADDConfig = field(default_factory=ADDConfig)
+    """ADD settings (used when ``method: add``)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
-            raise ConfigError(
-                f"method: {self.method!r} is not available; this release trains {', '.join(METHODS)} "
-                "(AMP and ADD are planned, see the issue tracker)"
-            )
+            raise ConfigError(f"method: {self.method!r} is not available; this release trains {', '.join(METHODS)}")
+        if self.method != "deepmimic":
+            defaults = TrackingEnvConfig()
+            for name, hint in (("imitation_weight", "style_weight"), ("task_weight", "task_weight")):
+                if getattr(self.env, name) != getattr(defaults, name):
+                    raise ConfigError(
+                        f"env.{name}: {self.method} sets the env's reward weights itself (its reward replaces the "
+                        f"imitation reward); leave env.{name} at {getattr(defaults, name)}"
+                        + (f" and set amp.{hint}" if self.method == "amp" else "")
+                    )
 
     def as_dict(self) -> dict[str, Any]:
         return to_plain(self)
@@ -108,10 +123,26 @@ def save_config(cfg: TrainConfig, run_dir: Path) -> Path:
 
 
 def build_env(cfg: TrainConfig):
-    """The TrackingEnv of ``cfg`` (imports MuJoCo; seconds to build)."""
+    """The TrackingEnv of ``cfg`` (imports MuJoCo; seconds to build).
+
+    For amp/add the env's imitation reward is off (``imitation_weight = 0``) and its task slot, weighted 1, is
+    left to the method (``build_reward_hook`` seats its pre-reset observer there, which returns w_G · r_G).
+    """
     from g1stack.train.env.tracking_env import TrackingEnv
 
-    return TrackingEnv(dataclasses.replace(cfg.env, seed=cfg.runner.seed))
+    env_cfg = dataclasses.replace(cfg.env, seed=cfg.runner.seed)
+    if cfg.method != "deepmimic":
+        env_cfg = dataclasses.replace(env_cfg, imitation_weight=0.0, task_weight=1.0)
+    return TrackingEnv(env_cfg)
+
+
+def build_reward_hook(cfg: TrainConfig, env):
+    """The AMP / ADD reward hook of ``cfg`` wired into ``env`` (None for deepmimic)."""
+    if cfg.method == "deepmimic":
+        return None
+    from g1stack.train.adversarial.build import attach
+
+    return attach(cfg.method, env, cfg.amp, cfg.add, device=cfg.runner.device, seed=cfg.runner.seed)
 
 
 def train(
@@ -145,6 +176,7 @@ def train(
         save_config(cfg, run_dir)
     env = build_env(cfg)
     try:
+        reward_hook = build_reward_hook(cfg, env)
         runner = OnPolicyRunner(
             env,
             cfg.policy,
@@ -155,6 +187,7 @@ def train(
             resume=resume,
             tensorboard=tensorboard,
             dist=dist,
+            reward_hook=reward_hook,
         )
         try:
             if cfg.warm_start.enabled and runner.resumed_from is None and runner.iteration == 0:
@@ -173,7 +206,7 @@ def train(
         finally:
             runner.close()
         if export and dist.is_main:
-            export_policy(runner.policy, env, run_dir / EXPORT_DIR)
+            export_policy(runner.policy, env, run_dir / EXPORT_DIR, method=cfg.method)
             try:
                 from g1stack.train.plots import plot_learning_curves
 
@@ -186,10 +219,11 @@ def train(
     return run_dir
 
 
-def export_policy(policy, env, out_dir: str | os.PathLike[str]) -> Path:
+def export_policy(policy, env, out_dir: str | os.PathLike[str], *, method: str = "deepmimic") -> Path:
     """Write ``out_dir/policy.onnx`` (normaliser folded in, PolicySpec inside) and its reference motion beside it.
 
-    Single-clip policies only (deploy reads one MotionRef). Returns the ONNX path.
+    Single-clip policies only (deploy reads one MotionRef). ``method`` is recorded in the spec's ``extra``; the
+    contract is the same for every method (an AMP/ADD discriminator is training-only). Returns the ONNX path.
     """
     from g1stack.train.env.observations import OBS_ANCHOR_BODY
     from g1stack.train.export import export_actor_critic, write_motion_for_policy
@@ -203,19 +237,27 @@ def export_policy(policy, env, out_dir: str | os.PathLike[str]) -> Path:
     clip_info = env.reference.clips[0]
     clip = env.source_clips[0]
     _, ref = write_motion_for_policy(clip, out_dir, clip_info.name, OBS_ANCHOR_BODY, overwrite=True)
-    spec = env.policy_spec(ref, extra={"method": "deepmimic", "motion": clip_info.name})
+    spec = env.policy_spec(ref, extra={"method": method, "motion": clip_info.name})
     return export_actor_critic(policy, spec, out_dir / POLICY_FILE)
 
 
-def export_run(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None) -> Path:
-    """Export the latest checkpoint of ``run_dir`` (to ``run_dir/export`` by default). Returns the ONNX path."""
-    from g1stack.train.ppo.checkpoint import latest_checkpoint, load_checkpoint
+def export_run(
+    run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None, *, iteration: int | None = None
+) -> Path:
+    """Export the latest checkpoint of ``run_dir`` (or the one of ``iteration``) to ``run_dir/export`` by default.
+
+    Returns the ONNX path.
+    """
+    from g1stack.train.ppo.checkpoint import checkpoint_path, latest_checkpoint, list_checkpoints, load_checkpoint
     from g1stack.train.ppo.networks import ActorCritic
 
     run_dir = Path(run_dir)
-    path = latest_checkpoint(run_dir)
+    path = latest_checkpoint(run_dir) if iteration is None else checkpoint_path(run_dir, iteration)
     if path is None:
         raise ConfigError(f"{run_dir}: no checkpoint to export (train first: g1stack train --run {run_dir})")
+    if not path.is_file():
+        have = ", ".join(str(it) for it, _ in list_checkpoints(run_dir))
+        raise ConfigError(f"{run_dir}: no checkpoint of iteration {iteration} (it has: {have or 'none'})")
     cfg = load_config(run_dir / CONFIG_FILE)
     env = build_env(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=1)))
     try:
@@ -223,6 +265,7 @@ def export_run(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] 
         policy = ActorCritic(env.obs_dim, env.critic_obs_dim, env.num_actions, cfg.policy)
         policy.load_state_dict(payload["model"])
         policy.eval()
-        return export_policy(policy, env, Path(out_dir) if out_dir is not None else run_dir / EXPORT_DIR)
+        out = Path(out_dir) if out_dir is not None else run_dir / EXPORT_DIR
+        return export_policy(policy, env, out, method=cfg.method)
     finally:
         env.close()

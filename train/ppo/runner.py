@@ -13,6 +13,10 @@ iteration so no curve doubles, and continues. The env is not part of a checkpoin
 Launched by torchrun with WORLD_SIZE > 1, the runner trains data-parallel (``distributed.py``): each rank steps its
 own env copy, seeded with ``seed + rank``; only rank 0 writes logs and checkpoints; ``save`` and resuming are
 collective (every rank calls them).
+
+An adversarial reward (``reward_hook``, AMP's style reward or ADD's, ``g1stack.train.adversarial``) adds its term to
+each step's env reward before the reward is stored, trains its discriminator after each PPO update (figures under
+``disc/…``) and is saved in every checkpoint under ``"reward_hook"``.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ import torch
 from tqdm.auto import tqdm
 
 from g1stack.contract.errors import G1StackError, SpecError
+from g1stack.train.adversarial.protocol import AdversarialReward
 from g1stack.train.ppo.checkpoint import (
     CheckpointError,
     checkpoint_path,
@@ -106,6 +111,8 @@ class OnPolicyRunner:
         tensorboard: write TensorBoard scalars to ``run_dir/tb`` (the writer is created on the first log).
         dist: the data-parallel context; None reads it from torchrun's environment
             (``DistributedContext.from_env``), a single process when WORLD_SIZE is unset or 1.
+        reward_hook: an adversarial reward term (AMP, ADD): called after every env step (its reward is added to the
+            env's), updated after every PPO update, saved in the checkpoint. Single-process only for now.
 
     Constructing seeds torch's and numpy's global RNGs with ``runner_cfg.seed`` (+ rank in a data-parallel run).
     """
@@ -122,6 +129,7 @@ class OnPolicyRunner:
         resume: bool = False,
         tensorboard: bool = True,
         dist: DistributedContext | None = None,
+        reward_hook: AdversarialReward | None = None,
     ) -> None:
         if extra_payload is not None and not isinstance(extra_payload, dict):
             raise TypeError(f"extra_payload must be a dict or None, got {type(extra_payload).__name__}")
@@ -136,6 +144,13 @@ class OnPolicyRunner:
         self.dist = DistributedContext.from_env(runner_cfg.device) if dist is None else dist
         """Rank and world size of a data-parallel run (a single process by default); callbacks that write files
         should check ``dist.is_main``."""
+        if reward_hook is not None and self.dist.enabled:
+            raise G1StackError(
+                f"{reward_hook.name}: adversarial training runs in a single process for now (the discriminator's "
+                "gradients are not averaged over ranks); launch without torchrun"
+            )
+        self.reward_hook = reward_hook
+        """The adversarial reward term, or None (DeepMimic)."""
         self.device = self.dist.resolve_device(runner_cfg.device)
         if runner_cfg.torch_threads is not None:
             torch.set_num_threads(runner_cfg.torch_threads)
@@ -192,6 +207,7 @@ class OnPolicyRunner:
         *,
         tensorboard: bool = True,
         dist: DistributedContext | None = None,
+        reward_hook: AdversarialReward | None = None,
     ) -> OnPolicyRunner:
         """A runner rebuilt from the configs stored in ``run_dir``'s latest checkpoint, restored from it.
 
@@ -210,7 +226,17 @@ class OnPolicyRunner:
         except (KeyError, TypeError) as err:
             raise CheckpointError(f"checkpoint {path} has no usable 'config' section: {err!r}") from err
         extra = payload.get("extra") if extra_payload is None else extra_payload
-        runner = cls(env, policy_cfg, ppo_cfg, runner_cfg, run_dir, extra, tensorboard=tensorboard, dist=dist)
+        runner = cls(
+            env,
+            policy_cfg,
+            ppo_cfg,
+            runner_cfg,
+            run_dir,
+            extra,
+            tensorboard=tensorboard,
+            dist=dist,
+            reward_hook=reward_hook,
+        )
         agreed = runner._agreed_checkpoint(path)
         assert agreed is not None
         if agreed != path:  # this rank saw another latest checkpoint than rank 0 (e.g. one being written)
@@ -244,6 +270,7 @@ class OnPolicyRunner:
                 rollout = self._collect()
                 t1 = time.perf_counter()
                 ppo_stats = self.ppo.update(self.storage, self.generator)
+                disc_stats = self.reward_hook.update() if self.reward_hook is not None else {}
                 t2 = time.perf_counter()
 
                 self.iteration += 1
@@ -259,19 +286,23 @@ class OnPolicyRunner:
                     "fps": steps_per_iter / max(t2 - t0, 1e-9),
                     **rollout,
                     **{f"ppo/{k}": v for k, v in ppo_stats.items()},
+                    **{f"disc/{k}": v for k, v in disc_stats.items()},
                 }
                 rows.append(row)
                 last = self.iteration == target
                 if self.iteration % self.runner_cfg.log_interval == 0 or last:
                     self._log(row)
                 bar.update(1)
-                bar.set_postfix(
-                    reward=f"{row['mean_reward']:.3f}",
-                    ep_len=_fmt(row["episode_length"], ".1f"),
-                    fps=f"{row['fps']:.0f}",
-                    kl=f"{row['ppo/kl']:.4f}",
-                    refresh=False,
-                )
+                postfix = {
+                    "reward": f"{row['mean_reward']:.3f}",
+                    "ep_len": _fmt(row["episode_length"], ".1f"),
+                    "fps": f"{row['fps']:.0f}",
+                    "kl": f"{row['ppo/kl']:.4f}",
+                }
+                if "disc/d_data" in row:  # D on data / on policy, and the adversarial reward before weighting
+                    postfix["D"] = f"{row['disc/d_data']:+.2f}/{row['disc/d_policy']:+.2f}"
+                    postfix["r_disc"] = f"{row['disc/reward']:.3f}"
+                bar.set_postfix(postfix, refresh=False)
                 if self.iteration % self.runner_cfg.save_interval == 0 or last:
                     self.save()
                 for callback in self.iteration_callbacks:
@@ -289,6 +320,8 @@ class OnPolicyRunner:
         self._critic_obs = self._tensor(critic_obs, "critic_obs", self.env.critic_obs_dim)
         self._ep_return.zero_()
         self._ep_length.zero_()
+        if self.reward_hook is not None:
+            self.reward_hook.reset(self.env)
 
     def _tensor(self, array: np.ndarray, name: str, dim: int) -> torch.Tensor:
         """A float32 copy on the device (the env may reuse its buffers). Shape: (N, dim)."""
@@ -316,8 +349,11 @@ class OnPolicyRunner:
             values = policy.value(critic_obs)
             # A copy: on the CPU .numpy() shares memory, and an env clipping in place would corrupt the stored actions.
             result = env.step(actions.cpu().numpy().copy())
+            step_reward = result.reward
+            if self.reward_hook is not None:  # the style / ADD term of this step, before the reward is stored
+                step_reward = step_reward + self.reward_hook.reward(env, result)
 
-            reward = torch.tensor(result.reward, dtype=torch.float32, device=self.device)
+            reward = torch.tensor(step_reward, dtype=torch.float32, device=self.device)
             terminated = torch.tensor(result.terminated, dtype=torch.bool, device=self.device)
             truncated = torch.tensor(result.truncated, dtype=torch.bool, device=self.device)
             dones = terminated | truncated
@@ -432,6 +468,7 @@ class OnPolicyRunner:
                 "runner": dataclasses.asdict(self.runner_cfg),
             },
             "extra": self.extra_payload,
+            "reward_hook": self.reward_hook.state_dict() if self.reward_hook is not None else None,
         }
 
     def save(self) -> Path:
@@ -480,9 +517,20 @@ class OnPolicyRunner:
                 raise CheckpointError(f"checkpoint {path} was trained with {key}={dims.get(key)}, this env has {value}")
         if saved_policy != self.policy_cfg:
             raise CheckpointError(f"checkpoint {path} has policy config {saved_policy}, this runner {self.policy_cfg}")
+        hook_state = payload.get("reward_hook")
+        if self.reward_hook is not None and (
+            not isinstance(hook_state, dict) or hook_state.get("name") != self.reward_hook.name
+        ):
+            found = hook_state.get("name") if isinstance(hook_state, dict) else None
+            raise CheckpointError(
+                f"checkpoint {path} holds no {self.reward_hook.name} discriminator (found: {found}); "
+                "resume it with the method it was trained with"
+            )
 
         self.policy.load_state_dict(payload["model"])
         self.ppo.load_state_dict({"optimizer": payload["optimizer"], "learning_rate": payload["learning_rate"]})
+        if self.reward_hook is not None:
+            self.reward_hook.load_state_dict(hook_state)
         self.iteration = int(payload["iteration"])
         self.env_steps = int(payload["env_steps"])
         self.elapsed_s = float(payload["elapsed_s"])
