@@ -1,6 +1,7 @@
 # g1stack — the same verbs everywhere. Every target installs what it needs into .venv first.
-#   make demo    set up, then show the G1 (joint table, render), self-test the DDS path, and run the deploy
-#                daemon for 10 s in sim with the standing policy (out/)
+#   make demo    set up, then show the G1 (joint table, render), self-test the DDS path, run the deploy daemon
+#                10 s in sim with the standing policy, then the shipped trained squat policy: its evaluation, the
+#                daemon tracking the squat in sim2sim, and a render of that run (out/)
 #   make test    set up, then lint and run the whole test suite (what CI runs)
 #   make test-fast / lint / format / clean
 
@@ -9,6 +10,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 TORCH_VERSION := 2.13.0
 STAMP := $(VENV)/.g1stack-installed
+# The trained policy that ships with the project (policies/README.md says how it was trained).
+POLICY := policies/g1_squat_deepmimic/policy.onnx
 
 .PHONY: install assets demo test test-fast lint format clean
 
@@ -34,8 +37,13 @@ demo: install
 	$(BIN)/g1stack robot render --output out/g1_default_pose.png
 	$(BIN)/g1stack hw selftest --backend unitree_dds
 	$(BIN)/g1stack deploy --backend sim --headless --duration 10 --report out/sim2sim
+	$(BIN)/g1stack eval $(POLICY) --episodes 16 --out out/squat_eval
+	$(BIN)/g1stack deploy --backend sim --headless --policy $(POLICY) --duration 7 --report out/squat_sim2sim
+	$(BIN)/python -m g1stack.sim.replay out/squat_sim2sim --out out/squat_sim2sim/render
 	@echo "demo: joint table above; render out/g1_default_pose.png; DDS selftest above;"
-	@echo "      sim2sim of the standing policy through the deploy daemon: out/sim2sim/report.json and plots/"
+	@echo "      sim2sim of the standing policy through the deploy daemon: out/sim2sim/report.json and plots/;"
+	@echo "      the shipped squat policy: out/squat_eval/eval.json (+ plots), the daemon tracking the squat:"
+	@echo "      out/squat_sim2sim/report.json, plots/ and render/ (contact_sheet.png, run.gif)"
 
 test: install lint
 	$(BIN)/pytest

@@ -218,6 +218,10 @@ def plot_learning_curves(metrics_jsonl: str | os.PathLike[str], out_dir: str | o
     x_label = "env steps" if x_key != "iteration" else "iteration"
     keys = list(dict.fromkeys(k for r in rows for k in r))  # every key, in first-seen order
 
+    def bare(key: str) -> str:
+        """The runner logs the env's figures as ``env/<group>/<name>``; the groups below match either form."""
+        return key.removeprefix("env/")
+
     def series(names: Sequence[str]) -> list[Series]:
         found = (_series(rows, x_key, k) for k in names if k != x_key)
         return [s for s in found if s is not None]
@@ -230,18 +234,18 @@ def plot_learning_curves(metrics_jsonl: str | os.PathLike[str], out_dir: str | o
     if mean:
         written.append(_panels(out / "mean_reward.png", "mean reward", x_label, [("mean reward", mean, False)]))
 
-    episode = series([k for k in keys if k.startswith("episode/") or k in EPISODE_KEYS])
+    episode = series([k for k in keys if bare(k).startswith("episode/") or k in EPISODE_KEYS])
     if episode:
         written.append(_panels(out / "episode.png", "episodes", x_label, [(s.key, [s], False) for s in episode]))
 
-    terms = series([k for k in keys if k.startswith("reward/") and k not in MEAN_REWARD_KEYS])
+    terms = series([k for k in keys if bare(k).startswith("reward/") and k not in MEAN_REWARD_KEYS])
     if terms:
-        panels = [(s.key.removeprefix("reward/"), [s], False) for s in terms]
+        panels = [(bare(s.key).removeprefix("reward/"), [s], False) for s in terms]
         written.append(_panels(out / "reward_terms.png", "reward terms", x_label, panels))
 
-    errors = series([k for k in keys if k.startswith("error/")])
+    errors = series([k for k in keys if bare(k).startswith("error/")])
     if errors:
-        panels = [(s.key.removeprefix("error/"), [s], False) for s in errors]
+        panels = [(bare(s.key).removeprefix("error/"), [s], False) for s in errors]
         written.append(_panels(out / "tracking_errors.png", "tracking errors", x_label, panels))
 
     ppo_panels = []

@@ -171,3 +171,21 @@ def test_a_report_with_one_section_gives_one_chart_and_bad_reports_are_refused(t
     broken.write_text("{")
     with pytest.raises(ValueError, match="is not valid JSON"):
         plot_tracking_errors(broken, tmp_path / "out")
+
+
+def test_the_runners_env_prefixed_keys_give_the_same_figures(tmp_path: Path) -> None:
+    # OnPolicyRunner logs the env's info as env/<group>/<name>: env/reward/pose, env/error/body_pos, env/episode/…
+    rows = [
+        {("env/" + k if k.split("/")[0] in ("reward", "error", "episode") else k): v for k, v in r.items()}
+        for r in full_rows()
+    ]
+    paths = plot_learning_curves(write_jsonl(tmp_path / "m.jsonl", rows), tmp_path / "plots")
+    assert [p.name for p in paths] == [
+        "mean_reward.png",
+        "episode.png",
+        "reward_terms.png",
+        "tracking_errors.png",
+        "ppo.png",
+    ]
+    for p in paths:
+        assert_png(p)
