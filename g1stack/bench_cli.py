@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
+
+SHIPPED_POLICY = "policies/g1_squat_deepmimic/policy.onnx"
+"""``bench train`` also measures the env driven by this policy when it exists (relative to the working folder)."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -82,6 +86,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tr.add_argument("--run", metavar="DIR", help="training run whose eval.jsonl gives the time to the criterion")
     tr.add_argument("--compare", nargs=2, metavar=("RUN_A", "RUN_B"), help="two runs whose sim2sim figures to tabulate")
     tr.add_argument("--no-throughput", action="store_true", help="skip part 1 (only --run / --compare)")
+    tr.add_argument(
+        "--policy",
+        metavar="ONNX",
+        help="also time the env driven by this tracking policy (long episodes, few resets: late training); default: "
+        f"{SHIPPED_POLICY} when it exists; 'none' to skip",
+    )
     tr.add_argument("--json", action="store_true", help="print JSON on one line (default: the same, indented)")
     tr.set_defaults(handler=_train)
 
@@ -106,8 +116,12 @@ def _train(args: argparse.Namespace) -> int:
         raise G1StackError("bench train: --num-envs and --threads must be >= 1 and --seconds > 0")
     if args.no_throughput and args.run is None and args.compare is None:
         raise G1StackError("bench train: --no-throughput leaves nothing to do without --run or --compare")
+    policy = args.policy
+    if policy is None and Path(SHIPPED_POLICY).is_file():
+        policy = SHIPPED_POLICY
     report = run(num_envs=args.num_envs, threads=args.threads, seconds=args.seconds, run_dir=args.run,
-                 compare=args.compare, throughput=not args.no_throughput)  # fmt: skip
+                 compare=args.compare, throughput=not args.no_throughput,
+                 policy=None if args.policy == "none" else policy)  # fmt: skip
     print(json.dumps(report, indent=2 if not args.json else None))
     return 0
 

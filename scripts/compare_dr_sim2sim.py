@@ -25,6 +25,15 @@ PERTURBATIONS: dict[str, dict[str, float]] = {
 }
 """Robots outside the training ranges (kp/kd/effort ×0.9–1.1, latency 0–20 ms, mass ×0.9–1.1, friction 0.3–1.2)."""
 
+HARSH: dict[str, dict[str, float]] = {
+    "gains_x0.6": {"kp": 0.6, "kd": 0.6},
+    "latency_50ms": {"latency": 0.05},
+    "latency_70ms": {"latency": 0.07},
+    "effort_x0.6_mass_x1.2": {"effort": 0.6, "mass": 1.2},
+    "gains_x0.7_latency_40ms": {"kp": 0.7, "kd": 0.7, "latency": 0.04},
+}
+"""Far outside the training ranges (``--harsh``): where the two policies start to fall."""
+
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -33,15 +42,17 @@ def main() -> int:
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--repeats", type=int, default=1, help="daemon runs per perturbation (default 1)")
     parser.add_argument("--episodes", type=int, default=32, help="frame-0 evaluation episodes (default 32)")
+    parser.add_argument("--harsh", action="store_true", help="the HARSH robots instead of PERTURBATIONS")
     args = parser.parse_args()
 
     from g1stack.train.eval import evaluate_onnx, sim2sim_eval
 
     out = Path(args.out)
-    summary: dict[str, object] = {"perturbations": PERTURBATIONS, "policies": {}}
+    robots = HARSH if args.harsh else PERTURBATIONS
+    summary: dict[str, object] = {"perturbations": robots, "policies": {}}
     for label, policy in (("with_actuator_latency_dr", args.with_policy), ("without", args.without_policy)):
         runs = []
-        for name, perturbation in PERTURBATIONS.items():
+        for name, perturbation in robots.items():
             for k in range(args.repeats):
                 report = sim2sim_eval(policy, report_dir=out / label / f"{name}_{k}", perturbation=perturbation,
                                       plots=False)  # fmt: skip

@@ -74,10 +74,13 @@ def measure_env_throughput(
     *,
     motion: str = "arm_wave",
     seed: int = 0,
+    policy: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Full TrackingEnv steps vs bare RolloutPhysics steps of the same model, interleaved (see the module text).
 
     ``seconds``: timed steps of both sides together, s (plus a few seconds to build the env).
+    ``policy``: an exported ONNX policy that picks the actions (its own motion) instead of noise — the regime of
+    late training, where episodes run long and resets are rare; its inference is not timed.
     """
     from g1stack.train.env.config import TrackingEnvConfig
     from g1stack.train.env.physics import RolloutPhysics
@@ -88,6 +91,23 @@ def measure_env_throughput(
     if not (math.isfinite(seconds) and seconds > 0.0):
         raise ValueError(f"seconds must be a positive duration, got {seconds}")
     nthread = threads if threads is not None else (os.cpu_count() or 1)
+    act = None
+    if policy is not None:
+        import onnxruntime as ort
+
+        from g1stack.deploy.policy_runtime import read_policy_spec
+
+        spec = read_policy_spec(policy)
+        if spec.motion is None:
+            raise ValueError(f"{policy}: not a tracking policy (no MotionRef); give a policy with a motion")
+        motion = str(Path(policy).parent / f"{spec.motion.id}.npz")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        session = ort.InferenceSession(str(policy), options, providers=["CPUExecutionProvider"])
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            return session.run([spec.onnx_output_name], {spec.onnx_input_name: obs})[0]
+
     cfg = TrackingEnvConfig(motions=(motion,), num_envs=num_envs, num_threads=nthread, seed=seed)
     env = TrackingEnv(cfg)
     # The bare side steps the env's own (randomised) models, from the very states and with the very ctrls the
@@ -98,7 +118,11 @@ def measure_env_throughput(
         rng = np.random.default_rng(seed)
         # A pool of noise actions drawn up front: the draw is not part of the env's cost.
         pool = rng.normal(0.0, ACTION_NOISE, size=(16, num_envs, env.num_actions))
-        env.reset(seed=seed)
+        obs, _ = env.reset(seed=seed)
+
+        def next_action(k: int) -> np.ndarray:
+            return pool[k % len(pool)] if act is None else act(obs)
+
         decimation = cfg.decimation
         clock = time.perf_counter_ns
         inner_step = env.physics.step
@@ -113,7 +137,7 @@ def measure_env_throughput(
 
         env.physics.step = recording_step  # type: ignore[method-assign]
         for i in range(WARMUP_STEPS):
-            env.step(pool[i % len(pool)])
+            obs = env.step(next_action(i)).obs
         for state, ctrl in recorded:
             bare.restore_state(state)
             bare.step(ctrl, decimation)
@@ -129,9 +153,11 @@ def measure_env_throughput(
         # Equal step counts on both sides, interleaved to the end: the noise of the machine hits both alike.
         while env_total + bare_total < budget_ns:
             for _ in range(BLOCK_STEPS):
+                action = next_action(k)  # not timed: the policy's inference is not the env's cost
                 t0 = clock()
-                result = env.step(pool[k % len(pool)])
+                result = env.step(action)
                 dt = clock() - t0
+                obs = result.obs
                 env_ns.append(dt)
                 env_total += dt
                 resets += int(np.count_nonzero(result.terminated | result.truncated))
@@ -160,7 +186,8 @@ def measure_env_throughput(
         "decimation": decimation,
         "seconds": seconds,
         "block_steps": BLOCK_STEPS,
-        "action_noise": ACTION_NOISE,
+        "actions": "noise" if policy is None else f"policy {Path(policy).name} (motion {motion})",
+        "action_noise": ACTION_NOISE if policy is None else None,
         "env": env_stats,
         "bare_physics": bare_stats,
         "ratio_of_medians": ratio,
@@ -320,6 +347,7 @@ def run(
     run_dir: str | os.PathLike[str] | None = None,
     compare: Sequence[str | os.PathLike[str]] | None = None,
     throughput: bool = True,
+    policy: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """The whole benchmark as a JSON-ready dict (``g1stack bench train --json``); the file sections are read
     before the seconds-long throughput measurement, so a missing file fails at once."""
@@ -337,4 +365,6 @@ def run(
         report["sim2sim"] = compare_runs(compare[0], compare[1])
     if throughput:
         report["env_throughput"] = measure_env_throughput(num_envs, threads, seconds)
+        if policy is not None:
+            report["env_throughput_trained_policy"] = measure_env_throughput(num_envs, threads, seconds, policy=policy)
     return report

@@ -490,8 +490,13 @@ def composite_max(rewards: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------------------------
 
 
-def tracking_errors(ref: TrackingState, robot: TrackingState, bodies: TrackedBodies) -> dict[str, np.ndarray]:
+def tracking_errors(
+    ref: TrackingState, robot: TrackingState, bodies: TrackedBodies, *, rel_pos: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """Tracking errors for evaluation, from the same maths as the rewards.
+
+    ``rel_pos``: ``relative_body_targets(ref, robot, bodies)[0]`` when the caller already has it (the env computes
+    it once per step). Shape: (N, B, 3).
 
     Keys (Shape: (N,) unless said):
 
@@ -504,7 +509,8 @@ def tracking_errors(ref: TrackingState, robot: TrackingState, bodies: TrackedBod
     * ``body_pos_per_body``: ‖p̂_b − p_b‖, m, global. Shape: (N, B).
     """
     per_body = np.linalg.norm(ref.body_pos - robot.body_pos, axis=-1)
-    rel_pos, _ = relative_body_targets(ref, robot, bodies.anchor)
+    if rel_pos is None:
+        rel_pos, _ = relative_body_targets(ref, robot, bodies.anchor)
     per_joint = np.abs(_wrap_to_pi(ref.joint_pos - robot.joint_pos))
     return {
         "body_pos": per_body.mean(axis=1),

@@ -192,6 +192,7 @@ class TrackingEnv:
         soft_lo = np.asarray(self.robot.soft_lower, dtype=np.float64)
         soft_hi = np.asarray(self.robot.soft_upper, dtype=np.float64)
         self._soft_lo, self._soft_hi = soft_lo, soft_hi
+        self._rel_pos: np.ndarray | None = None
         self.robot_state_now: TrackingState | None = None
         self.reference_now: TrackingState | None = None
         self.last_errors: dict[str, np.ndarray] = {}
@@ -260,8 +261,8 @@ class TrackingEnv:
             # weight of one hard moment over every earlier bin. Past the clip's end they count in its last bin.
             self.start_sampler.record(self.clip_ids[ids], self.ticks[ids] * cfg.control_dt, terminated[ids])
             self._reset_envs(ids)
-            self._read_state()
-        self._apply_pushes()
+        if self._apply_pushes() or np.any(done):
+            self._read_state()  # once, after resets and pushes changed some envs' states
         obs, critic = self._observe()
         if final_critic is None:
             final_critic = critic
@@ -295,15 +296,22 @@ class TrackingEnv:
             root_pos=qpos[:, r : r + 3].copy(),
             root_quat=root_quat.copy(),
             root_ang_vel=np.einsum("nij,nj->ni", self._rot, qvel[:, v + 3 : v + 6]),  # qvel: in the pelvis frame
-            body_pos=s[:, lay.body_pos],
-            body_quat=s[:, lay.body_quat],
-            body_lin_vel=s[:, lay.body_lin_vel],
-            body_ang_vel=s[:, lay.body_ang_vel],
-            com_pos=s[:, lay.com_pos],
+            body_pos=_columns(s, lay.body_pos),
+            body_quat=_columns(s, lay.body_quat),
+            body_lin_vel=_columns(s, lay.body_lin_vel),
+            body_ang_vel=_columns(s, lay.body_ang_vel),
+            com_pos=_columns(s, lay.com_pos),
         )
         self._root_lin_vel_w = qvel[:, v : v + 3].copy()
         self._gyro = qvel[:, v + 3 : v + 6].copy()
         self.reference_now = self.reference.state(self.clip_ids, self.ticks)
+        self._rel_pos = None  # relative body targets of this state, computed on first use
+
+    def _relative_targets(self) -> np.ndarray:
+        """Reference body positions re-anchored to the robot (xy, yaw), this step's. Shape: (N, B, 3)."""
+        if self._rel_pos is None:
+            self._rel_pos = relative_body_targets(self.reference_now, self.robot_state_now, self.bodies)[0]
+        return self._rel_pos
 
     def _forbidden_contact(self) -> np.ndarray:
         """Envs where a body other than the feet and hands touches the floor. Shape: (N,) bool."""
@@ -335,7 +343,7 @@ class TrackingEnv:
         terms["joint_limit"] = limit
         terms["imitation"] = r_imitation
         reward = reward - cfg.action_rate_weight * action_rate - cfg.joint_limit_weight * limit
-        self.last_errors = tracking_errors(ref, rob, self.bodies)
+        self.last_errors = tracking_errors(ref, rob, self.bodies, rel_pos=self._relative_targets())
         return reward, terms
 
     # -- resets -------------------------------------------------------------------------------------------------
@@ -382,17 +390,18 @@ class TrackingEnv:
         self._obs_builder.reset(ids)
         self._critic_builder.reset(ids)
 
-    def _apply_pushes(self) -> None:
+    def _apply_pushes(self) -> bool:
+        """Push the envs that are due (root velocity change); True if any was pushed."""
         if not self.push_schedule.enabled:
-            return
+            return False
         ids, deltas = self.push_schedule.pop_due(self.episode_steps * self.cfg.control_dt, self.rng)
         if ids.size == 0:
-            return
+            return False
         qpos, qvel = self.physics.get_qpos()[ids].copy(), self.physics.get_qvel()[ids].copy()
         r, v = self.idx.root_qpos_adr, self.idx.root_qvel_adr
         qvel[:, v : v + 6] += push_qvel_delta(qpos[:, r + 3 : r + 7], deltas)
         self.physics.set_state(ids, qpos, qvel)
-        self._read_state()
+        return True
 
     # -- observations ---------------------------------------------------------------------------------------------
 
@@ -431,8 +440,7 @@ class TrackingEnv:
         rot = self._rot  # pelvis → world; vectors into the pelvis frame are Rᵀ·v
         lin_b = np.einsum("nji,nj->ni", rot, self._root_lin_vel_w)
         rel_b = np.einsum("nji,nbj->nbi", rot, rob.body_pos - rob.root_pos[:, None, :]).reshape(n, -1)
-        target_pos, _ = relative_body_targets(self.reference_now, rob, self.bodies)
-        err_b = np.einsum("nji,nbj->nbi", rot, target_pos - rob.body_pos).reshape(n, -1)
+        err_b = np.einsum("nji,nbj->nbi", rot, self._relative_targets() - rob.body_pos).reshape(n, -1)
         parts = [frame, lin_b, rob.root_pos[:, 2:3], rel_b, err_b]
         if self._skill:
             parts.insert(1, self._onehot())
@@ -469,3 +477,12 @@ class TrackingEnv:
         state.imu_gyro[:] = self._gyro[env]
         state.has_imu = True
         return state
+
+
+def _columns(data: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``data[:, index]`` (index: (…) column numbers), as a view when the columns are one contiguous run (the
+    tracking model lays each sensor kind out that way), else gathered. Shape: (N, *index.shape)."""
+    first = int(index.flat[0])
+    if np.array_equal(index.ravel(), np.arange(first, first + index.size)):
+        return data[:, first : first + index.size].reshape(data.shape[0], *index.shape)
+    return data[:, index]

@@ -124,8 +124,10 @@ def build_tracking_model(
         ("linvel", mujoco.mjtSensor.mjSENS_FRAMELINVEL),
         ("angvel", mujoco.mjtSensor.mjSENS_FRAMEANGVEL),
     )
-    for body in body_names:
-        for suffix, kind in kinds:
+    # Kind-major order (every body's position, then every body's orientation, …): each kind is one contiguous
+    # block of sensordata, which the env reads as an (N, B, k) view instead of gathering columns.
+    for suffix, kind in kinds:
+        for body in body_names:
             s = spec.add_sensor(name=f"track_{body}_{suffix}", type=kind)
             s.objtype = mujoco.mjtObj.mjOBJ_XBODY  # the body frame (what clips store), not its inertial frame
             s.objname = body
