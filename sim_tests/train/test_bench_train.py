@@ -16,12 +16,18 @@ from g1stack.train.training import TrainConfig, save_config
 
 
 @pytest.mark.slow
-def test_throughput_json_has_the_documented_keys_and_a_sane_ratio(capsys: pytest.CaptureFixture[str]) -> None:
+def test_throughput_json_has_the_documented_keys_and_a_sane_ratio(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     argv = ["bench", "train", "--num-envs", "4", "--threads", "1", "--seconds", "0.4", "--json"]
+    monkeypatch.chdir(Path(__file__).resolve().parents[2])  # the repo root: where the shipped policy is found
     assert main(argv) == 0
     report = json.loads(capsys.readouterr().out)
-    assert set(report) == {"machine", "env_throughput", "learning", "sim2sim"}
+    # the shipped policy is in the repo, so the trained-policy regime is measured too (--policy none skips it)
+    assert set(report) == {"machine", "env_throughput", "env_throughput_trained_policy", "learning", "sim2sim"}
     assert report["learning"] is None and report["sim2sim"] is None
+    assert report["env_throughput"]["actions"] == "noise"
+    assert report["env_throughput_trained_policy"]["actions"].startswith("policy policy.onnx (motion ")
     t = report["env_throughput"]
     assert (t["num_envs"], t["threads"], t["decimation"]) == (4, 1, 4)  # 20 ms / 5 ms
     for side in ("env", "bare_physics"):
@@ -136,3 +142,10 @@ def test_bench_train_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert "--seconds > 0" in capsys.readouterr().err
     assert main(["bench", "train", "--no-throughput", "--run", str(tmp_path)]) == 2
     assert "no evaluation log" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_policy_none_skips_the_trained_policy_regime(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "train", "--num-envs", "2", "--threads", "1", "--seconds", "0.2", "--policy", "none", "--json"]
+    assert main(argv) == 0
+    assert "env_throughput_trained_policy" not in json.loads(capsys.readouterr().out)
