@@ -44,9 +44,18 @@ class ObsBuilder:
     """Batched observation builder for one ObsSpec; see the module docstring for the processing steps."""
 
     def __init__(
-        self, obs: ObsSpec, ctx: TermContext, num_envs: int, *, rng: np.random.Generator | None = None
+        self,
+        obs: ObsSpec,
+        ctx: TermContext,
+        num_envs: int,
+        *,
+        rng: np.random.Generator | None = None,
+        keep_clean_frame: bool = False,
     ) -> None:
         """``rng`` enables the training-time noise; deploy passes none (noise off).
+
+        ``keep_clean_frame``: also keep the current frame processed WITHOUT the noise (clip and scale applied), in
+        :attr:`clean_frame` — what a privileged critic reads, without computing every term a second time.
 
         Raises ContractMismatch for an unknown term or a size that disagrees with the registry.
         """
@@ -84,6 +93,7 @@ class ObsBuilder:
         self._rng = rng
         noisy = rng is not None and bool(np.any(self._half_width > 0.0))
         self._noise = np.empty((num_envs, frame_dim), dtype=np.float64) if noisy else None
+        self._clean = np.zeros((num_envs, frame_dim), dtype=np.float64) if keep_clean_frame else None
 
         self._out = np.zeros((num_envs, obs.dim), dtype=np.float32)
         if history == 1:
@@ -134,6 +144,16 @@ class ObsBuilder:
         return self._out
 
     @property
+    def clean_frame(self) -> np.ndarray:
+        """The latest frame without noise (clip and scale applied), float64; needs ``keep_clean_frame``.
+
+        Shape: (num_envs, frame_dim). The builder's buffer, overwritten by the next frame.
+        """
+        if self._clean is None:
+            raise ValueError("this ObsBuilder was made without keep_clean_frame=True")
+        return self._clean
+
+    @property
     def noise_enabled(self) -> bool:
         return self._noise is not None
 
@@ -155,6 +175,13 @@ class ObsBuilder:
         frame, ctx = self._frame, self.ctx
         for fn, cols in self._calls:
             fn(inputs, ctx, cols)
+        clean = self._clean
+        if clean is not None:
+            clean[...] = frame  # before the noise; processed like the frame below
+            if self._any_clip:
+                _clip(clean, self._lo, self._hi, out=clean)
+            if self._any_scale:
+                np.multiply(clean, self._scale, out=clean)
         noise, rng = self._noise, self._rng
         if noise is not None and rng is not None:
             rng.random(out=noise)  # U[0, 1)

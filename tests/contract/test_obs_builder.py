@@ -143,6 +143,34 @@ def test_noise_needs_an_rng_and_is_reproducible() -> None:
     assert not np.array_equal(a, c)
 
 
+def test_the_clean_frame_is_the_frame_without_the_noise_clipped_and_scaled() -> None:
+    ctx = TermContext(num_joints=3, num_actions=2, default_pos=np.zeros(3))
+    obs = ObsSpec(
+        (
+            ObsTermSpec("velocity_command", 3, noise=0.5),
+            ObsTermSpec("joint_vel", 3, noise=0.5, clip=0.2, scale=2.0),
+            ObsTermSpec("last_action", 2),
+        )
+    )
+    noisy = ObsBuilder(obs, ctx, 64, rng=np.random.default_rng(0), keep_clean_frame=True)
+    quiet = ObsBuilder(obs, ctx, 64)
+    rng = np.random.default_rng(1)
+    inputs = ObsInputs(
+        velocity_command=rng.normal(size=(64, 3)),
+        joint_vel=rng.normal(size=(64, 3)),  # |values| beyond the 0.2 clip too
+        last_action=rng.normal(size=(64, 2)),
+    )
+    out = noisy.compute(inputs)
+    clean = noisy.clean_frame
+    assert clean.dtype == np.float64 and clean.shape == (64, 8)
+    # the noise-free builder's output is this frame, cast to float32: e.g. joint_vel = 2 · clip(v, ±0.2)
+    np.testing.assert_array_equal(clean.astype(np.float32), quiet.compute(inputs))
+    np.testing.assert_array_equal(clean[:, 3:6], 2.0 * np.clip(inputs.joint_vel, -0.2, 0.2))
+    assert not np.array_equal(out[:, :3], clean[:, :3].astype(np.float32))  # the actor obs did get its noise
+    with pytest.raises(ValueError, match="keep_clean_frame"):
+        _ = quiet.clean_frame
+
+
 def _row(inputs: ObsInputs, k: int) -> ObsInputs:
     return ObsInputs(
         **{f.name: None if (v := getattr(inputs, f.name)) is None else v[k : k + 1] for f in dataclasses.fields(inputs)}

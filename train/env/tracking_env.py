@@ -146,7 +146,7 @@ class TrackingEnv:
         ctx = TermContext(j, self.num_actions, np.asarray(self.robot.default_pos, dtype=np.float64))
         noisy = cfg.randomization.is_active("obs_noise")
         noise_rng = np.random.default_rng(cfg.seed + 1) if noisy else None
-        self._obs_builder = ObsBuilder(self.obs_spec, ctx, n, rng=noise_rng)
+        self._obs_builder = ObsBuilder(self.obs_spec, ctx, n, rng=noise_rng, keep_clean_frame=True)
         self._critic_builder = ObsBuilder(actor_obs_spec(j, self.num_actions, noise=False), ctx, n)
         self._skill = cfg.skill_input and self.reference.num_clips > 1
         skill_dim = self.reference.num_clips if self._skill else 0
@@ -206,7 +206,11 @@ class TrackingEnv:
             self.start_sampler.rng = self.rng
             if self._obs_builder.noise_enabled:  # a fresh noise stream too, so a reseeded run repeats exactly
                 self._obs_builder = ObsBuilder(
-                    self.obs_spec, self._obs_builder.ctx, self.num_envs, rng=np.random.default_rng(seed + 1)
+                    self.obs_spec,
+                    self._obs_builder.ctx,
+                    self.num_envs,
+                    rng=np.random.default_rng(seed + 1),
+                    keep_clean_frame=True,
                 )
         self._reset_envs(self._env_index)
         self._read_state()
@@ -423,19 +427,21 @@ class TrackingEnv:
         self._fill_inputs()
         actor = self._obs_builder.compute(self.inputs)
         if self._skill:
-            return np.concatenate([actor, self._onehot()], axis=1), self._critic()
-        return actor.copy(), self._critic()
+            return np.concatenate([actor, self._onehot()], axis=1), self._critic(self._obs_builder.clean_frame)
+        return actor.copy(), self._critic(self._obs_builder.clean_frame)
 
     def _onehot(self) -> np.ndarray:
         onehot = np.zeros((self.num_envs, self.reference.num_clips), dtype=np.float32)
         onehot[self._env_index, self.clip_ids] = 1.0
         return onehot
 
-    def _critic(self) -> np.ndarray:
-        """The privileged critic observation of the current state (no noise, no history; leaves the actor's
-        observation history alone, so it can be taken for the final state of finished envs). Call after
-        ``_fill_inputs``."""
-        frame = self._critic_builder.compute(self.inputs)
+    def _critic(self, frame: np.ndarray | None = None) -> np.ndarray:
+        """The privileged critic observation of the current state (no noise, no history). Call after
+        ``_fill_inputs``. ``frame``: the actor builder's noise-free frame of this very state, when it just computed
+        one; without it the critic's own builder computes the terms (leaving the actor's history alone, so the
+        final state of finished envs can be observed before their reset)."""
+        if frame is None:
+            frame = self._critic_builder.compute(self.inputs)
         rob, n = self.robot_state_now, self.num_envs
         rot = self._rot  # pelvis → world; vectors into the pelvis frame are Rᵀ·v
         lin_b = np.einsum("nji,nj->ni", rot, self._root_lin_vel_w)
