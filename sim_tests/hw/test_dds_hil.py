@@ -230,10 +230,12 @@ def test_lowcmd_with_a_bad_crc_or_another_mode_machine_is_ignored_by_the_robot(o
         assert state.healthy
         return state.q[b.joint_names.index(KNEE)]
 
+    # 50 frames each; the simulated robot takes the newest sample when it polls, so on a loaded machine it may see
+    # only a few of them: what matters is that every one it sees is rejected, and none reaches the motor.
     send(mode_machine=5, corrupt=True)
-    wait_for(lambda: pair.device.stats()["lowcmd_crc_rejected"] >= 10, 1.0)
+    wait_for(lambda: pair.device.stats()["lowcmd_crc_rejected"] >= 3, 3.0)
     send(mode_machine=6, corrupt=False)
-    wait_for(lambda: pair.device.stats()["lowcmd_mode_machine_rejected"] >= 10, 1.0)
+    wait_for(lambda: pair.device.stats()["lowcmd_mode_machine_rejected"] >= 3, 3.0)
     stats = pair.device.stats()
     assert stats["lowcmd_applied"] == 0 and pair.device.received.count == 0
     assert knee_q() == pytest.approx(q0, abs=1e-6)  # nothing reached the motor
