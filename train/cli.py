@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "config is saved as RUN/config.yaml before training starts. Ctrl-C keeps the last checkpoint\n"
             "(every runner.save_interval iterations): continue with --resume. docs/train.md.\n\n"
             "examples:\n"
-            "  g1stack train --config configs/train/deepmimic_arm_wave.yaml\n"
+            "  g1stack train --config configs/train/deepmimic_squat.yaml        # the shipped policy's recipe\n"
             "  g1stack train --config configs/train/smoke.yaml --run runs/smoke        # 2 iterations, seconds\n"
             "  g1stack train --motion squat --iterations 500 --num-envs 128 --run runs/squat\n"
             "  g1stack train --run runs/squat --resume --iterations 800              # continue to 800\n"
