@@ -39,6 +39,7 @@ from g1stack.train.adversarial.discriminator import (
     logistic_loss,
 )
 from g1stack.train.adversarial.features import add_delta, add_delta_dim
+from g1stack.train.adversarial.protocol import DiscriminatorCheckpoint, tracked_body_index
 from g1stack.train.adversarial.replay import ReplayBuffer
 from g1stack.train.ppo.vec_env import StepResult
 
@@ -46,7 +47,7 @@ DeltaFn = Callable[[Any], np.ndarray]
 """Δ of every env now: env → (N, delta_dim)."""
 
 
-class ADDReward:
+class ADDReward(DiscriminatorCheckpoint):
     """The ADD reward hook (implements :class:`~g1stack.train.adversarial.protocol.AdversarialReward`).
 
     Args:
@@ -161,27 +162,6 @@ class ADDReward:
         stats.update({key: value / steps for key, value in sums.items()})
         return stats
 
-    # -- checkpoint -----------------------------------------------------------------------------------------------
-
-    def state_dict(self) -> dict[str, Any]:
-        """Weights, normaliser (inside the discriminator's state), optimiser, generator, step count; not the
-        replay buffer (a resumed run refills it)."""
-        return {
-            "name": self.name,
-            "discriminator": {k: v.detach().cpu().clone() for k, v in self.discriminator.state_dict().items()},
-            "optimizer": self.optimizer.state_dict(),
-            "generator": self.generator.get_state(),
-            "updates": self.updates,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        if state.get("name") != self.name:
-            raise ValueError(f"this is the state of a {state.get('name')!r} reward, not {self.name!r}")
-        self.discriminator.load_state_dict(state["discriminator"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.generator.set_state(state["generator"])
-        self.updates = int(state["updates"])
-
 
 # ---------------------------------------------------------------------------------------------------------------------
 # On the G1 tracking env
@@ -190,10 +170,7 @@ class ADDReward:
 
 def tracking_env_delta(cfg: ADDConfig, env: Any) -> DeltaFn:
     """Δ of a TrackingEnv: its ``reference_now`` against its ``robot_state_now``."""
-    names = tuple(env.bodies.names)
-    if cfg.root_body not in names:
-        raise ValueError(f"root_body {cfg.root_body!r} is not a tracked body; tracked: {', '.join(names)}")
-    root = names.index(cfg.root_body)
+    root = tracked_body_index(env, cfg.root_body)
 
     def delta(e: Any) -> np.ndarray:
         return add_delta(e.reference_now, e.robot_state_now, root)

@@ -29,6 +29,7 @@ from g1stack.train.adversarial.discriminator import (
     lsgan_loss,
 )
 from g1stack.train.adversarial.features import amp_features
+from g1stack.train.adversarial.protocol import DiscriminatorCheckpoint, tracked_body_index
 from g1stack.train.adversarial.replay import ReplayBuffer
 from g1stack.train.ppo.normalizer import EmpiricalNormalizer
 from g1stack.train.ppo.vec_env import StepResult
@@ -37,7 +38,7 @@ FeatureFn = Callable[[Any], np.ndarray]
 """Φ of every env's current robot state: env → (N, feature_dim)."""
 
 
-class AMPReward:
+class AMPReward(DiscriminatorCheckpoint):
     """The AMP style-reward hook (implements :class:`~g1stack.train.adversarial.protocol.AdversarialReward`).
 
     Args:
@@ -155,27 +156,6 @@ class AMPReward:
         stats.update({key: value / steps for key, value in sums.items()})
         return stats
 
-    # -- checkpoint -----------------------------------------------------------------------------------------------
-
-    def state_dict(self) -> dict[str, Any]:
-        """Weights, normaliser, optimiser, generator and step count; the replay buffer is not saved (a resumed run
-        refills it from its first rollout)."""
-        return {
-            "name": self.name,
-            "discriminator": {k: v.detach().cpu().clone() for k, v in self.discriminator.state_dict().items()},
-            "optimizer": self.optimizer.state_dict(),
-            "generator": self.generator.get_state(),
-            "updates": self.updates,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        if state.get("name") != self.name:
-            raise ValueError(f"this is the state of a {state.get('name')!r} reward, not {self.name!r}")
-        self.discriminator.load_state_dict(state["discriminator"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.generator.set_state(state["generator"])
-        self.updates = int(state["updates"])
-
 
 # ---------------------------------------------------------------------------------------------------------------------
 # On the G1 tracking env
@@ -184,7 +164,7 @@ class AMPReward:
 
 def tracking_env_features(cfg: AMPConfig, env: Any) -> FeatureFn:
     """Φ(s) of a TrackingEnv's robot states (its ``robot_state_now``, tracked bodies and end-effectors)."""
-    root = _body_index(env, cfg.root_body)
+    root = tracked_body_index(env, cfg.root_body)
     ee = env.bodies.end_effector_index
 
     def features(e: Any) -> np.ndarray:
@@ -195,13 +175,6 @@ def tracking_env_features(cfg: AMPConfig, env: Any) -> FeatureFn:
 
 def build_amp(cfg: AMPConfig, env: Any, *, device: str | torch.device = "cpu", seed: int = 0) -> AMPReward:
     """The AMP hook of a TrackingEnv: Φ of its robot, transitions of its reference clips (with their weights)."""
-    root = _body_index(env, cfg.root_body)
+    root = tracked_body_index(env, cfg.root_body)
     data = MotionTransitions(env.reference, root, env.bodies.end_effector_index, velocities=cfg.velocity_features)
     return AMPReward(cfg, tracking_env_features(cfg, env), data, device=device, seed=seed)
-
-
-def _body_index(env: Any, name: str) -> int:
-    names = tuple(env.bodies.names)
-    if name not in names:
-        raise ValueError(f"root_body {name!r} is not a tracked body; tracked: {', '.join(names)}")
-    return names.index(name)

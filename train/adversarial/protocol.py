@@ -59,6 +59,43 @@ class AdversarialReward(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
+class DiscriminatorCheckpoint:
+    """``state_dict`` / ``load_state_dict`` of a hook holding ``discriminator``, ``optimizer``, ``generator`` and
+    ``updates`` (AMP's and ADD's alike): weights (the normaliser inside), optimiser, generator, step count. The
+    replay buffer is not saved (~100 MB; a resumed run refills it from its first rollouts)."""
+
+    name: str
+    discriminator: Any
+    optimizer: Any
+    generator: Any
+    updates: int
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "discriminator": {k: v.detach().cpu().clone() for k, v in self.discriminator.state_dict().items()},
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get("name") != self.name:
+            raise ValueError(f"this is the state of a {state.get('name')!r} reward, not {self.name!r}")
+        self.discriminator.load_state_dict(state["discriminator"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.updates = int(state["updates"])
+
+
+def tracked_body_index(env: Any, name: str) -> int:
+    """Index of body ``name`` among a TrackingEnv's tracked bodies; ValueError listing them if it is not one."""
+    names = tuple(env.bodies.names)
+    if name not in names:
+        raise ValueError(f"root_body {name!r} is not a tracked body; tracked: {', '.join(names)}")
+    return names.index(name)
+
+
 TaskFn = Callable[[Any], np.ndarray]
 """An AMP task reward r_G: env → (N,) values."""
 
