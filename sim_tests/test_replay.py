@@ -304,7 +304,7 @@ def test_episode_recorder_keeps_env_zeros_episode_until_its_end(stand_env) -> No
 def test_eval_cli_render_replays_env_zeros_episode(stand_env, gl: None, tmp_path: Path) -> None:
     import torch
 
-    from g1stack.train import eval_cli
+    from g1stack.cli import main as g1stack_main
     from g1stack.train.env.config import TrackingEnvConfig
     from g1stack.train.ppo.networks import ActorCritic, PolicyConfig
     from g1stack.train.training import TrainConfig, export_policy, save_config
@@ -314,7 +314,7 @@ def test_eval_cli_render_replays_env_zeros_episode(stand_env, gl: None, tmp_path
     policy = ActorCritic(stand_env.obs_dim, stand_env.critic_obs_dim, stand_env.num_actions, PolicyConfig((32,), (32,)))
     save_config(TrainConfig(env=TrackingEnvConfig(**STAND_TRAIN_ENV)), run)
     export_policy(policy, stand_env, run / "export")
-    code = eval_cli.main(["eval", str(run), "--episodes", "1", "--randomization", "none", "--render", "--json"])
+    code = g1stack_main(["eval", str(run), "--episodes", "1", "--randomization", "none", "--render", "--json"])
     assert code == 0
     report = json.loads((run / "eval" / "eval.json").read_text())
     render = report["render"]

@@ -1,7 +1,7 @@
 """``g1stack eval``: evaluate a trained tracking policy (batched episodes on the training env, optional sim2sim).
 
-Mounted by ``g1stack.cli`` through ``register(subparsers)``; ``python -m g1stack.train.eval_cli …`` runs it
-standalone. Nothing heavy at import time: numpy, MuJoCo, torch and onnxruntime load inside the handler.
+Mounted by ``g1stack.cli`` through ``register(subparsers)``. Nothing heavy at import time: numpy, MuJoCo,
+torch and onnxruntime load inside the handler.
 """
 
 from __future__ import annotations
@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -251,29 +250,3 @@ def _render_line(render: dict[str, Any]) -> str:
         return f"failed: {render['error']}"
     where = render.get("mp4") or render.get("gif") or render.get("frames_dir")
     return f"{render.get('frames')} frames, {where}, sheet {render.get('contact_sheet')}"
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """A standalone parser with only ``eval`` (``python -m g1stack.train.eval_cli``)."""
-    parser = argparse.ArgumentParser(prog="g1stack", formatter_class=_formatter(), description="g1stack eval.")
-    sub = parser.add_subparsers(dest="area", metavar="COMMAND", required=True)
-    register(sub)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from g1stack.contract.errors import G1StackError
-
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.handler(args) or 0)
-    except G1StackError as exc:
-        print(f"g1stack: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("g1stack: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import torch
 
+from g1stack.cli import main as g1stack_main
 from g1stack.contract.errors import ContractMismatch
 from g1stack.contract.policy_spec import ObsSpec
 from g1stack.contract.rotations import quat_mul
@@ -229,7 +230,7 @@ def test_evaluate_onnx_refuses_a_motion_file_with_other_bytes(run_dir: Path, tmp
 
 
 def test_cli_evaluates_a_run_folder_and_writes_the_report(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code = eval_cli.main(["eval", str(run_dir), "--episodes", "2", "--seed", "3", "--randomization", "none", "--json"])
+    code = g1stack_main(["eval", str(run_dir), "--episodes", "2", "--seed", "3", "--randomization", "none", "--json"])
     assert code == 0
     printed = json.loads(capsys.readouterr().out)
     written = json.loads((run_dir / "eval" / "eval.json").read_text())
@@ -263,7 +264,7 @@ def test_cli_evaluates_a_run_folder_and_writes_the_report(run_dir: Path, capsys:
 def test_cli_refuses_bad_options_before_evaluating(
     tmp_path: Path, argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert eval_cli.main(["eval", str(tmp_path / "missing.onnx"), *argv]) == 2
+    assert g1stack_main(["eval", str(tmp_path / "missing.onnx"), *argv]) == 2
     assert message in capsys.readouterr().err
 
 
