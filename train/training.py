@@ -86,6 +86,11 @@ class TrainConfig:
                         f"imitation reward); leave env.{name} at {getattr(defaults, name)}"
                         + (f" and set amp.{hint}" if self.method == "amp" else "")
                     )
+        if self.env.command_input and (self.method != "amp" or self.amp.task is None):
+            raise ConfigError(
+                "env.command_input: the velocity command comes from an AMP task; use method: amp with amp.task "
+                "(heading_velocity or target_location), or leave env.command_input off"
+            )
 
     def as_dict(self) -> dict[str, Any]:
         return to_plain(self)

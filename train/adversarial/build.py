@@ -22,7 +22,9 @@ def attach(
     """Build the ``method`` hook for ``env`` and install its observer (and the AMP task) as ``env.task_reward``.
 
     ``seed`` seeds the discriminator's minibatch sampling (``seed``) and the task commands (``seed + 2``).
-    Raises ValueError for a method that has no discriminator, or an env that already has a task reward.
+    With ``env.cfg.command_input`` the AMP task becomes the env's ``command_source`` (its velocity command is
+    observed). Raises ValueError for a method that has no discriminator, an env that already has a task reward, or
+    a command input without a task.
     """
     if method not in ADVERSARIAL_METHODS:
         raise ValueError(f"method {method!r} has no discriminator; adversarial methods: {ADVERSARIAL_METHODS}")
@@ -32,8 +34,15 @@ def attach(
         from g1stack.train.adversarial.tasks import build_task
 
         hook: AdversarialReward = amp.build(env, device=device, seed=seed)
-        env.task_reward = EnvObserver(hook, build_task(amp, env, seed + 2), amp.task_weight)
+        task = build_task(amp, env, seed + 2)
+        env.task_reward = EnvObserver(hook, task, amp.task_weight)
+        if env.cfg.command_input:
+            if task is None:
+                raise ValueError("env.command_input needs a command to observe: set amp.task")
+            env.command_source = task.velocity_command
     else:
+        if env.cfg.command_input:
+            raise ValueError("env.command_input: ADD has no task command; only AMP tasks (amp.task) set one")
         hook = add.build(env, device=device, seed=seed)
         env.task_reward = EnvObserver(hook)
     return hook

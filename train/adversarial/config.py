@@ -174,8 +174,8 @@ class AMPConfig:
     task_weight: float = 0.5
     """w_G (the notes: 0.5); ignored without a ``task``."""
     task: str | None = None
-    """Task reward r_G, one of TASKS, or None (style only). The command is not in the actor observation yet
-    (docs/train.md, "AMP and ADD")."""
+    """Task reward r_G, one of TASKS, or None (style only). With ``env.command_input`` the policy observes the task's
+    velocity command (the contract's ``velocity_command`` term, which deploy fills from ``set-command velocity``)."""
     heading_velocity: HeadingVelocityConfig = field(default_factory=HeadingVelocityConfig)
     target_location: TargetLocationConfig = field(default_factory=TargetLocationConfig)
     discriminator: DiscriminatorConfig = field(default_factory=DiscriminatorConfig)

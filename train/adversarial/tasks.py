@@ -4,12 +4,12 @@ Each task is a TrackingEnv ``task_reward``-style callable (env → (N,)), batche
 every reset (the env's first step of an episode, ``episode_steps == 1``) and again after a random interval. The
 root's position and velocity are the root BODY's (the tracked body ``root_body``, pelvis on the G1), world frame.
 
-The gap: the commands are not in the actor observation. The actor's observation is the deploy contract's
-(``PolicySpec.obs``), which has no command term, so adding one means a new observation term in ``contract/`` and
-in deploy. Until then a policy cannot see which command it is asked to follow and learns the best response to
-the command distribution; :meth:`command_obs` already gives the command in the robot's heading frame, the input
-such a term would carry. A distribution with a single command (e.g. ``speed: [1, 1]``, ``heading`` fixed) makes
-the heading task learnable without it.
+The policy sees its command through the contract's ``velocity_command`` term (``env.command_input: true``): each
+task's :meth:`velocity_command` says, in the robot's heading frame, the ground velocity it asks for (vx, vy, m/s;
+yaw rate 0), which is exactly what deploy's ``set-command velocity VX VY WZ`` and the remote's sticks give a
+running policy. The env reads it at every observation; a command drawn at an episode's first step reaches the
+observation after that step (one policy step, 20 ms, late). Without ``command_input`` the policy learns the best
+response to the command distribution.
 """
 
 from __future__ import annotations
@@ -84,11 +84,14 @@ class HeadingVelocityTask:
         self._draw(env)
         return self.reward(env.robot_state_now.body_lin_vel[:, self.root_body, :2])
 
-    def command_obs(self, env: Any) -> np.ndarray:
-        """(d* in the robot's heading frame (2), v*): what a command observation term would carry. Shape: (N, 3)."""
+    def velocity_command(self, env: Any) -> np.ndarray:
+        """v*·d* in the robot's heading frame (vx, vy, m/s) and a yaw rate of 0 (rad/s). Shape: (N, 3)."""
+        out = np.zeros((env.num_envs, 3))
+        if self.speed.shape[0] != env.num_envs:  # no command drawn yet (the env's first reset)
+            return out
         cos, sin = heading_frame(env.robot_state_now.body_quat[:, self.root_body])
-        d = np.concatenate([self.direction, np.zeros((self.speed.shape[0], 1))], axis=1)
-        return np.concatenate([to_heading(cos, sin, d)[:, :2], self.speed[:, None]], axis=1)
+        out[:, :2] = self.direction * self.speed[:, None]
+        return to_heading(cos, sin, out)
 
 
 class TargetLocationTask:
@@ -136,14 +139,19 @@ class TargetLocationTask:
         self._draw(env, root_xy)
         return self.reward(root_xy, state.body_lin_vel[:, self.root_body, :2])
 
-    def command_obs(self, env: Any) -> np.ndarray:
-        """x* − x_root in the robot's heading frame, m: what a command observation term would carry. Shape: (N, 2)."""
+    def velocity_command(self, env: Any) -> np.ndarray:
+        """The velocity the reward asks for, in the robot's heading frame: ``speed`` towards the target (vx, vy, m/s),
+        zero within ``arrive_radius``, and a yaw rate of 0 (rad/s). Shape: (N, 3)."""
+        out = np.zeros((env.num_envs, 3))
+        if self.target.shape[0] != env.num_envs:  # no target drawn yet (the env's first reset)
+            return out
         state = env.robot_state_now
+        offset = self.target - state.body_pos[:, self.root_body, :2]
+        dist = np.linalg.norm(offset, axis=1)
+        speed = np.where(dist < self.cfg.arrive_radius, 0.0, self.cfg.speed)
+        out[:, :2] = offset * (speed / np.maximum(dist, 1e-9))[:, None]
         cos, sin = heading_frame(state.body_quat[:, self.root_body])
-        offset = np.concatenate(
-            [self.target - state.body_pos[:, self.root_body, :2], np.zeros((self.target.shape[0], 1))], axis=1
-        )
-        return to_heading(cos, sin, offset)[:, :2]
+        return to_heading(cos, sin, out)
 
 
 def build_task(cfg: AMPConfig, env: Any, seed: int) -> HeadingVelocityTask | TargetLocationTask | None:

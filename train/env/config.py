@@ -65,6 +65,15 @@ class TrackingEnvConfig:
     skill_input: bool = False
     """Multi-clip: append a one-hot of the env's clip to the actor observation (training only; deploy runs
     single-clip policies)."""
+    command_input: bool = False
+    """Append the contract's ``velocity_command`` term (vx, vy in the robot's heading frame, m/s; yaw rate, rad/s)
+    to the actor observation, filled every step by the env's ``command_source`` (the AMP tasks); deploy fills the
+    same term from ``set-command velocity`` and the remote. Off: a task policy cannot see its command and learns
+    the best response to the command distribution."""
+    reference_input: bool = True
+    """The reference terms (motion_joint_pos/vel, motion_anchor_ori_b) and the phase in the actor observation.
+    Tracking (DeepMimic, ADD) needs them; AMP as the notes define it sees no reference and no phase (False), and
+    then exports a policy that deploy runs without a motion file."""
     seed: int = 0
 
     def __post_init__(self) -> None:

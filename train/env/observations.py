@@ -34,17 +34,32 @@ ACTOR_TERMS: tuple[tuple[str, float, float | None], ...] = (
 )
 """Actor terms in observation order with their training noise (rad, rad/s, unit vector) and clip."""
 
+REFERENCE_TERMS = frozenset({"motion_joint_pos", "motion_joint_vel", "motion_anchor_ori_b", "phase"})
+"""The actor terms that read the reference motion: left out of the observation of AMP as the notes define it."""
+
+COMMAND_TERM = "velocity_command"
+"""The contract term that carries a task command (vx, vy in the heading frame, m/s; yaw rate, rad/s); deploy fills
+it from ``set-command velocity`` and the remote's sticks."""
+
 JOINT_VEL_SCALE = 0.05
 """Joint velocities (rad/s, up to ~30) scaled into the range of the other terms (legged_gym's dof_vel scale)."""
 
 
 def actor_obs_spec(
-    num_joints: int, num_actions: int, *, noise: bool = True, extra_terms: Sequence[str] = ()
+    num_joints: int,
+    num_actions: int,
+    *,
+    noise: bool = True,
+    extra_terms: Sequence[str] = (),
+    reference: bool = True,
 ) -> ObsSpec:
     """The actor ObsSpec; ``noise=False`` writes zero noise (the spec deploy reads is the same either way apart from
-    the noise figures, which deploy ignores)."""
+    the noise figures, which deploy ignores). ``reference=False`` leaves out REFERENCE_TERMS; ``extra_terms`` are
+    appended after the others (noise-free, scale 1)."""
     terms: list[ObsTermSpec] = []
     for name, half_width, clip in ACTOR_TERMS:
+        if not reference and name in REFERENCE_TERMS:
+            continue
         scale = JOINT_VEL_SCALE if name in ("joint_vel", "motion_joint_vel") else 1.0
         terms.append(
             term_spec(

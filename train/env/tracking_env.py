@@ -34,7 +34,7 @@ from g1stack.contract.robot_spec import RobotSpec
 from g1stack.contract.rotations import quat_mul, quat_to_matrix
 from g1stack.sim.physics import PhysicsSettings
 from g1stack.train.env.config import TrackingEnvConfig
-from g1stack.train.env.observations import OBS_ANCHOR_BODY, actor_obs_spec, critic_extra_dim
+from g1stack.train.env.observations import COMMAND_TERM, OBS_ANCHOR_BODY, actor_obs_spec, critic_extra_dim
 from g1stack.train.env.physics import clone_models, make_physics
 from g1stack.train.env.randomization import (
     ModelRandomizer,
@@ -142,12 +142,14 @@ class TrackingEnv:
         j = self.robot.num_joints
         self.action_spec = ActionSpec.from_robot_spec(self.robot)
         self.num_actions = self.action_spec.num_actions
-        self.obs_spec = actor_obs_spec(j, self.num_actions, noise=True)
+        extra = (COMMAND_TERM,) if cfg.command_input else ()
+        terms = {"extra_terms": extra, "reference": cfg.reference_input}
+        self.obs_spec = actor_obs_spec(j, self.num_actions, noise=True, **terms)
         ctx = TermContext(j, self.num_actions, np.asarray(self.robot.default_pos, dtype=np.float64))
         noisy = cfg.randomization.is_active("obs_noise")
         noise_rng = np.random.default_rng(cfg.seed + 1) if noisy else None
         self._obs_builder = ObsBuilder(self.obs_spec, ctx, n, rng=noise_rng, keep_clean_frame=True)
-        self._critic_builder = ObsBuilder(actor_obs_spec(j, self.num_actions, noise=False), ctx, n)
+        self._critic_builder = ObsBuilder(actor_obs_spec(j, self.num_actions, noise=False, **terms), ctx, n)
         self._skill = cfg.skill_input and self.reference.num_clips > 1
         skill_dim = self.reference.num_clips if self._skill else 0
         self.obs_dim = self.obs_spec.dim + skill_dim
@@ -187,7 +189,11 @@ class TrackingEnv:
             motion_joint_vel=np.zeros((n, j)),
             motion_anchor_quat_w=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
             robot_anchor_quat_w=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+            velocity_command=np.zeros((n, 3)),
         )
+        self.command_source: Callable[[TrackingEnv], np.ndarray] | None = None
+        """With ``cfg.command_input``: env → the velocity command each env follows now, (vx, vy) in its heading
+        frame (m/s) and yaw rate (rad/s), read at every observation (the AMP task sets it). Shape: (N, 3)."""
         self._obs_anchor = body_names.index(OBS_ANCHOR_BODY)
         soft_lo = np.asarray(self.robot.soft_lower, dtype=np.float64)
         soft_hi = np.asarray(self.robot.soft_upper, dtype=np.float64)
@@ -421,6 +427,10 @@ class TrackingEnv:
         np.copyto(inp.motion_anchor_quat_w, ref.body_quat[:, self._obs_anchor])
         rows = self.reference.num_ticks[self.clip_ids]
         np.divide(np.minimum(self.ticks, rows - 1), rows, out=inp.phase)  # k / K, held at (K − 1) / K
+        if self.cfg.command_input:
+            if self.command_source is None:
+                raise RuntimeError("env.command_input is on but nothing sets the env's command_source (an AMP task)")
+            np.copyto(inp.velocity_command, self.command_source(self))
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray]:
         """(actor obs, critic obs) of the current state; pushes one frame into the actor's history."""

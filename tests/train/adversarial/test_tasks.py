@@ -75,14 +75,20 @@ def test_commands_are_drawn_at_reset_and_kept_between() -> None:
     assert task.speed[1] != before[0][1]
 
 
-def test_command_observations_are_in_the_robot_heading_frame() -> None:
+def test_velocity_commands_are_in_the_robot_heading_frame() -> None:
     env = _env(1, np.array([[1.0, 1.0]]), np.zeros((1, 2)), yaw90=True)  # facing world +y
     heading = HeadingVelocityTask(HeadingVelocityConfig(), 0, np.random.default_rng(0))
+    np.testing.assert_array_equal(heading.velocity_command(env), [[0.0, 0.0, 0.0]])  # nothing drawn yet: stand
     heading.direction, heading.speed = np.array([[0.0, 1.0]]), np.array([0.8])
-    np.testing.assert_allclose(heading.command_obs(env), [[1.0, 0.0, 0.8]], atol=1e-12)  # straight ahead
-    location = TargetLocationTask(TargetLocationConfig(), 0, np.random.default_rng(0))
-    location.target = np.array([[3.0, 1.0]])  # 2 m along world +x = to the robot's right
-    np.testing.assert_allclose(location.command_obs(env), [[0.0, -2.0]], atol=1e-12)
+    np.testing.assert_allclose(heading.velocity_command(env), [[0.8, 0.0, 0.0]], atol=1e-12)  # 0.8 m/s ahead
+    heading.direction = np.array([[1.0, 0.0]])  # world +x = the robot's right
+    np.testing.assert_allclose(heading.velocity_command(env), [[0.0, -0.8, 0.0]], atol=1e-12)
+    location = TargetLocationTask(TargetLocationConfig(speed=1.0, arrive_radius=0.5), 0, np.random.default_rng(0))
+    location.target = np.array([[4.0, 5.0]])  # offset (3, 4) from the root at (1, 1): 5 m, world direction (0.6, 0.8)
+    # heading frame of a robot facing +y: (x, y)_h = (y_w, −x_w) → speed 1 along (0.8, −0.6)
+    np.testing.assert_allclose(location.velocity_command(env), [[0.8, -0.6, 0.0]], atol=1e-12)
+    location.target = np.array([[1.3, 1.0]])  # 0.3 m away, inside the 0.5 m arrive radius: stop
+    np.testing.assert_allclose(location.velocity_command(env), [[0.0, 0.0, 0.0]], atol=1e-12)
 
 
 def test_build_task_by_name() -> None:

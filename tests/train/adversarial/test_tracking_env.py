@@ -99,3 +99,67 @@ def test_train_end_to_end(method: str, tmp_path: Path) -> None:
     spec = read_policy_spec(run / "export" / "policy.onnx")
     assert spec.extra["method"] == method
     assert spec.obs == actor_obs_spec(29, 29, noise=True)  # the DeepMimic policy's observation: same deploy contract
+
+
+def test_an_amp_steering_policy_observes_its_command_and_deploys_without_a_reference(tmp_path: Path) -> None:
+    """method amp, a heading task, env.command_input on, env.reference_input off: the env observes the task's
+    velocity command, the export carries a velocity_command term and no reference term, and deploy's runtime
+    puts an operator's command in the same columns."""
+    from g1stack.contract.g1_constants import g1_robot_spec
+    from g1stack.deploy.policy_runtime import PolicyRuntime
+    from g1stack.hw_drivers.types import RobotState
+    from g1stack.train.env.observations import REFERENCE_TERMS
+    from g1stack.train.training import train
+
+    steer = {"task": "heading_velocity", "discriminator": TINY_DISC}
+    cfg = load_config(
+        SMOKE, [{"method": "amp", "amp": steer, "env": {"command_input": True, "reference_input": False}}]
+    )
+    run = train(cfg, tmp_path / "steer", progress=False, tensorboard=False)
+    robot = g1_robot_spec("g1_29dof")
+    runtime = PolicyRuntime.load(
+        run / "export" / "policy.onnx",
+        backend_joint_names=robot.joint_names,
+        backend_provides={"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"},
+        robot=robot,
+        control_dt=0.02,
+    )
+    spec = runtime.spec
+    assert "velocity_command" in spec.obs.term_names and not REFERENCE_TERMS & set(spec.obs.term_names)
+    (slot,) = [s for s in spec.obs.layout() if s.term == "velocity_command"]
+    state = RobotState.allocate(robot.joint_names, has_imu=True)
+    state.q[:] = robot.default_pos
+    state.imu_quat[:] = (1.0, 0.0, 0.0, 0.0)
+    runtime.step(state, np.array([0.6, -0.2, 0.3]))
+    np.testing.assert_allclose(runtime.obs[0, slot.start : slot.start + 3], [0.6, -0.2, 0.3], rtol=1e-6)
+
+
+def test_the_env_observes_the_task_command_of_each_env() -> None:
+
+    from g1stack.train.adversarial.tasks import HeadingVelocityTask
+    from g1stack.train.env.tracking_env import TrackingEnv
+
+    cfg = TrackingEnvConfig(
+        motions=("arm_wave",),
+        num_envs=2,
+        physics_backend="serial",
+        num_threads=1,
+        start_mode="start",
+        reset_noise=None,
+        randomization=DomainRandomizationConfig.none(),
+        command_input=True,
+    )
+    env = TrackingEnv(cfg)
+    try:
+        with pytest.raises(RuntimeError, match="command_source"):
+            env.reset(seed=0)  # a command input with nothing to fill it is refused, not observed as zeros
+        task = HeadingVelocityTask(AMPConfig().heading_velocity, 0, np.random.default_rng(0))
+        env.command_source = task.velocity_command
+        task.direction, task.speed = np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([0.5, 1.0])
+        obs, _ = env.reset(seed=0)
+        (slot,) = [s for s in env.obs_spec.layout() if s.term == "velocity_command"]
+        # The arm-wave clip starts facing world +x: env 0 is asked 0.5 m/s straight ahead, env 1 1 m/s to its left.
+        np.testing.assert_allclose(obs[:, slot.start : slot.start + 3], [[0.5, 0.0, 0.0], [0.0, 1.0, 0.0]], atol=0.05)
+        np.testing.assert_allclose(obs[:, slot.start : slot.start + 3], task.velocity_command(env), atol=1e-6)
+    finally:
+        env.close()
