@@ -95,6 +95,41 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tr.add_argument("--json", action="store_true", help="print JSON on one line (default: the same, indented)")
     tr.set_defaults(handler=_train)
 
+    me = areas.add_parser(
+        "methods",
+        help="DeepMimic vs AMP vs ADD: one preset trained per method on the same budget, evaluated alike",
+        formatter_class=HelpFormatter,
+        description=(
+            "Trains the preset once per method (only `method` changes; the budget sets runner.num_iterations)\n"
+            "into OUT/<method>/, then evaluates each exported policy on the same frame-0 episodes and seed:\n"
+            "success rate, falls, body-position / root / joint error, env steps until success >= 0.9 and\n"
+            "body error <= 5 cm, and for AMP / ADD the discriminator's figures (D on data vs policy, gradient\n"
+            "penalty, reward) at the start and end. A finished run in OUT/<method>/ is reused and a partial one\n"
+            "resumed. Writes OUT/methods.json and OUT/methods.png and prints a Markdown table (or --json).\n"
+            "On 2 CPU cores the default budget takes about 10-15 minutes per method. docs/train.md.\n\n"
+            "examples:\n"
+            "  g1stack bench methods --json > bench_methods.json\n"
+            "  g1stack bench methods --iterations 100 --methods deepmimic add --out runs/quick_methods\n"
+            "  g1stack bench methods --config configs/train/deepmimic_arm_wave.yaml --set env.num_envs=64"
+        ),
+    )
+    me.add_argument("--config", default=None, help="training preset (default configs/train/deepmimic_squat.yaml)")
+    me.add_argument("--methods", nargs="+", default=None, metavar="M", help="methods to compare (default all three)")
+    me.add_argument("--iterations", type=int, default=400, help="PPO iterations per method (default 400)")
+    me.add_argument("--out", default="runs/bench_methods", help="folder of the runs (default runs/bench_methods)")
+    me.add_argument("--episodes", type=int, default=32, help="final evaluation episodes per method (default 32)")
+    me.add_argument("--eval-seed", type=int, default=11, help="seed of the final evaluation (default 11)")
+    me.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one field of the preset for every method, value parsed as YAML (repeatable)",
+    )
+    me.add_argument("--json", action="store_true", help="print the JSON report instead of the table")
+    me.set_defaults(handler=_methods)
+
 
 def _deploy(args: argparse.Namespace) -> int:
     from g1stack.contract.errors import G1StackError
@@ -123,6 +158,24 @@ def _train(args: argparse.Namespace) -> int:
                  compare=args.compare, throughput=not args.no_throughput,
                  policy=None if args.policy == "none" else policy)  # fmt: skip
     print(json.dumps(report, indent=2 if not args.json else None))
+    return 0
+
+
+def _methods(args: argparse.Namespace) -> int:
+    from g1stack.train.bench_methods import DEFAULT_CONFIG, DEFAULT_METHODS, run, table
+    from g1stack.train.config_io import parse_override
+
+    report = run(
+        config=args.config or DEFAULT_CONFIG,
+        methods=tuple(args.methods or DEFAULT_METHODS),
+        iterations=args.iterations,
+        out_dir=args.out,
+        overrides=[parse_override(text) for text in args.overrides],
+        episodes=args.episodes,
+        eval_seed=args.eval_seed,
+        progress=not args.json,
+    )
+    print(json.dumps(report) if args.json else table(report))
     return 0
 
 
