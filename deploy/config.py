@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from g1stack.contract.dataclass_io import to_plain
 from g1stack.contract.robot_spec import RobotSpec
 from g1stack.deploy.errors import DeployConfigError
 from g1stack.deploy.safety import SafetyConfig
@@ -351,19 +352,9 @@ class DeployConfig:
             value = getattr(self, f.name)
             if isinstance(value, SafetyConfig):
                 out[f.name] = value.as_dict()
-            elif dataclasses.is_dataclass(value):
-                out[f.name] = _plain(dataclasses.asdict(value))
             else:
-                out[f.name] = _plain(value)
+                out[f.name] = to_plain(value)
         return out
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
 
 
 def load_deploy_config(

@@ -16,10 +16,7 @@ Every key is checked: an unknown key is an error naming where it is, never silen
 
 from __future__ import annotations
 
-import dataclasses
 import os
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -27,6 +24,7 @@ from typing import Any, TypeVar
 import numpy as np
 import yaml
 
+from g1stack.contract.dataclass_io import from_mapping
 from g1stack.contract.g1_constants import g1_robot_spec
 from g1stack.contract.robot_spec import RobotSpec
 from g1stack.hw_drivers.base import BackendTiming
@@ -62,67 +60,9 @@ class BackendProfile:
 
 
 def parse_options(cls: type[T], raw: Any, where: str) -> T:
-    """Build dataclass ``cls`` from a mapping, strictly: unknown keys, missing keys and wrong types are errors.
-
-    Nested dataclasses, ``tuple[X, ...]`` / ``list[X]`` of dataclasses and ``X | None`` are handled; ``where``
-    prefixes every message (e.g. ``"configs/hw/can.yaml: options"``).
-    """
-    if not isinstance(raw, dict):
-        raise HardwareError(f"{where}: expected a mapping, got {type(raw).__name__}")
-    hints = typing.get_type_hints(cls)
-    known = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
-    unknown = sorted(set(raw) - set(known))
-    if unknown:
-        raise HardwareError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
-    kwargs = {}
-    for name, f in known.items():
-        if name not in raw:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise HardwareError(f"{where}: missing key {name!r}")
-            continue
-        kwargs[name] = _coerce(hints[name], raw[name], f"{where}.{name}")
-    try:
-        return cls(**kwargs)
-    except (TypeError, ValueError) as exc:
-        raise HardwareError(f"{where}: {exc}") from None
-
-
-def _coerce(hint: Any, value: Any, where: str) -> Any:
-    origin = typing.get_origin(hint)
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(hint) if a is not type(None)]
-        if value is None:
-            return None
-        return _coerce(args[0], value, where) if len(args) == 1 else value
-    if dataclasses.is_dataclass(hint):
-        return parse_options(hint, value, where)
-    if origin in (tuple, list):
-        if not isinstance(value, list | tuple):
-            raise HardwareError(f"{where}: expected a list, got {value!r}")
-        item = typing.get_args(hint)[0]
-        items = [_coerce(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
-        return tuple(items) if origin is tuple else items
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise HardwareError(f"{where}: expected a mapping, got {value!r}")
-        return dict(value)
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise HardwareError(f"{where}: expected a number, got {value!r}")
-        return float(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise HardwareError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise HardwareError(f"{where}: expected true or false, got {value!r}")
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise HardwareError(f"{where}: expected a string, got {value!r}")
-        return value
-    return value
+    """Build dataclass ``cls`` from a mapping, strictly (contract.dataclass_io): unknown keys, missing keys and
+    wrong types are HardwareErrors; ``where`` prefixes every message (e.g. ``"configs/hw/can.yaml: options"``)."""
+    return from_mapping(cls, raw, where, error=HardwareError)
 
 
 def load_profile(source: str | os.PathLike[str] | dict[str, Any], *, base_dir: Path | None = None) -> BackendProfile:

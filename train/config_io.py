@@ -6,106 +6,27 @@ is strict: an unknown key is an error that lists the known ones, so a typo never
 
 from __future__ import annotations
 
-import dataclasses
-import types
-import typing
 from collections.abc import Mapping
 from typing import Any
 
 import yaml
 
+from g1stack.contract.dataclass_io import from_mapping, to_plain
 from g1stack.contract.errors import G1StackError
+
+__all__ = ["ConfigError", "from_plain", "merge", "parse_override", "to_plain"]
 
 
 class ConfigError(G1StackError, ValueError):
     """A config file or override does not fit the schema; the message names the key path."""
 
 
-def to_plain(value: Any) -> Any:
-    """Dataclasses → dicts, tuples → lists, recursively (YAML/JSON-ready)."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: to_plain(getattr(value, f.name)) for f in dataclasses.fields(value) if f.init}
-    if isinstance(value, (tuple, list)):
-        return [to_plain(v) for v in value]
-    if isinstance(value, Mapping):
-        return {str(k): to_plain(v) for k, v in value.items()}
-    return value
-
-
-def _strip_optional(tp: Any) -> tuple[Any, bool]:
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if len(args) == 1:
-            return args[0], True
-    return tp, False
-
-
-def _convert(tp: Any, value: Any, where: str) -> Any:
-    inner, optional = _strip_optional(tp)
-    if value is None:
-        if optional:
-            return None
-        raise ConfigError(f"{where}: may not be null")
-    if dataclasses.is_dataclass(inner) and isinstance(inner, type):
-        if dataclasses.is_dataclass(value):
-            return value
-        if isinstance(value, (list, tuple)) and hasattr(inner, "__dataclass_fields__"):
-            names = [f.name for f in dataclasses.fields(inner) if f.init]
-            if len(value) == len(names):  # e.g. a Range written as [low, high]
-                value = dict(zip(names, value, strict=True))
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{where}: expected a mapping for {inner.__name__}, got {value!r}")
-        return from_plain(inner, value, where)
-    origin = typing.get_origin(inner)
-    if origin is tuple:
-        args = typing.get_args(inner)
-        if not isinstance(value, (list, tuple)):
-            value = [value]
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}")
-        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
-    if inner is float:
-        if isinstance(value, str):
-            # YAML 1.1 reads 3e-4 (no dot) as a string; a float field takes it as the number it spells.
-            try:
-                value = float(value)
-            except ValueError:
-                raise ConfigError(f"{where}: expected a number, got {value!r}") from None
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        return float(value)
-    if inner is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if inner is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected true or false, got {value!r}")
-        return value
-    if inner is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
-        return value
-    return value
-
-
 def from_plain(cls: type, data: Mapping[str, Any], where: str = "") -> Any:
-    """An instance of dataclass ``cls`` from a mapping; ConfigError naming the key path on any misfit."""
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = [k for k in data if k not in fields]
-    if unknown:
-        raise ConfigError(f"{where or cls.__name__}: unknown keys {unknown}; known: {sorted(fields)}")
-    kwargs = {k: _convert(hints[k], v, f"{where}.{k}" if where else k) for k, v in data.items()}
-    try:
-        return cls(**kwargs)
-    except ConfigError:
-        raise
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(f"{where or cls.__name__}: {exc}") from None
+    """An instance of dataclass ``cls`` from a mapping; ConfigError naming the key path on any misfit.
+
+    contract.dataclass_io's rules, lenient: a single value fills a one-element tuple, a float field reads a
+    numeric string (YAML 1.1 reads ``3e-4`` as one)."""
+    return from_mapping(cls, data, where, error=ConfigError, lenient=True)
 
 
 def merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:

@@ -92,7 +92,7 @@ def test_print_config_prints_the_resolved_yaml_and_trains_nothing(
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--set", "env.nmu_envs=3"], "env: unknown keys ['nmu_envs']"),
+        (["--set", "env.nmu_envs=3"], "env: unknown key(s) ['nmu_envs']"),
         (["--set", "ppo.gamma"], "expected KEY=VALUE"),
         (["--motion", "no_such_motion"], "no_such_motion: no such motion file, and no bundled motion"),
         (["--motion", "squat", "arm_wave"], "pass --no-export to train a multi-clip policy"),

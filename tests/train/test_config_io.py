@@ -101,12 +101,12 @@ def test_an_unknown_nested_key_names_its_path_and_the_known_keys() -> None:
     with pytest.raises(ConfigError) as info:
         load_config(None, [{"env": {"randomization": {"frction": [0.3, 1.0]}}}])
     message = str(info.value)
-    assert message.startswith("env.randomization: unknown keys ['frction']")
+    assert message.startswith("env.randomization: unknown key(s) ['frction']")
     assert "'friction'" in message
 
 
 def test_an_unknown_top_level_key_names_the_config() -> None:
-    with pytest.raises(ConfigError, match=r"^TrainConfig: unknown keys \['envv'\]"):
+    with pytest.raises(ConfigError, match=r"^TrainConfig: unknown key\(s\) \['envv'\]"):
         load_config(None, [{"envv": {}}])
 
 
