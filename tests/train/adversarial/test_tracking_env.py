@@ -27,22 +27,18 @@ TINY_DISC = {"hidden": [32, 32], "batch_size": 64}
 pytestmark = pytest.mark.slow
 
 
+def _env_config(**changes: object) -> TrackingEnvConfig:
+    """Two arm-wave envs started at frame 0 with no noise and no randomisation, on one serial physics thread."""
+    fixed = {"motions": ("arm_wave",), "num_envs": 2, "physics_backend": "serial", "num_threads": 1,
+             "start_mode": "start", "reset_noise": None, "randomization": DomainRandomizationConfig.none()}  # fmt: skip
+    return TrackingEnvConfig(**{**fixed, **changes})
+
+
 @pytest.fixture(scope="module")
 def env() -> Iterator[object]:
     from g1stack.train.env.tracking_env import TrackingEnv
 
-    cfg = TrackingEnvConfig(
-        motions=("arm_wave",),
-        num_envs=2,
-        physics_backend="serial",
-        num_threads=1,
-        start_mode="start",
-        reset_noise=None,
-        randomization=DomainRandomizationConfig.none(),
-        imitation_weight=0.0,
-        task_weight=1.0,
-    )
-    e = TrackingEnv(cfg)
+    e = TrackingEnv(_env_config(imitation_weight=0.0, task_weight=1.0))
     yield e
     e.close()
 
@@ -139,17 +135,7 @@ def test_the_env_observes_the_task_command_of_each_env() -> None:
     from g1stack.train.adversarial.tasks import HeadingVelocityTask
     from g1stack.train.env.tracking_env import TrackingEnv
 
-    cfg = TrackingEnvConfig(
-        motions=("arm_wave",),
-        num_envs=2,
-        physics_backend="serial",
-        num_threads=1,
-        start_mode="start",
-        reset_noise=None,
-        randomization=DomainRandomizationConfig.none(),
-        command_input=True,
-    )
-    env = TrackingEnv(cfg)
+    env = TrackingEnv(_env_config(command_input=True))
     try:
         with pytest.raises(RuntimeError, match="command_source"):
             env.reset(seed=0)  # a command input with nothing to fill it is refused, not observed as zeros
