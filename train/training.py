@@ -99,22 +99,35 @@ class TrainConfig:
 def load_config(
     path: str | os.PathLike[str] | None = None, overrides: list[dict[str, Any]] | None = None
 ) -> TrainConfig:
-    """The defaults, then the YAML preset ``path`` (if any), then each override mapping, validated at the end."""
-    data: dict[str, Any] = {}
-    if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"{p}: no such config file (presets: configs/train/*.yaml)")
-        try:
-            loaded = yaml.safe_load(p.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{p}: not valid YAML ({exc})") from None
-        if not isinstance(loaded, dict):
-            raise ConfigError(f"{p}: expected a mapping at the top level, got {type(loaded).__name__}")
-        data = loaded
+    """The defaults, then the YAML preset ``path`` (if any), then each override mapping, validated at the end.
+
+    A preset may start from another: ``extends: deepmimic_squat.yaml`` (a path relative to the preset's folder)
+    reads that file first and merges this one over it (nested mappings merged, lists and values replaced)."""
+    data = _preset_mapping(Path(path)) if path is not None else {}
     for o in overrides or []:
         data = merge(data, o)
     return from_plain(TrainConfig, data)
+
+
+def _preset_mapping(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The mapping of a YAML preset with its ``extends`` chain resolved."""
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file (presets: configs/train/*.yaml)")
+    if path.resolve() in seen:
+        chain = " -> ".join(str(p) for p in (*seen, path.resolve()))
+        raise ConfigError(f"{path}: 'extends' loops back on itself ({chain})")
+    try:
+        loaded = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+    if not isinstance(loaded, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(loaded).__name__}")
+    base = loaded.pop("extends", None)
+    if base is None:
+        return loaded
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: extends: expected the path of another preset, got {base!r}")
+    return merge(_preset_mapping(path.parent / base, (*seen, path.resolve())), loaded)
 
 
 def save_config(cfg: TrainConfig, run_dir: Path) -> Path:

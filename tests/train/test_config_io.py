@@ -183,10 +183,11 @@ def test_merge_merges_mappings_and_replaces_everything_else() -> None:
 # -- the presets ----------------------------------------------------------------------------------------------------
 
 
-def test_the_presets_are_the_documented_five() -> None:
+def test_the_presets_are_the_documented_six() -> None:
     assert sorted(p.name for p in PRESETS.glob("*.yaml")) == [
         "anchor_tracking.yaml",
         "deepmimic_arm_wave.yaml",
+        "deepmimic_cmu_walk.yaml",
         "deepmimic_squat.yaml",
         "no_actuator_latency_dr.yaml",
         "smoke.yaml",
@@ -288,3 +289,34 @@ def test_the_default_run_folder_is_named_after_the_motions_and_the_time() -> Non
     cfg = load_config(None, [{"env": {"motions": ["squat", "data/walk_01.npz"]}}])
     when = time.mktime((2026, 3, 4, 5, 6, 7, 0, 0, -1))
     assert default_run_dir(cfg, when) == Path("runs/squat+walk_01-20260304-050607")
+
+
+def test_a_preset_extends_another_relative_to_its_folder(tmp_path: Path) -> None:
+    (tmp_path / "base.yaml").write_text("env:\n  num_envs: 64\n  motions: [squat]\nppo:\n  learning_rate: 1.0e-4\n")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "child.yaml").write_text("extends: ../base.yaml\nenv:\n  motions: [arm_wave]\n")
+    cfg = load_config(tmp_path / "sub" / "child.yaml", [{"ppo": {"learning_rate": 2.0e-4}}])
+    assert cfg.env.motions == ("arm_wave",)  # a list is replaced, not merged
+    assert cfg.env.num_envs == 64  # a nested mapping is merged: the base's other keys stay
+    assert cfg.ppo.learning_rate == 2.0e-4  # overrides still come last
+
+
+def test_the_walk_preset_is_the_squat_recipe_on_another_motion() -> None:
+    walk, squat = load_config(PRESETS / "deepmimic_cmu_walk.yaml"), load_config(PRESETS / "deepmimic_squat.yaml")
+    assert walk.env.motions == ("out/retarget/cmu_walk.npz",)
+    assert dataclasses.replace(walk, env=dataclasses.replace(walk.env, motions=squat.env.motions)) == squat
+
+
+@pytest.mark.parametrize(
+    ("files", "message"),
+    [
+        ({"a.yaml": "extends: b.yaml\n", "b.yaml": "extends: a.yaml\n"}, "loops back on itself"),
+        ({"a.yaml": "extends: missing.yaml\n"}, "missing.yaml: no such config file"),
+        ({"a.yaml": "extends: [b.yaml]\n"}, "extends: expected the path of another preset"),
+    ],
+)
+def test_a_bad_extends_is_refused_naming_the_file(files: dict[str, str], message: str, tmp_path: Path) -> None:
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_config(tmp_path / "a.yaml")

@@ -1,4 +1,4 @@
-"""``g1stack motion list|info|validate|import|view|render``: the motion library from the command line.
+"""``g1stack motion list|info|validate|import|view|render|retarget``: the motion library from the command line.
 
 Module level stays light (numpy only: no mujoco, no torch): the handlers import what they need, and ``render`` chooses
 ``$MUJOCO_GL`` before anything imports mujoco. A CLIP argument is a ``.npz`` file in the g1stack motion format or
@@ -170,6 +170,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument("--separate", action="store_true", help="one PNG per frame (<output stem>_NNN.png)")
     _model_arguments(render, variants)
     render.set_defaults(handler=_render)
+
+    from g1stack.train.retarget.cli import add_arguments as retarget_arguments
+
+    retarget = actions.add_parser(
+        "retarget",
+        help="human mocap (BVH or joint positions) → a G1 reference motion by IK, with a quality report",
+        formatter_class=HelpFormatter,
+        description=(
+            "Retarget human motion capture onto the G1 by inverse kinematics (mink): a map (YAML) names which\n"
+            "human joint drives which G1 body and with what weight; the motion is scaled by the ratio of leg\n"
+            "lengths, stance feet are pinned to the floor, joints stay inside the soft limits, and the result is\n"
+            "resampled to the map's rate (50 fps). Writes the clip, <stem>.quality.json and <stem>.quality.png\n"
+            "(foot skating, ground penetration, joint-limit margin, keypoint error, self-collisions); see\n"
+            "docs/retarget.md.\n\n"
+            "  bvh:       hierarchy + motion (CHANNELS in any order, degrees); units and up axis from the map\n"
+            "  keypoints: .npz with positions (T, J, 3), joint_names (J,), fps; metres and z up unless\n"
+            "             --unit-m / --up\n\n"
+            "examples:\n"
+            "  g1stack motion retarget 131_01_walk.bvh --map configs/retarget/cmu.yaml -o walk.npz\n"
+            "  g1stack motion retarget 131_01_walk.bvh --map configs/retarget/cmu.yaml --start 4 --end 6.5 \\\n"
+            "      -o walk_slice.npz --report out/walk_report --render\n"
+            "  g1stack motion retarget capture.npz --format keypoints --map my_map.yaml -o capture_g1.npz\n"
+            "  g1stack motion validate walk.npz"
+        ),
+    )
+    retarget_arguments(retarget)
+    retarget.set_defaults(handler=_retarget)
 
 
 def _model_arguments(parser: argparse.ArgumentParser, variants: tuple[str, ...]) -> None:
@@ -418,6 +445,15 @@ def _view(args: argparse.Namespace) -> int:
             viewer.sync()
             time.sleep(clip.dt / 2)
     return 0
+
+
+# -- retarget --------------------------------------------------------------------------------------------------
+
+
+def _retarget(args: argparse.Namespace) -> int:
+    from g1stack.train.retarget.cli import run
+
+    return run(args)
 
 
 # -- render ----------------------------------------------------------------------------------------------------

@@ -1,0 +1,46 @@
+"""``g1stack motion retarget`` argument and input errors: one clear line naming the file, line, key or joint."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from g1stack.cli import main
+
+CMU = str(Path(__file__).resolve().parents[3] / "configs" / "retarget" / "cmu.yaml")
+
+
+def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str]:
+    code = main(["motion", "retarget", *args, "--no-progress"])
+    return code, capsys.readouterr().err
+
+
+def test_unknown_suffix_asks_for_a_format(capsys, tmp_path: Path) -> None:
+    code, err = run(capsys, str(tmp_path / "clip.txt"), "--map", CMU, "-o", str(tmp_path / "o.npz"))
+    assert code == 2 and "pass --format bvh or --format keypoints" in err
+
+
+def test_end_before_start(capsys, tmp_path: Path) -> None:
+    code, err = run(capsys, "x.bvh", "--map", CMU, "-o", "o.npz", "--start", "2", "--end", "1")
+    assert code == 2 and "--end 1 must be after --start 2" in err
+
+
+def test_missing_map_and_malformed_bvh(capsys, tmp_path: Path) -> None:
+    bvh = tmp_path / "bad.bvh"
+    bvh.write_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 1 Qrotation\n}\nMOTION\nFrames: 0\n")
+    code, err = run(capsys, str(bvh), "--map", str(tmp_path / "none.yaml"), "-o", str(tmp_path / "o.npz"))
+    assert code == 2 and "no such retarget map" in err
+    code, err = run(capsys, str(bvh), "--map", CMU, "-o", str(tmp_path / "o.npz"))
+    assert code == 2 and "bad.bvh:5: unknown channel 'Qrotation' of joint 'Hips'" in err
+
+
+def test_a_map_naming_joints_the_source_lacks(capsys, tmp_path: Path) -> None:
+    # a valid 2-joint BVH: the CMU map needs LeftHip, … → error naming the map entry and the joint
+    bvh = tmp_path / "tiny.bvh"
+    bvh.write_text(
+        "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Xposition Yposition Zposition\n"
+        "  End Site\n  {\n    OFFSET 0 1 0\n  }\n}\nMOTION\nFrames: 3\nFrame Time: 0.1\n0 0 0\n0 0 0\n0 0 0\n"
+    )
+    code, err = run(capsys, str(bvh), "--map", CMU, "-o", str(tmp_path / "o.npz"))
+    assert code == 2 and "map 'cmu': the source has no joint" in err and "source joints: Hips, Hips_end" in err
