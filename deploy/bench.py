@@ -5,8 +5,10 @@
 1. **Per-tick compute** of the daemon's own tick (``loop.PolicyTick`` in RUN: state mailbox, requests, remote,
    ``PolicyRuntime.step`` — observation and inference —, safety check, state machine, safety filter, publication,
    blackbox row) plus the LowCmd_ encode + CRC the writer does for the G1 (``hw_drivers.codecs.unitree_hg``),
-   as a ratio to a bare ``session.run`` of the same model (goal ≤ 2.0) and as a fraction of the control period;
-   for the standing policy and a BeyondMimic-sized MLP (obs → 512 → 256 → 128 → 29, ELU).
+   as a ratio to a bare ``session.run`` of the same model (goal ≤ 2.0; also to a bare io_binding call, the
+   cheapest onnxruntime call there is) and as a fraction of the control period, with the tick's stage medians;
+   for the shipped squat policy (in a checkout), the standing policy and a BeyondMimic-sized MLP
+   (obs → 512 → 256 → 128 → 29, ELU). Blocks of ticks alternate with blocks of bare calls (same machine load).
 2. **Command-writer period error** at 500 Hz while the policy loop runs: the whole daemon on the sim backend in
    real time (robot on the test stand), |Δt between sends − 2 ms| and send lateness, median and p99.
 3. **Fault → damping**: in that daemon, the time from a fault to the writer sending the damping command, for a NaN
@@ -29,6 +31,9 @@ import numpy as np
 
 GOAL_RATIO = 2.0
 """Per-tick compute over a bare onnxruntime call of the same model that the issue asks for."""
+
+SHIPPED_SQUAT = Path(__file__).resolve().parents[1] / "policies" / "g1_squat_deepmimic" / "policy.onnx"
+"""The shipped squat tracking policy (159 → 512 → 256 → 128 → 29, with its reference motion), in a checkout."""
 
 
 def _stats_us(ns: np.ndarray) -> dict[str, float]:
@@ -60,6 +65,7 @@ class _NanInjector:
 def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int = 200) -> dict[str, Any]:
     """Per-tick compute of ``PolicyTick`` in RUN (plus the LowCmd_ encode) vs a bare ``session.run``."""
     from g1stack.contract.g1_constants import g1_robot_spec
+    from g1stack.deploy import kernels
     from g1stack.deploy.config import RemoteConfig, SafetyConfig, StandConfig
     from g1stack.deploy.inputs import RemoteChords
     from g1stack.deploy.loop import CommandMailbox, PolicyTick, StateMailbox
@@ -93,48 +99,71 @@ def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int 
     tick._transition("run", time.monotonic(), cause="bench")
     assert machine.mode is Mode.RUN
     codec = LowCmdCodec.for_robot(robot)
-    out = np.empty(iterations, dtype=np.int64)
-    encode_ns = np.empty(iterations, dtype=np.int64)
     clock = time.perf_counter_ns
-    for i in range(warmup + iterations):
-        state.seq += 1
-        now = time.monotonic()
-        state.timestamp = now
-        states.publish(state, now)  # the writer's job, outside the timed region
-        t0 = clock()
-        tick(now, 0.0)
-        t1 = clock()
-        cmd = safety._out  # the filtered command the tick published
-        codec.encode(cmd.q, cmd.dq, cmd.tau, cmd.kp, cmd.kd, mode_machine=robot.mode_machine)
-        t2 = clock()
-        if i >= warmup:
-            out[i - warmup] = t2 - t0
-            encode_ns[i - warmup] = t2 - t1
+    feed = {runtime.spec.onnx_input_name: runtime.obs.copy()}
+    fetch = [runtime.spec.onnx_output_name]
+    session = runtime.session
+    # Stage samples, ns: the tick's own stage timings (PolicyRuntime.timings, the blackbox's t_safety), the encode.
+    names = ("tick", "obs", "inference", "decode", "safety", "encode", "bare_session_run", "bare_iobinding")
+    samples = {name: np.empty(iterations, dtype=np.int64) for name in names}
+    # Blocks of ticks alternate with blocks of bare calls, so both see the same machine load; within a block the
+    # calls run back to back (the bare calls in a warm cache, as a bare benchmark would run them).
+    blocks = max(1, min(10, iterations // 100))
+    edges = np.linspace(0, iterations, blocks + 1).astype(int)
+    for _ in range(warmup):
+        session.run(fetch, feed)
+        runtime._session_run()
+    for b in range(blocks):
+        lo, hi = int(edges[b]), int(edges[b + 1])
+        for i in range(lo - (warmup if b == 0 else 0), hi):
+            state.seq += 1
+            now = time.monotonic()
+            state.timestamp = now
+            states.publish(state, now)  # the writer's job, outside the timed region
+            t0 = clock()
+            tick(now, 0.0)
+            t1 = clock()
+            cmd = safety._out  # the filtered command the tick published
+            codec.encode(cmd.q, cmd.dq, cmd.tau, cmd.kp, cmd.kd, mode_machine=robot.mode_machine)
+            t2 = clock()
+            if i >= lo:
+                timings = runtime.timings
+                samples["tick"][i] = t2 - t0
+                samples["encode"][i] = t2 - t1
+                samples["obs"][i] = int(timings.obs_s * 1e9)
+                samples["inference"][i] = int(timings.inference_s * 1e9)
+                samples["decode"][i] = int(timings.decode_s * 1e9)
+                samples["safety"][i] = int(float(blackbox.t_safety[blackbox.next_row() - 1]) * 1e9)
+        for key, call in (
+            ("bare_session_run", lambda: session.run(fetch, feed)),
+            ("bare_iobinding", runtime._session_run),
+        ):
+            out = samples[key]
+            for i in range(lo, hi):
+                t0 = clock()
+                call()
+                out[i] = clock() - t0
     if machine.mode is not Mode.RUN:
         raise RuntimeError(f"bench tick left RUN: {tick.safety_events[-1:] or tick.transitions[-1:]}")
-    obs = runtime.obs.copy()
-    feed = {runtime.spec.onnx_input_name: obs}
-    fetch = [runtime.spec.onnx_output_name]
-    bare = np.empty(iterations, dtype=np.int64)
-    for i in range(warmup + iterations):
-        t0 = clock()
-        runtime.session.run(fetch, feed)
-        t1 = clock()
-        if i >= warmup:
-            bare[i - warmup] = t1 - t0
     period_ns = runtime.spec.control_dt * 1e9
-    tick_stats, bare_stats = _stats_us(out), _stats_us(bare)
+    ticks = samples["tick"]
+    stats = {name: _stats_us(v) for name, v in samples.items()}
+    tick_stats, bare_stats, bound_stats = stats["tick"], stats["bare_session_run"], stats["bare_iobinding"]
     return {
         "model": policy_path.name,
         "obs_dim": runtime.spec.obs.dim,
         "iterations": iterations,
+        "compiled": {"observation": runtime._fast_obs is not None, "kernels": kernels.AVAILABLE},
         "tick": tick_stats,
-        "encode": _stats_us(encode_ns),
+        "stages": {name: stats[name] for name in ("obs", "inference", "decode", "safety", "encode")},
+        "encode": stats["encode"],
         "bare_session_run": bare_stats,
+        "bare_iobinding": bound_stats,
         "ratio_median": tick_stats["median_us"] / bare_stats["median_us"],
         "ratio_p99": tick_stats["p99_us"] / bare_stats["p99_us"],
-        "fraction_of_period_median": float(np.median(out) / period_ns),
-        "fraction_of_period_p99": float(np.percentile(out, 99) / period_ns),
+        "ratio_median_iobinding": tick_stats["median_us"] / bound_stats["median_us"],
+        "fraction_of_period_median": float(np.median(ticks) / period_ns),
+        "fraction_of_period_p99": float(np.percentile(ticks, 99) / period_ns),
         "meets_goal": tick_stats["median_us"] / bare_stats["median_us"] <= GOAL_RATIO,
     }
 
@@ -283,11 +312,15 @@ def run(
         report: dict[str, Any] = {
             "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
             "goal_ratio": GOAL_RATIO,
-            "tick": {
-                "standing": measure_tick_cost(standing, iterations=iterations),
-                "mlp": measure_tick_cost(mlp, iterations=iterations),
-            },
+            "tick": {},
         }
+        ticks = report["tick"]
+        if SHIPPED_SQUAT.is_file():
+            ticks["squat"] = measure_tick_cost(SHIPPED_SQUAT, iterations=iterations)
+        else:
+            ticks["squat"] = {"skipped": f"{SHIPPED_SQUAT} not found (an installed package ships no policies)"}
+        ticks["standing"] = measure_tick_cost(standing, iterations=iterations)
+        ticks["mlp"] = measure_tick_cost(mlp, iterations=iterations)
         if daemon:
             report.update(measure_daemon(writer_seconds=writer_seconds, fault_trials=fault_trials,
                                          workdir=folder / "daemon", realtime=realtime))  # fmt: skip

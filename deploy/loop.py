@@ -44,7 +44,7 @@ import numpy as np
 
 from g1stack.deploy.config import RealtimeConfig
 from g1stack.deploy.inputs import RemoteChords
-from g1stack.deploy.safety import TRIGGERS, SafetyAction, SafetyLayer, Trigger
+from g1stack.deploy.safety import TRIGGERS, SafetyAction, SafetyLayer, Trigger, command_block
 from g1stack.deploy.state_machine import Mode, StateMachine, Transition, TransitionRefused
 from g1stack.deploy.telemetry import Blackbox, CommandKind, WriterLog
 from g1stack.hw_drivers.base import HardwareBackend
@@ -54,6 +54,8 @@ log = logging.getLogger(__name__)
 
 _TRIGGER_CODE = {t: i + 1 for i, t in enumerate(TRIGGERS)}
 _TRIGGER_CODE[Trigger.NONE] = 0
+_KIND_OF_MODE = tuple(CommandKind(int(m)) for m in sorted(Mode))
+"""CommandKind of each Mode, indexed by the mode's value (CommandKind(int(mode)) costs ~0.5 µs per tick)."""
 
 
 # -- realtime ------------------------------------------------------------------------------------------------------
@@ -128,6 +130,89 @@ def copy_command(dst: JointCommand, src: JointCommand) -> None:
     copyto(dst.tau, src.tau)
 
 
+class PackedState:
+    """A RobotState whose arrays are views of one buffer, so that copying it into another is one memcpy.
+
+    float64 block: q n | dq n | imu_quat 4 | imu_gyro 3 | tau_est n | temperature n | joint_stamp n | imu_accel 3
+    (``f64``, its first 2n + 7 values are the blackbox's state columns), then motor_error (u32 n), joint_fault
+    (u8 n) and wireless_remote (u8 40). Initial values are ``RobotState.allocate``'s.
+    """
+
+    def __init__(self, joint_names: tuple[str, ...], *, has_imu: bool) -> None:
+        n = len(joint_names)
+        m = 5 * n + 10
+        self.buffer = np.zeros(8 * m + 5 * n + 40, dtype=np.uint8)
+        """Every array of the state. Shape: (8·(5n + 10) + 5n + 40,), uint8."""
+        f = self.buffer[: 8 * m].view(np.float64)
+        self.f64 = f
+        """The float64 fields (layout above). Shape: (5n + 10,)."""
+        self.state_columns = f[: 2 * n + 7]
+        """q | dq | imu_quat | imu_gyro, the Blackbox.state_rows layout. Shape: (2n + 7,)."""
+        o = 2 * n + 7
+        u32 = self.buffer[8 * m : 8 * m + 4 * n].view(np.uint32)
+        u8 = self.buffer[8 * m + 4 * n :]
+        self.state = RobotState(
+            joint_names=tuple(joint_names),
+            q=f[:n],
+            dq=f[n : 2 * n],
+            imu_quat=f[2 * n : 2 * n + 4],
+            imu_gyro=f[2 * n + 4 : o],
+            tau_est=f[o : o + n],
+            temperature=f[o + n : o + 2 * n],
+            joint_stamp=f[o + 2 * n : o + 3 * n],
+            imu_accel=f[o + 3 * n : o + 3 * n + 3],
+            motor_error=u32,
+            joint_fault=u8[:n],
+            wireless_remote=u8[n:],
+            has_imu=has_imu,
+        )
+        s = self.state
+        s.imu_quat[0] = 1.0
+        s.temperature.fill(np.nan)
+        s.joint_stamp.fill(-np.inf)
+        self._fields = self._current()
+
+    def _current(self) -> tuple[np.ndarray, ...]:
+        s = self.state
+        return (s.q, s.dq, s.tau_est, s.temperature, s.motor_error, s.joint_fault, s.joint_stamp, s.imu_quat,
+                s.imu_gyro, s.imu_accel, s.wireless_remote)  # fmt: skip
+
+    def intact(self) -> bool:
+        """True while every field of ``state`` is still the view it was built with (nobody assigned a new array)."""
+        s, f = self.state, self._fields
+        return (
+            s.q is f[0]
+            and s.dq is f[1]
+            and s.tau_est is f[2]
+            and s.temperature is f[3]
+            and s.motor_error is f[4]
+            and s.joint_fault is f[5]
+            and s.joint_stamp is f[6]
+            and s.imu_quat is f[7]
+            and s.imu_gyro is f[8]
+            and s.imu_accel is f[9]
+            and s.wireless_remote is f[10]
+        )
+
+
+class CommandRows:
+    """The (5, n) float64 block whose rows are a command's q, dq, kp, kd, tau, or None (remembered by identity for
+    the latest command object, so a tick pays five ``is`` tests). ``safety.command_block`` decides."""
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self._shape = shape
+        self._known: tuple[tuple[np.ndarray, ...], np.ndarray | None] = ((), None)  # (fields, block), one reference
+
+    def __call__(self, cmd: JointCommand) -> np.ndarray | None:
+        f, block = self._known
+        if f and cmd.q is f[0] and cmd.dq is f[1] and cmd.kp is f[2] and cmd.kd is f[3] and cmd.tau is f[4]:
+            return block
+        fields = (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
+        block = command_block(fields, self._shape)
+        self._known = (fields, block)
+        return block
+
+
 class StateMailbox:
     """The latest RobotState, from the writer (I/O) thread to the policy thread. Copies under a lock, no allocation.
 
@@ -136,7 +221,11 @@ class StateMailbox:
     """
 
     def __init__(self, joint_names: tuple[str, ...], *, has_imu: bool) -> None:
-        self._state = RobotState.allocate(joint_names, has_imu=has_imu)
+        self._packed = PackedState(joint_names, has_imu=has_imu)
+        self._state = self._packed.state
+        self._reader: PackedState | None = None
+        self.read_packed = False
+        """True when the latest ``read_into`` filled ``reader_state()``'s PackedState (intact) in one copy."""
         self._lock = threading.Lock()
         self.version = 0
         """Number of states published."""
@@ -151,11 +240,34 @@ class StateMailbox:
         if state.healthy and not self.fresh.is_set():
             self.fresh.set()
 
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self._state.joint_names
+
+    @property
+    def reader(self) -> PackedState | None:
+        """The PackedState ``reader_state`` made (None before)."""
+        return self._reader
+
+    def reader_state(self, *, has_imu: bool) -> RobotState:
+        """A state for the reader (the policy tick) that ``read_into`` fills with one copy: a PackedState's."""
+        self._reader = PackedState(self._state.joint_names, has_imu=has_imu)
+        return self._reader.state
+
     def read_into(self, out: RobotState) -> int:
         """Copy the latest state into ``out``; returns ``version`` (0: nothing published yet, ``out`` untouched)."""
+        reader = self._reader
         with self._lock:
             if self.version:
-                copy_state(out, self._state)
+                src = self._state
+                if reader is not None and out is reader.state and reader.intact():
+                    reader.buffer[...] = self._packed.buffer  # every array in one copy
+                    out.has_imu, out.timestamp, out.seq = src.has_imu, src.timestamp, src.seq
+                    out.device_tick, out.healthy = src.device_tick, src.healthy
+                    self.read_packed = True
+                else:
+                    copy_state(out, src)
+                    self.read_packed = False
             return self.version
 
 
@@ -163,7 +275,9 @@ class CommandMailbox:
     """The latest command from the policy loop to the writer, with its kind, policy tick and publication time."""
 
     def __init__(self, joint_names: tuple[str, ...]) -> None:
-        self._cmd = JointCommand.zeros(joint_names)
+        self._block = np.zeros((5, len(joint_names)))
+        self._cmd = JointCommand(tuple(joint_names), *self._block)
+        self._rows = CommandRows(self._block.shape)
         self._lock = threading.Lock()
         self.kind = CommandKind.NONE
         self.tick = -1
@@ -171,8 +285,12 @@ class CommandMailbox:
         """time.monotonic() of the latest publication, s."""
 
     def publish(self, cmd: JointCommand, kind: CommandKind, tick: int, now: float) -> None:
+        block = self._rows(cmd)
         with self._lock:
-            copy_command(self._cmd, cmd)
+            if block is not None:
+                self._block[...] = block  # the safety filter's output: one copy
+            else:
+                copy_command(self._cmd, cmd)
             self.kind, self.tick, self.published_at = kind, tick, now
 
     def read_into(self, out: JointCommand) -> tuple[CommandKind, int, float]:
@@ -519,8 +637,13 @@ class PolicyTick:
         self.blackbox = blackbox
         self.chords = chords
         self.on_event = on_event
-        self.state = RobotState.allocate(machine.joint_names, has_imu=has_imu)
+        if states.joint_names == tuple(machine.joint_names):
+            self.state = states.reader_state(has_imu=has_imu)  # a PackedState's: read_into is one copy
+        else:
+            self.state = RobotState.allocate(machine.joint_names, has_imu=has_imu)
         """The tick's own copy of the latest state."""
+        self._packed = states.reader if states.reader is not None and states.reader.state is self.state else None
+        self._cmd_rows = CommandRows((5, len(machine.joint_names)))
         self.requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
         self.velocity = np.zeros(3)
         """Commanded base velocity (vx m/s, vy m/s, yaw rate rad/s) given to policies that read velocity_command."""
@@ -649,7 +772,7 @@ class PolicyTick:
             machine.note_sent(cmd)
         t_safety = clock()
 
-        self.commands.publish(cmd, CommandKind(int(mode)), self.tick, now)
+        self.commands.publish(cmd, _KIND_OF_MODE[mode], self.tick, now)
         if writer is not None and writer.watchdog_tripped and (mode is Mode.DAMP or mode is Mode.ESTOP):
             writer.acknowledge()  # the loop is back and sends damping itself
 
@@ -671,21 +794,29 @@ class PolicyTick:
         bb.mode[i] = self.machine.mode
         bb.seq[i] = state.seq
         bb.state_age[i] = now - state.timestamp
-        np.copyto(bb.q[i], state.q)
-        np.copyto(bb.dq[i], state.dq)
-        np.copyto(bb.imu_quat[i], state.imu_quat)
-        np.copyto(bb.imu_gyro[i], state.imu_gyro)
+        packed = self._packed
+        if packed is not None and self.states.read_packed:  # checked intact by this tick's read_into
+            bb.state_rows[i] = packed.state_columns  # q, dq, imu_quat, imu_gyro in one copy
+        else:
+            np.copyto(bb.q[i], state.q)
+            np.copyto(bb.dq[i], state.dq)
+            np.copyto(bb.imu_quat[i], state.imu_quat)
+            np.copyto(bb.imu_gyro[i], state.imu_gyro)
         if obs is not None and bb.obs.shape[1] == obs.shape[1]:
-            np.copyto(bb.obs[i], obs[0])
-            np.copyto(bb.action[i], action[0])
+            bb.obs[i] = obs[0]
+            bb.action[i] = action[0]
         else:
             bb.obs[i].fill(np.nan)
             bb.action[i].fill(np.nan)
-        np.copyto(bb.cmd_q[i], cmd.q)
-        np.copyto(bb.cmd_dq[i], cmd.dq)
-        np.copyto(bb.cmd_kp[i], cmd.kp)
-        np.copyto(bb.cmd_kd[i], cmd.kd)
-        np.copyto(bb.cmd_tau[i], cmd.tau)
+        block = self._cmd_rows(cmd)
+        if block is not None:
+            bb.cmd_rows[i] = block  # the five command fields in one copy
+        else:
+            np.copyto(bb.cmd_q[i], cmd.q)
+            np.copyto(bb.cmd_dq[i], cmd.dq)
+            np.copyto(bb.cmd_kp[i], cmd.kp)
+            np.copyto(bb.cmd_kd[i], cmd.kd)
+            np.copyto(bb.cmd_tau[i], cmd.tau)
         bb.verdict[i] = _TRIGGER_CODE[verdict.trigger]
         bb.verdict_action[i] = verdict.action
         bb.lateness[i] = lateness

@@ -17,6 +17,10 @@ One tick (``step``), every array preallocated at load::
     the same code training used; N = 1, no noise) → float32 obs → onnxruntime (io_binding into a bound output)
     → finite flags → ActionSpec.decode → backend order (undriven joints: default pose, robot gains) → JointCommand
 
+For history-1 policies made of the terms deploy feeds (``_FAST_TERMS``) the observation, and the decode, run as
+one compiled call each (``deploy.kernels``, bit for bit the ObsBuilder's and ActionSpec.decode's results); other
+policies use the ObsBuilder. Kernels are compiled (or loaded from numba's cache) at load, before arming.
+
 Inference uses ``io_binding`` with the observation and action buffers bound once: measured on the 2-core dev
 machine, it costs 4.2 µs per call for the standing policy against 7.2 µs for ``session.run`` (17.4 against 20.5 µs
 for a 154→512→256→128→29 ELU MLP), and unlike ``run`` it allocates no output array per call.
@@ -64,6 +68,7 @@ from g1stack.contract.obs_terms import MOTION_INPUTS, OBS_TERMS, ObsInputs
 from g1stack.contract.policy_spec import MotionRef, PolicySpec
 from g1stack.contract.robot_spec import RobotSpec
 from g1stack.contract.rotations import quat_mul
+from g1stack.deploy import kernels
 from g1stack.deploy.errors import PolicyLoadError
 from g1stack.hw_drivers.types import JointCommand, RobotState
 
@@ -417,6 +422,62 @@ def _raise_first(problems: list[ContractMismatch]) -> None:
     raise ContractMismatch(first.field, message)
 
 
+def _fast_obs_program(spec: PolicySpec, j: int, a: int) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """The compiled observation's program for ``spec``, or None where it does not apply (the ObsBuilder runs then).
+
+    It applies to one frame of history (``max_history_length == 1``: the frame is the observation) made of the terms
+    deploy can feed and the kernel knows (``_FAST_TERMS``). Returns (prog (T, 5) int64, const float64
+    [default_pos J | scale F | lo F | hi F], flags: bit 0 any clip, bit 1 any scale ≠ 1), the same per-element
+    clip and scale the ObsBuilder applies. Offsets index the runtime's ``_inputs_f64`` buffer.
+    """
+    obs = spec.obs
+    if not kernels.AVAILABLE or obs.max_history_length != 1:
+        return None
+    motion = 2 * j + 10  # start of the motion row in the inputs buffer
+    quat = 2 * j
+    places = {
+        "joint_pos_rel": (kernels.OBS_JOINT_POS_REL, 0, 0),
+        "joint_vel": (kernels.OBS_COPY, j, 0),
+        "base_ang_vel": (kernels.OBS_COPY, 2 * j + 4, 0),
+        "projected_gravity": (kernels.OBS_PROJECTED_GRAVITY, quat, 0),
+        "last_action": (kernels.OBS_LAST_ACTION, 0, 0),
+        "velocity_command": (kernels.OBS_COPY, 2 * j + 7, 0),
+        "motion_joint_pos": (kernels.OBS_COPY, motion, 0),
+        "motion_joint_vel": (kernels.OBS_COPY, motion + j, 0),
+        "motion_anchor_ori_b": (kernels.OBS_ANCHOR_ORI, quat, motion + 2 * j + 3),
+        "phase": (kernels.OBS_COPY, motion + 2 * j + 8, 0),
+    }
+    rows = []
+    for term, cols in zip(obs.terms, obs.frame_slices(), strict=True):
+        place = places.get(term.name)
+        if place is None:
+            return None
+        kind, src, aux = place
+        rows.append((kind, cols.start, cols.stop - cols.start, src, aux))
+    scale = np.concatenate([t.scale_array() for t in obs.terms])
+    lo = np.concatenate([np.full(t.size, -np.inf if t.clip is None else -t.clip) for t in obs.terms])
+    const = np.concatenate([spec.robot.default_pos_array.astype(np.float64), scale, lo, -lo])
+    flags = (1 if any(t.clip is not None for t in obs.terms) else 0) | (2 if bool(np.any(scale != 1.0)) else 0)
+    return np.array(rows, dtype=np.int64).reshape(-1, 5), const, flags
+
+
+_FAST_TERMS = frozenset(
+    {
+        "joint_pos_rel",
+        "joint_vel",
+        "base_ang_vel",
+        "projected_gravity",
+        "last_action",
+        "velocity_command",
+        "motion_joint_pos",
+        "motion_joint_vel",
+        "motion_anchor_ori_b",
+        "phase",
+    }
+)
+"""Observation terms the compiled observation computes (others: the ObsBuilder)."""
+
+
 # -- the runtime ---------------------------------------------------------------------------------------------------
 
 
@@ -458,7 +519,8 @@ class PolicyRuntime:
 
         j, a = spec.robot.num_joints, spec.action.num_actions
         self._to_policy = JointMap.between(backend_joint_names, spec.robot.joint_names, allow_extra=True)
-        self._policy_index = self._to_policy.index  # no missing joints: every entry is a valid backend column
+        # No missing joints: every entry is a valid backend column. A writable copy: the kernels take one type.
+        self._policy_index = np.array(self._to_policy.index, dtype=np.int64)
         # Backend order = policy order (the usual case): a plain copy, a third of a take's cost.
         self._same_order = bool(np.array_equal(self._policy_index, np.arange(len(backend_joint_names))))
         self._builder = ObsBuilder.from_policy(spec, num_envs=1)  # no rng: deploy never adds noise
@@ -466,15 +528,21 @@ class PolicyRuntime:
         self._needs_imu = bool(required & IMU_INPUTS) or "robot_anchor_quat_w" in required
 
         # ObsInputs arrays, (1, …): float64 state, float32 last action (the raw network output, widened exactly).
-        self._q = np.zeros((1, j))
-        self._dq = np.zeros((1, j))
-        self._quat = np.array([[1.0, 0.0, 0.0, 0.0]])
-        self._gyro = np.zeros((1, 3))
+        # The float64 ones are views of one buffer, [q J | dq J | quat 4 | gyro 3 | velocity 3 | motion row W], the
+        # layout the compiled observation (kernels.observation) fills in one call.
+        width = 2 * j + 10  # motion row: joint_pos, joint_vel, anchor pos 3, anchor quat 4, phase, sin 2πφ, cos 2πφ
+        self._inputs_f64 = np.zeros(2 * j + 10 + width)
+        buf = self._inputs_f64[None, :]
+        self._q = buf[:, :j]
+        self._dq = buf[:, j : 2 * j]
+        self._quat = buf[:, 2 * j : 2 * j + 4]
+        self._quat[0, 0] = 1.0
+        self._gyro = buf[:, 2 * j + 4 : 2 * j + 7]
         self._last_action = np.zeros((1, a), dtype=np.float32)
-        self._velocity_command = np.zeros((1, 3))
+        self._velocity_command = buf[:, 2 * j + 7 : 2 * j + 10]
         # Reference motion inputs: column views of one (1, W) row, refilled each tick by one copy of a row of
         # _motion_table (see below) instead of one copy per field.
-        self._motion_row = np.zeros((1, 2 * j + 8))
+        self._motion_row = buf[:, 2 * j + 10 :]
         self._motion_q = self._motion_row[:, :j]
         self._motion_dq = self._motion_row[:, j : 2 * j]
         self._motion_anchor_pos = self._motion_row[:, 2 * j : 2 * j + 3]
@@ -498,13 +566,14 @@ class PolicyRuntime:
         self.inputs = ObsInputs(**{name: available[name] for name in sorted(required)})
         """The ObsInputs the latest observation was built from (policy joint order, N = 1)."""
         # Per motion tick k, the whole row the inputs read: joint_pos, joint_vel, anchor position and orientation
-        # (identity / zeros where the clip has none), phase k / K. The orientation columns are heading-aligned at
-        # reset (_motion_quat_table is a view of them).
+        # (identity / zeros where the clip has none), phase k / K, and the phase term's raw value (sin, cos)
+        # computed here by the contract's own term function (kernels do not re-derive transcendental functions).
+        # The orientation columns are heading-aligned at reset (_motion_quat_table is a view of them).
         self._motion_table: np.ndarray | None = None
         self._motion_quat_table: np.ndarray | None = None
         if motion is not None:
             k = motion.num_ticks
-            table = np.zeros((k, self._motion_row.shape[1]))
+            table = np.zeros((k, width))
             table[:, :j] = motion.joint_pos
             table[:, j : 2 * j] = motion.joint_vel
             if motion.anchor_pos_w is not None:
@@ -514,7 +583,14 @@ class PolicyRuntime:
                 table[:, 2 * j + 3 : 2 * j + 7] = motion.anchor_quat_w
                 self._motion_quat_table = table[:, 2 * j + 3 : 2 * j + 7]
             table[:, 2 * j + 7] = np.arange(k) / k  # the same division as k / num_ticks in Python
+            phase_fn, phase_in = OBS_TERMS["phase"].fn, ObsInputs(phase=np.zeros(1))
+            for row in table:
+                phase_in.phase[0] = row[2 * j + 7]
+                phase_fn(phase_in, self._builder.ctx, row[None, 2 * j + 8 :])  # N = 1, as the builder calls it
             self._motion_table = table
+        self._no_table = np.zeros((0, width))
+        self._fast_obs = _fast_obs_program(spec, j, a)
+        """(prog, const, flags) of kernels.observation for this policy's terms, None: the ObsBuilder runs."""
 
         # Row views of the (1, …) inputs, made once: indexing [0] every tick costs ~0.15 µs each.
         self._q_row, self._dq_row = self._q[0], self._dq[0]
@@ -528,6 +604,17 @@ class PolicyRuntime:
         self._binding = session.io_binding()
         self._binding.bind_ortvalue_input(spec.onnx_input_name, ort.OrtValue.ortvalue_from_numpy(self._obs))
         self._binding.bind_ortvalue_output(spec.onnx_output_name, ort.OrtValue.ortvalue_from_numpy(self._raw))
+        # The C++ call behind InferenceSession.run_with_iobinding: its Python wrapper only adds WebGPU graph-capture
+        # checks, which do not apply to the CPU provider (~1 µs per tick). The public method where an onnxruntime
+        # version lacks these internals.
+        sess, bound = getattr(session, "_sess", None), getattr(self._binding, "_iobinding", None)
+        if sess is not None and bound is not None and callable(getattr(sess, "run_with_iobinding", None)):
+            self._run_bound, self._bound = sess.run_with_iobinding, bound
+        else:  # pragma: no cover - other onnxruntime versions
+            self._run_bound, self._bound = (
+                (lambda binding, _options: session.run_with_iobinding(binding)),
+                self._binding,
+            )
         # Finite flags: isfinite into a mask read back as bytes (all 1 = all finite), ~0.1 µs for the comparison
         # against ~0.3 µs for np.count_nonzero.
         self._obs_ok = np.zeros((1, spec.obs.dim), dtype=bool)
@@ -550,6 +637,7 @@ class PolicyRuntime:
         self._action_scale = np.array(spec.action.scale, dtype=np.float64)
         self._action_offset = np.array(spec.action.offset, dtype=np.float64)
         self._raw_row, self._targets_row = self._raw[0], self._ext[:a]  # 1-D: cheapest ufunc operands
+        self._affine = np.stack([self._action_scale * np.ones(a), self._action_offset * np.ones(a)])  # (2, A)
         action_index = {n: i for i, n in enumerate(spec.action.joint_names)}
         self._kp = np.array(
             [spec.action.kp[action_index[n]] if n in action_index else robot.joint(n).kp for n in backend_joint_names]
@@ -568,6 +656,8 @@ class PolicyRuntime:
         self.command = JointCommand(tuple(backend_joint_names), *self._cmd_rows)
         """The latest command, backend order (the runtime's own buffer)."""
         self._fill_command()
+        # Compiled decode (kernels.decode): the same three steps, the finite flags and the command block in one call.
+        self._fast_decode = kernels.AVAILABLE and self._decode_fast
 
         self.obs_finite = True
         """False when the latest observation held NaN or infinity (the safety layer acts on it)."""
@@ -578,6 +668,8 @@ class PolicyRuntime:
         self.tick = 0
         """Steps since the last reset (the motion time index of the next step)."""
         self._needs_reset = True
+        if self._fast_obs is not None or self._fast_decode:
+            kernels.warm_up()  # compiled (or loaded from numba's cache) now, never inside a tick
         self._warm_up(warmup)
 
     # -- construction ----------------------------------------------------------------------------------------------
@@ -672,7 +764,7 @@ class PolicyRuntime:
         self._raw.fill(0.0)
 
     def _session_run(self) -> None:
-        self.session.run_with_iobinding(self._binding)
+        self._run_bound(self._bound, None)
 
     # -- per tick --------------------------------------------------------------------------------------------------
 
@@ -786,15 +878,37 @@ class PolicyRuntime:
         self._check_state(state)
         if self._needs_reset:
             self.reset(state)
-        self._fill_inputs(state)
         if velocity_command is not None:
             self._velocity_row[...] = velocity_command
-        self._builder.compute(self.inputs)
-        self._obs[...] = self._builder_out  # a copy: obs stays what the network last read, even after reset()
+        fast = self._fast_obs
+        if fast is not None:
+            # One compiled call: inputs from the state, motion row, every term, clip, scale, float32 (bit for bit
+            # the ObsBuilder's result: tests/deploy/test_kernels.py).
+            imu = (1 if state.has_imu else 0) if self._needs_imu else -1
+            table = self._motion_table if self._motion_table is not None else self._no_table
+            kernels.observation(state.q, state.dq, state.imu_quat, state.imu_gyro, imu, self._policy_index,
+                                self._inputs_f64, table, self.tick, self._last_action, fast[0], fast[1], fast[2],
+                                self._obs)  # fmt: skip
+        else:
+            self._fill_inputs(state)
+            self._builder.compute(self.inputs)
+            self._obs[...] = self._builder_out  # a copy: obs stays what the network last read, even after reset()
         t1 = time.perf_counter()
         self._session_run()
         t2 = time.perf_counter()
         raw = self._raw
+        cmd, rows = self.command, self._cmd_rows
+        if self._fast_decode and (
+            cmd.q is rows[0] and cmd.dq is rows[1] and cmd.kp is rows[2] and cmd.kd is rows[3] and cmd.tau is rows[4]
+        ):
+            bits = kernels.decode(self._obs, raw, self._last_action, self._ext, self._affine, self._ext_index,
+                                  self._cmd_block, self._cmd_fixed)  # fmt: skip
+            self.obs_finite, self.action_finite = (bits & 1) != 0, (bits & 2) != 0
+            self.tick += 1
+            t3 = time.perf_counter()
+            timings = self.timings
+            timings.obs_s, timings.inference_s, timings.decode_s = t1 - t0, t2 - t1, t3 - t2
+            return cmd
         np.isfinite(self._obs, out=self._obs_ok)
         self.obs_finite = self._obs_ok.tobytes() == self._obs_all_ok
         np.isfinite(raw, out=self._raw_ok)

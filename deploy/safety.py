@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from g1stack.contract.robot_spec import RobotSpec
+from g1stack.deploy import kernels
 from g1stack.deploy.errors import DeployConfigError
 from g1stack.hw_drivers.types import JointCommand, JointFault, JointLimits, RobotState
 
@@ -440,6 +441,44 @@ class SafetyLayer:
             limit32 = np.nextafter(limit32, np.float32(np.inf))
         self._action_limit64, self._action_limit32 = np.array(limit), np.array(limit32)  # 0-d: see above
         self._last_logged = Trigger.NONE
+        # The compiled screen (kernels.safety_screen): enabled triggers as bits (−1: no numba, the numpy screen runs),
+        # the per-joint thresholds as one (3, n) array, the action limits as Python floats.
+        bits = (
+            (c.stale_enabled, kernels.SCREEN_STALE),
+            (c.bus_enabled, kernels.SCREEN_BUS),
+            (c.motor_error_enabled, kernels.SCREEN_MOTOR_ERROR),
+            (c.fall_enabled, kernels.SCREEN_FALL),
+            (c.action_limit_enabled, kernels.SCREEN_ACTION),
+            (c.joint_limit_enabled, kernels.SCREEN_JOINT_LIMIT),
+            (c.nonfinite_enabled, kernels.SCREEN_NONFINITE),
+            (c.temperature_enabled, kernels.SCREEN_TEMPERATURE),
+        )
+        self._screen_flags = sum(bit for on, bit in bits if on) if kernels.AVAILABLE else -1
+        self._screen_limits = np.stack([self._limit_lo, self._limit_hi, self._temperature_limit])
+        self._action_limit32_f, self._action_limit64_f = float(self._action_limit32), float(self._action_limit64)
+        self._screen_obs: np.ndarray | None = None  # the last obs / action accepted by the compiled screen
+        self._screen_action: np.ndarray | None = None
+        self._screen_action_limit = 0.0
+        # Config figures as plain attributes (a frozen dataclass attribute costs a lookup through its instance).
+        self._stale_ms, self._stale_repeats_limit = c.stale_max_age_ms, c.stale_max_repeats
+        self._bus_ticks_limit, self._min_height = c.bus_max_unhealthy_ticks, c.fall_min_height
+        self._no_obs = np.zeros((0, 0), dtype=np.float32)
+        self._no_action = np.zeros((1, 0), dtype=np.float32)
+        self._no_temperature = np.zeros(n)
+        # The compiled filter (kernels.safety_filter): its constants as one (29, n) array (rows in its docstring).
+        self._filter_flags = (
+            (
+                (kernels.FILTER_RATE if c.rate_limit_enabled else 0)
+                | (kernels.FILTER_TORQUE if c.torque_cap_enabled else 0)
+                | (0 if self._soft_in_hard else kernels.FILTER_HARD)
+            )
+            if kernels.AVAILABLE
+            else -1
+        )
+        self._filter_const = np.concatenate(
+            [self._work_bounds[:, :], self._lo_soft, self._hi_soft, self._lo_hard, self._hi_hard,
+             self._rate[None], self.torque_cap[None]]
+        )  # fmt: skip
         self._obs_ok = np.zeros(0, dtype=bool)
         self._act_ok = np.zeros(0, dtype=bool)
         self.first_trip: SafetyVerdict | None = None
@@ -550,6 +589,66 @@ class SafetyLayer:
         from the tick would be I/O. Masks are read back as bytes (``mask.tobytes().strip(_ONE)`` is empty exactly
         when every element is True).
         """
+        c = self.config
+        fast = self._screen_flags
+        if fast >= 0:
+            # The same tests in one compiled call (kernels.safety_screen). Arrays of the types it was compiled for
+            # are remembered by identity (the tick passes the runtime's obs and raw action every time).
+            if obs is None:
+                obs = self._no_obs
+            elif obs is not self._screen_obs:
+                if obs.dtype is not _F32 or obs.ndim != 2 or not obs.flags.c_contiguous:
+                    return self._clear_reference(state, obs, action, now, base_height)
+                self._screen_obs = obs
+            if action is None:
+                action, limit = self._no_action, 0.0
+            elif action is self._screen_action:
+                limit = self._screen_action_limit
+            else:
+                if not action.size:
+                    action, limit = self._no_action, 0.0
+                elif action.ndim != 2 or not action.flags.c_contiguous or action.dtype not in (_F32, _F64):
+                    return self._clear_reference(state, obs, action, now, base_height)
+                else:
+                    limit = self._action_limit32_f if action.dtype is _F32 else self._action_limit64_f
+                    self._screen_action, self._screen_action_limit = action, limit
+            temperature = state.temperature
+            if temperature.dtype is not _F64:
+                if c.temperature_enabled:
+                    return False  # the exact check compares in the array's own precision
+                temperature = self._no_temperature  # not read: keeps the kernel's one compiled signature
+            repeats = self._stale_repeats_limit
+            return kernels.safety_screen(
+                state.q,
+                state.dq,
+                state.imu_quat,
+                state.imu_gyro,
+                temperature,
+                state.joint_fault,
+                state.motor_error,
+                obs,
+                action,
+                self._screen_limits,
+                fast | kernels.SCREEN_IMU if state.has_imu else fast,
+                (now - state.timestamp) * 1e3 < self._stale_ms
+                and self._seq_repeats < repeats
+                and self._tick_repeats < repeats,
+                self._unhealthy < self._bus_ticks_limit,
+                base_height is None or self._min_height is None or not base_height <= self._min_height,
+                self._fall_cos_clear,
+                limit,
+            )
+        return self._clear_reference(state, obs, action, now, base_height)
+
+    def _clear_reference(
+        self,
+        state: RobotState,
+        obs: np.ndarray | None,
+        action: np.ndarray | None,
+        now: float,
+        base_height: float | None,
+    ) -> bool:
+        """``_clear`` in numpy and Python (without numba, and the reference the compiled screen is tested against)."""
         c = self.config
         if c.stale_enabled and not (
             (now - state.timestamp) * 1e3 < c.stale_max_age_ms
@@ -793,6 +892,27 @@ class SafetyLayer:
             state.joint_names is not names and state.joint_names != names
         ):
             raise ValueError("command and state must be in the safety layer's joint order (the backend's)")
+        if not self._have_prev:
+            self._init_prev(state)
+        flags = self._filter_flags
+        if flags >= 0:
+            # Compiled: the whole filter in one call when nothing needs replacing or capping (the healthy tick);
+            # otherwise it writes nothing and the numpy steps below decide (tests/deploy/test_kernels.py: equal).
+            source = self._source_block(cmd)
+            if source is None:
+                rows = self._work_rows
+                rows[0][...] = cmd.q
+                rows[1][...] = cmd.dq
+                rows[2][...] = cmd.kp
+                rows[3][...] = cmd.kd
+                rows[4][...] = cmd.tau
+                source = self._block
+            if kernels.safety_filter(source, state.q, state.dq, self._work, self._filter_const, self._prev, flags):
+                return self._out
+        return self._filter_reference(cmd, state)
+
+    def _filter_reference(self, cmd: JointCommand, state: RobotState) -> JointCommand:
+        """``filter`` in numpy (without numba, when the compiled path declines, and as the tests' reference)."""
         c, block, out, rows = self.config, self._block, self._out, self._work_rows
         if not self._have_prev:
             self._init_prev(state)
@@ -894,23 +1014,7 @@ class SafetyLayer:
         ):
             return self._src_block
         fields = (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
-        base = cmd.q.base
-        block = None
-        if (
-            isinstance(base, np.ndarray)
-            and base.dtype is _F64
-            and base.shape == self._block.shape
-            and base.flags.c_contiguous
-        ):
-            start, step = base.__array_interface__["data"][0], base.strides[0]
-            if all(
-                f.base is base
-                and f.shape == base.shape[1:]
-                and f.strides == base.strides[1:]
-                and f.__array_interface__["data"][0] == start + k * step
-                for k, f in enumerate(fields)
-            ):
-                block = base[...]  # a view of our own: keeps its (5, n) shape whatever happens to base's
+        block = command_block(fields, self._block.shape)
         self._src_rows, self._src_block = fields, block
         return block
 
@@ -988,6 +1092,44 @@ class SafetyLayer:
         ulp past 0 when |R| equals the cap, and then P = 0 (q* = q) would look out of bounds."""
         np.minimum(lo, 0.0, out=lo)
         np.maximum(hi, 0.0, out=hi)
+
+
+def command_block(fields: tuple[np.ndarray, ...], shape: tuple[int, ...]) -> np.ndarray | None:
+    """The (5, n) float64 view whose rows are ``fields`` (q, dq, kp, kd, tau, in that order), or None.
+
+    ``shape`` is (5, n). The fields must be consecutive rows of one C-contiguous float64 array of n columns (the
+    runtime's command block, the safety layer's work array, a mailbox's block). Costs a few µs: callers remember
+    the answer per command object (``SafetyLayer._source_block``, ``loop.CommandRows``).
+    """
+    first = fields[0]
+    base = first.base if isinstance(first, np.ndarray) else None
+    n = shape[1]
+    if not (
+        isinstance(base, np.ndarray)
+        and base.dtype is _F64
+        and base.ndim == 2
+        and base.shape[1] == n
+        and base.flags.c_contiguous
+    ):
+        return None
+    origin, step = base.__array_interface__["data"][0], base.strides[0]
+    offset = first.__array_interface__["data"][0] - origin
+    if offset % step or offset < 0:
+        return None
+    row = offset // step
+    if row + len(fields) > base.shape[0]:
+        return None
+    start = origin + offset
+    if all(
+        isinstance(f, np.ndarray)
+        and f.base is base
+        and f.shape == (n,)
+        and f.strides == base.strides[1:]
+        and f.__array_interface__["data"][0] == start + k * step
+        for k, f in enumerate(fields)
+    ):
+        return base[row : row + len(fields)]  # a view of our own: keeps its shape whatever happens to base's
+    return None
 
 
 _max = np.maximum.reduce

@@ -109,6 +109,11 @@ class _Ring:
         setattr(self, name, a)
         return a
 
+    def _view(self, name: str, array: np.ndarray) -> np.ndarray:
+        self._arrays[name] = array
+        setattr(self, name, array)
+        return array
+
     def next_row(self) -> int:
         return self.count % self.capacity
 
@@ -140,10 +145,20 @@ class Blackbox(_Ring):
         self._add("mode", (), np.int8)
         self._add("seq", (), np.int64)
         self._add("state_age", (), np.float32, np.nan)
+        # q, dq, imu_quat, imu_gyro and the five command fields are column blocks of one (N, 7n + 7) float64 array,
+        # so that a tick writes them as two row copies (loop.PolicyTick: the packed state's first 2n + 7 values,
+        # the command's (5, n) block) instead of nine. Snapshots copy each named view as before.
+        wide = np.full((self.capacity, 7 * n + 7), np.nan)
+        self.state_rows = wide[:, : 2 * n + 7]
+        """q | dq | imu_quat | imu_gyro per row, a view. Shape: (N, 2n + 7)."""
+        self.cmd_rows = wide[:, 2 * n + 7 :].reshape(self.capacity, 5, n)
+        """cmd_q, cmd_dq, cmd_kp, cmd_kd, cmd_tau per row, a view. Shape: (N, 5, n)."""
+        col = 0
         for name, width in (("q", n), ("dq", n), ("imu_quat", 4), ("imu_gyro", 3)):
-            self._add(name, (width,), np.float64, np.nan)
-        for name in ("cmd_q", "cmd_dq", "cmd_kp", "cmd_kd", "cmd_tau"):
-            self._add(name, (n,), np.float64, np.nan)
+            self._view(name, wide[:, col : col + width])
+            col += width
+        for k, name in enumerate(("cmd_q", "cmd_dq", "cmd_kp", "cmd_kd", "cmd_tau")):
+            self._view(name, self.cmd_rows[:, k])
         self._add("verdict", (), np.int8)
         self._add("verdict_action", (), np.int8)
         for name in ("lateness", "t_obs", "t_inference", "t_safety", "t_tick"):

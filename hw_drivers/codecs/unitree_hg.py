@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -206,6 +207,12 @@ class LowCmdCodec:
         # q, dq, tau, kp, kd of all slots as one (35, 5) float32 view: one reduction checks them all for NaN/inf.
         self._floats = np.ndarray((NUM_MOTOR_SLOTS, 5), "<f4", self._raw, offset=8, strides=(28, 4))
         self._out = LowCmd.zeros(self.num_joints)
+        # Compiled encode (g1stack.deploy.kernels.lowcmd_encode, where numba is available): the buffer as u32 words
+        # and as float32 words (two views), the slot of each entry, and the float64 (n,) arrays last accepted.
+        self._words = np.frombuffer(self._raw, dtype="<u4")
+        self._f32_words = np.frombuffer(self._raw, dtype="<f4")
+        self._slots = np.arange(NUM_MOTOR_SLOTS, dtype=np.int64)[self._idx]
+        self._accepted: tuple[object, ...] = ()
 
     @classmethod
     def for_robot(cls, spec: RobotSpec, *, check_crc: bool = True) -> LowCmdCodec:
@@ -238,6 +245,26 @@ class LowCmdCodec:
         Raises ``NonFiniteInput`` if any value is NaN/±inf (or overflows float32). The buffer then carries a
         deliberately wrong CRC, so the firmware discards it should it be sent anyway.
         """
+        kernel = _ENCODE_KERNEL
+        if kernel is not None and type(mode) is int and type(mode_pr) is int and type(mode_machine) is int:
+            accepted = self._accepted
+            if not (
+                len(accepted) == 5
+                and q is accepted[0]
+                and dq is accepted[1]
+                and tau is accepted[2]
+                and kp is accepted[3]
+                and kd is accepted[4]
+            ):
+                accepted = self._accept(q, dq, tau, kp, kd)
+            if accepted and 0 <= mode <= 255 and 0 <= mode_pr <= 255 and 0 <= mode_machine <= 255:
+                # One compiled call: fields, header, finiteness and CRC (byte for byte the numpy path's frame:
+                # tests/hw_drivers/test_codecs_unitree_hg.py). A non-finite value falls through to the numpy path,
+                # which raises as it always has.
+                run, table = kernel
+                if run(q, dq, tau, kp, kd, self._slots, mode, mode_pr | (mode_machine << 8), self._words,
+                       self._f32_words, table):  # fmt: skip
+                    return self._frame
         _check_u8("mode_pr", mode_pr)
         _check_u8("mode_machine", mode_machine)
         if not isinstance(mode, int):
@@ -265,6 +292,16 @@ class LowCmdCodec:
             self._raise_non_finite()
         _U32.pack_into(self._raw, LOWCMD_CRC_OFFSET, crc32_unitree(self._raw, LOWCMD_CRC_OFFSET))
         return self._frame
+
+    def _accept(self, *arrays: object) -> tuple[object, ...]:
+        """Remember ``arrays`` (by identity) if each is a float64 C-contiguous ``(n,)`` ndarray, the compiled path's
+        one signature; returns them, or () when they are not (the numpy path encodes them)."""
+        n = self.num_joints
+        ok = all(
+            type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (n,) and a.flags.c_contiguous for a in arrays
+        )
+        self._accepted = arrays if ok else ()
+        return self._accepted
 
     def _poison_crc(self) -> None:
         """Store the complement of the buffer's true CRC, so that a rejected frame can never pass the firmware."""
@@ -435,6 +472,22 @@ class LowStateCodec:
         self._remote[:] = state.wireless_remote
         _U32.pack_into(self._raw, LOWSTATE_CRC_OFFSET, crc32_unitree(self._raw, LOWSTATE_CRC_OFFSET))
         return self._frame
+
+
+_ENCODE_KERNEL: tuple[Callable[..., bool], np.ndarray] | None = None
+"""The compiled LowCmd_ encoder and its CRC table, once ``install_encode_kernel`` was called (None: numpy only)."""
+
+
+def install_encode_kernel(kernel: Callable[..., bool] | None, crc_table: np.ndarray | None = None) -> None:
+    """Give every LowCmdCodec a compiled encode path (``g1stack.deploy.kernels`` installs its numba kernel on
+    import; ``None`` removes it). The codecs themselves stay numpy + stdlib: this is how deploy plugs in a kernel.
+
+    ``kernel(q, dq, tau, kp, kd, slots, mode, head, words, floats, crc_table) -> bool`` must write exactly the
+    bytes the numpy path writes (see ``g1stack.deploy.kernels.lowcmd_encode``) and return False, with the CRC word
+    untouched, when a value is not finite.
+    """
+    global _ENCODE_KERNEL
+    _ENCODE_KERNEL = None if kernel is None else (kernel, np.asarray(crc_table))
 
 
 def _load(raw: bytearray, data: bytes | bytearray | memoryview, crc_offset: int, name: str, check_crc: bool) -> None:
