@@ -104,22 +104,22 @@ def run(args: argparse.Namespace) -> int:
 
     robot = g1_robot_spec()
     kin = MotionKinematics(build_g1_model(robot, args.mjcf), robot)
-    bar = None
     progress = None
+    bars = []
     if not args.no_progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=0, desc=f"retarget {src.name}", unit="frame", file=sys.stderr, leave=True)
+        bars: list[tqdm] = []  # made at the first frame, when the total is known (no empty bar printed first)
 
         def progress(done: int, total: int) -> None:
-            if bar.total != total:
-                bar.reset(total=total)
-            bar.update(done - bar.n)
+            if not bars:
+                bars.append(tqdm(total=total, desc=f"retarget {src.name}", unit="frame", file=sys.stderr))
+            bars[0].update(done - bars[0].n)
 
     try:
         result = retarget(source, cfg, kin=kin, progress=progress)
     finally:
-        if bar is not None:
+        for bar in bars:
             bar.close()
     out = save_motion(result.clip, args.output)
     report_dir = Path(args.report) if args.report else out.parent

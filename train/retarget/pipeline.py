@@ -13,13 +13,14 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from g1stack.contract.errors import SpecError
 from g1stack.contract.motion import MotionClip, clip_from_positions, quat_normalize
 from g1stack.sim.g1_model import lowest_collision_z, robot_collision_geoms
 from g1stack.train.motion.fk import MotionKinematics
 from g1stack.train.retarget.ground import gaussian_smooth, lowpass_sigma_frames, root_height_correction
 from g1stack.train.retarget.ik import IkResult, Progress, RetargetIK, foot_geoms
 from g1stack.train.retarget.mapping import RetargetMap
-from g1stack.train.retarget.source import SourceMotion
+from g1stack.train.retarget.source import MIN_DURATION_S, SourceMotion
 from g1stack.train.retarget.targets import RetargetTargets, build_targets
 
 GROUND_SMOOTH_S = 0.04
@@ -57,6 +58,12 @@ def retarget(
     ``kin``: forward kinematics of the output (default: a new 29-DoF G1); ``ik``: a prepared solver for ``cfg`` on the
     same model (reused across clips). Raises SpecError naming the map entry or source joint for a bad map.
     """
+    if source.duration_s < MIN_DURATION_S:
+        raise SpecError(
+            "positions",
+            f"{source.source or 'the source'}: the clip lasts {source.duration_s:.3f} s ({source.num_frames} frames at "
+            f"{source.fps:g} fps); retargeting needs at least {MIN_DURATION_S} s",
+        )
     start = time.perf_counter()
     kin = kin if kin is not None else MotionKinematics()
     ik = ik if ik is not None else RetargetIK(cfg, kin.model, kin.robot)

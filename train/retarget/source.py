@@ -16,6 +16,9 @@ from g1stack.contract.errors import SpecError
 
 MIN_FRAMES = 2
 """Fewest frames a source motion may have (velocities and stance need at least two)."""
+MIN_DURATION_S = 0.5
+"""Shortest source clip ``retarget`` takes, s: stance detection needs a few frames of each foot on the ground, and a
+trainer's episode (its adaptive start bins are 1 s) needs something to track."""
 
 
 @dataclass(frozen=True, eq=False)
