@@ -240,13 +240,19 @@ def train(
 def export_policy(policy, env, out_dir: str | os.PathLike[str], *, method: str = "deepmimic") -> Path:
     """Write ``out_dir/policy.onnx`` (normaliser folded in, PolicySpec inside) and its reference motion beside it.
 
-    Single-clip policies only (deploy reads one MotionRef). ``method`` is recorded in the spec's ``extra``; the
-    contract is the same for every method (an AMP/ADD discriminator is training-only). Returns the ONNX path.
+    Single-clip policies only (deploy reads one MotionRef), except with ``env.reference_input`` off: then no motion
+    is written and any number of clips may have trained it (AMP's unstructured dataset). ``method`` is recorded in
+    the spec's ``extra``; the contract is the same for every method (an AMP/ADD discriminator is training-only).
+    Returns the ONNX path.
     """
     from g1stack.train.env.observations import OBS_ANCHOR_BODY
     from g1stack.train.export import export_actor_critic, write_motion_for_policy
 
     out_dir = Path(out_dir)
+    if not env.cfg.reference_input:  # nothing in the observation reads a reference: deploy needs no motion file
+        names = [c.name for c in env.reference.clips]
+        spec = env.policy_spec(None, extra={"method": method, "motions": names})
+        return export_actor_critic(policy, spec, out_dir / POLICY_FILE)
     if env.reference.num_clips != 1:
         raise ConfigError(
             f"this policy tracks {env.reference.num_clips} clips; deploy runs single-clip policies, so export "

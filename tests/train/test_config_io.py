@@ -183,8 +183,9 @@ def test_merge_merges_mappings_and_replaces_everything_else() -> None:
 # -- the presets ----------------------------------------------------------------------------------------------------
 
 
-def test_the_presets_are_the_documented_six() -> None:
+def test_the_presets_are_the_documented_seven() -> None:
     assert sorted(p.name for p in PRESETS.glob("*.yaml")) == [
+        "amp_steering.yaml",
         "anchor_tracking.yaml",
         "deepmimic_arm_wave.yaml",
         "deepmimic_cmu_walk.yaml",

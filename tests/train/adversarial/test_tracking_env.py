@@ -122,6 +122,8 @@ def test_an_amp_steering_policy_observes_its_command_and_deploys_without_a_refer
     )
     spec = runtime.spec
     assert "velocity_command" in spec.obs.term_names and not REFERENCE_TERMS & set(spec.obs.term_names)
+    assert spec.motion is None and not list((run / "export").glob("*.npz"))  # deploy needs no motion file
+    assert spec.extra["motions"] == ["arm_wave"]
     (slot,) = [s for s in spec.obs.layout() if s.term == "velocity_command"]
     state = RobotState.allocate(robot.joint_names, has_imu=True)
     state.q[:] = robot.default_pos
