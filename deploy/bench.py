@@ -2,12 +2,18 @@
 
 ``run(...) -> dict`` measures, in one process, side by side (ratios, not absolute times: machines are shared):
 
-1. **Per-tick compute** of the daemon's own tick (``loop.PolicyTick`` in RUN: state mailbox, requests, remote,
-   ``PolicyRuntime.step`` — observation and inference —, safety check, state machine, safety filter, publication,
-   blackbox row) plus the LowCmd_ encode + CRC the writer does for the G1 (``hw_drivers.codecs.unitree_hg``),
-   as a ratio to a bare ``session.run`` of the same model (goal ≤ 2.0; also to a bare io_binding call, the
-   cheapest onnxruntime call there is) and as a fraction of the control period, with the tick's stage medians;
-   for the shipped squat policy (in a checkout), the standing policy and a BeyondMimic-sized MLP
+1. **Per-tick cost** of the daemon's own tick (``loop.PolicyTick`` in RUN) plus the LowCmd_ encode + CRC the
+   writer does for the G1 (``hw_drivers.codecs.unitree_hg``), as two figures, each as a ratio to a bare
+   ``session.run`` of the same model (goal ≤ 2.0; also to a bare io_binding call, the cheapest onnxruntime call
+   there is) and as a fraction of the control period:
+
+   - ``compute``, the issue's quantity: per tick, observation + inference + decode (``PolicyRuntime.step``'s
+     timers) + safety (check, state machine, filter: from step's return to the filtered command) + encode;
+     ``meets_goal`` says whether its median ratio is ≤ 2.0;
+   - ``tick``: the whole tick (also the state mailbox, requests, remote, publication, blackbox row) + encode,
+     what the daemon really spends; ``tick_meets_goal``. ``bookkeeping`` = tick − compute.
+
+   For the shipped squat policy (in a checkout), the standing policy and a BeyondMimic-sized MLP
    (obs → 512 → 256 → 128 → 29, ELU). Blocks of ticks alternate with blocks of bare calls (same machine load).
 2. **Command-writer period error** at 500 Hz while the policy loop runs: the whole daemon on the sim backend in
    real time (robot on the test stand), |Δt between sends − 2 ms| and send lateness, median and p99.
@@ -31,6 +37,9 @@ import numpy as np
 
 GOAL_RATIO = 2.0
 """Per-tick compute over a bare onnxruntime call of the same model that the issue asks for."""
+
+STAGES = ("obs", "inference", "decode", "safety", "encode")
+"""The tick's compute stages, in order (``compute`` is their sum per tick)."""
 
 SHIPPED_SQUAT = Path(__file__).resolve().parents[1] / "policies" / "g1_squat_deepmimic" / "policy.onnx"
 """The shipped squat tracking policy (159 → 512 → 256 → 128 → 29, with its reference motion), in a checkout."""
@@ -63,7 +72,14 @@ class _NanInjector:
 
 
 def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int = 200) -> dict[str, Any]:
-    """Per-tick compute of ``PolicyTick`` in RUN (plus the LowCmd_ encode) vs a bare ``session.run``."""
+    """Per-tick compute and the whole ``PolicyTick`` in RUN (plus the LowCmd_ encode) vs a bare ``session.run``.
+
+    Returns, times in µs (median, p99 over ticks): ``compute`` (per tick obs + inference + decode + safety +
+    encode), ``tick`` (the whole tick + encode), ``bookkeeping`` (tick − compute), ``stages``, the bare calls;
+    ``compute_ratio_*`` and ``tick_ratio_*`` (over the bare ``session.run``; ``*_iobinding`` over the bare io_binding
+    call), ``*_fraction_of_period_*`` (of the policy period), ``meets_goal`` (compute_ratio_median ≤ GOAL_RATIO,
+    the issue's goal) and ``tick_meets_goal`` (the same for the whole tick).
+    """
     from g1stack.contract.g1_constants import g1_robot_spec
     from g1stack.deploy import kernels
     from g1stack.deploy.config import RemoteConfig, SafetyConfig, StandConfig
@@ -104,7 +120,7 @@ def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int 
     fetch = [runtime.spec.onnx_output_name]
     session = runtime.session
     # Stage samples, ns: the tick's own stage timings (PolicyRuntime.timings, the blackbox's t_safety), the encode.
-    names = ("tick", "obs", "inference", "decode", "safety", "encode", "bare_session_run", "bare_iobinding")
+    names = ("tick", *STAGES, "bare_session_run", "bare_iobinding")
     samples = {name: np.empty(iterations, dtype=np.int64) for name in names}
     # Blocks of ticks alternate with blocks of bare calls, so both see the same machine load; within a block the
     # calls run back to back (the bare calls in a warm cache, as a bare benchmark would run them).
@@ -146,25 +162,41 @@ def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int 
     if machine.mode is not Mode.RUN:
         raise RuntimeError(f"bench tick left RUN: {tick.safety_events[-1:] or tick.transitions[-1:]}")
     period_ns = runtime.spec.control_dt * 1e9
-    ticks = samples["tick"]
+    # compute: the issue's quantity, per tick the sum of that tick's stages (disjoint intervals: obs, inference and
+    # decode inside PolicyRuntime.step, safety from step's return to the filtered command, the encode after the
+    # tick). bookkeeping: the rest of the tick (mailbox, requests, remote, publication, blackbox row, call overhead).
+    samples["compute"] = sum(samples[name] for name in STAGES)
+    samples["bookkeeping"] = samples["tick"] - samples["compute"]
     stats = {name: _stats_us(v) for name, v in samples.items()}
-    tick_stats, bare_stats, bound_stats = stats["tick"], stats["bare_session_run"], stats["bare_iobinding"]
+    tick_stats, compute_stats = stats["tick"], stats["compute"]
+    bare_stats, bound_stats = stats["bare_session_run"], stats["bare_iobinding"]
+    bare, bound = bare_stats["median_us"], bound_stats["median_us"]
+    compute_ratio = compute_stats["median_us"] / bare
+    tick_ratio = tick_stats["median_us"] / bare
     return {
         "model": policy_path.name,
         "obs_dim": runtime.spec.obs.dim,
         "iterations": iterations,
         "compiled": {"observation": runtime._fast_obs is not None, "kernels": kernels.AVAILABLE},
+        "compute": compute_stats,
         "tick": tick_stats,
-        "stages": {name: stats[name] for name in ("obs", "inference", "decode", "safety", "encode")},
+        "bookkeeping": stats["bookkeeping"],
+        "stages": {name: stats[name] for name in STAGES},
         "encode": stats["encode"],
         "bare_session_run": bare_stats,
         "bare_iobinding": bound_stats,
-        "ratio_median": tick_stats["median_us"] / bare_stats["median_us"],
-        "ratio_p99": tick_stats["p99_us"] / bare_stats["p99_us"],
-        "ratio_median_iobinding": tick_stats["median_us"] / bound_stats["median_us"],
-        "fraction_of_period_median": float(np.median(ticks) / period_ns),
-        "fraction_of_period_p99": float(np.percentile(ticks, 99) / period_ns),
-        "meets_goal": tick_stats["median_us"] / bare_stats["median_us"] <= GOAL_RATIO,
+        "compute_ratio_median": compute_ratio,
+        "compute_ratio_p99": compute_stats["p99_us"] / bare_stats["p99_us"],
+        "compute_ratio_median_iobinding": compute_stats["median_us"] / bound,
+        "tick_ratio_median": tick_ratio,
+        "tick_ratio_p99": tick_stats["p99_us"] / bare_stats["p99_us"],
+        "tick_ratio_median_iobinding": tick_stats["median_us"] / bound,
+        "compute_fraction_of_period_median": float(np.median(samples["compute"]) / period_ns),
+        "compute_fraction_of_period_p99": float(np.percentile(samples["compute"], 99) / period_ns),
+        "tick_fraction_of_period_median": float(np.median(samples["tick"]) / period_ns),
+        "tick_fraction_of_period_p99": float(np.percentile(samples["tick"], 99) / period_ns),
+        "meets_goal": bool(compute_ratio <= GOAL_RATIO),
+        "tick_meets_goal": bool(tick_ratio <= GOAL_RATIO),
     }
 
 

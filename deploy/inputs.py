@@ -59,6 +59,8 @@ class RemoteChords:
                 masks.append((key_mask(*chord.split("+")), op))
         self._masks = tuple(masks)
         self._previous = 0
+        self._remote: np.ndarray | None = None  # the remote array last seen, and its keys word as a '<u2' view
+        self._keys: np.ndarray | None = None
 
     @staticmethod
     def keys_of(remote: np.ndarray) -> int:
@@ -66,14 +68,27 @@ class RemoteChords:
         return int(remote[2]) | (int(remote[3]) << 8)
 
     def update(self, remote: np.ndarray) -> str | None:
-        keys = int(remote[2]) | (int(remote[3]) << 8)
+        if remote is not self._remote:
+            self._bind(remote)
+        view = self._keys
+        # The keys word through a little-endian u16 view of bytes 2–3 (the tick passes the same array every time):
+        # one .item() instead of two indexings, two int() and a shift.
+        keys = view.item() if view is not None else int(remote[2]) | (int(remote[3]) << 8)
         previous, self._previous = self._previous, keys
-        if not self.enabled or keys == previous or not keys:
+        if keys == previous or not keys or not self.enabled:  # the common tick: nothing pressed, nothing changed
             return None
         for mask, op in self._masks:
             if keys & mask == mask and previous & mask != mask:
                 return op
         return None
+
+    def _bind(self, remote: np.ndarray) -> None:
+        self._remote = remote
+        self._keys = None
+        if isinstance(remote, np.ndarray) and remote.dtype == np.uint8 and remote.ndim == 1 and remote.size >= 4:
+            pair = remote[2:4]
+            if pair.flags.c_contiguous:
+                self._keys = pair.view("<u2")
 
 
 class KeyboardInput:

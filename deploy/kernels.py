@@ -1,4 +1,5 @@
-"""Compiled kernels of the deploy tick (numba): observation, decode, safety screen and filter, LowCmd_ encode + CRC.
+"""Compiled kernels of the deploy tick (numba): observation, decode, safety screen and filter (apart, and fused for
+the healthy RUN tick), LowCmd_ encode + CRC.
 
 Why: at N = 1 the tick's arithmetic is a few hundred flops, and what it costs is Python and numpy call overhead
 (~0.3 µs per ufunc call, ~0.1 µs per attribute or item access; about 80 µs per tick before these kernels, against
@@ -356,6 +357,119 @@ def safety_filter(
     return True
 
 
+PACKED_LAYOUT = (
+    "float64 (5n + 10): q n | dq n | imu_quat 4 | imu_gyro 3 | tau_est n | temperature n | joint_stamp n | "
+    "imu_accel 3; then motor_error u32 n; joint_fault u8 n; wireless_remote u8 40"
+)
+"""The bytes of a ``loop.PackedState`` buffer as :func:`safety_screen_filter` reads them (n joints)."""
+
+
+@njit(**_JIT)
+def safety_screen_filter(
+    packed: np.ndarray,
+    obs: np.ndarray,
+    action: np.ndarray,
+    block: np.ndarray,
+    flags: int,
+    stale_ok: bool,
+    bus_streak_ok: bool,
+    cos_clear: float,
+    action_limit: float,
+    src: np.ndarray,
+    filter_flags: int,
+) -> int:
+    """:func:`safety_screen` then, when it passes, :func:`safety_filter` of ``src``: the healthy RUN tick's safety
+    stage in one call with five arrays (each array argument costs ~0.1 µs to pass). Returns 0: the screen failed
+    (nothing written); 1: the screen passed, the filter declined (nothing written); 2: both passed (the work rows
+    hold the filtered command, the previous target is updated).
+
+    packed: the state's bytes in ``PACKED_LAYOUT`` (uint8, 8-byte aligned). block (40, n) float64: rows 0–6 the
+    filter's ``work``, row 7 its ``prev``, rows 8–10 the screen's ``limits``, rows 11–39 the filter's ``const``.
+    No base height (the height test cannot fire). The other arguments are the two kernels' own.
+    """
+    n = block.shape[1]
+    m = 8 * (5 * n + 10)
+    f64 = packed[:m].view(np.float64)
+    motor_error = packed[m : m + 4 * n].view(np.uint32)
+    joint_fault = packed[m + 4 * n : m + 5 * n]
+    q, dq = f64[:n], f64[n : 2 * n]
+    quat, gyro = f64[2 * n : 2 * n + 4], f64[2 * n + 4 : 2 * n + 7]
+    temperature = f64[3 * n + 7 : 4 * n + 7]
+    if not safety_screen(q, dq, quat, gyro, temperature, joint_fault, motor_error, obs, action, block[8:11], flags,
+                         stale_ok, bus_streak_ok, True, cos_clear, action_limit):  # fmt: skip
+        return 0
+    if safety_filter(src, q, dq, block[:7], block[11:], block[7], filter_flags):
+        return 2
+    return 1
+
+
+# -- blackbox ------------------------------------------------------------------------------------------------------
+
+
+@njit(**_JIT)
+def blackbox_row(
+    scalars: np.ndarray,
+    i: int,
+    t: float,
+    tick: int,
+    mode: int,
+    seq: int,
+    state_age: float,
+    verdict: int,
+    verdict_action: int,
+    lateness: float,
+    t_obs: float,
+    t_inference: float,
+    t_safety: float,
+    t_tick: float,
+    overrun: bool,
+    ref_frame: int,
+    wide: np.ndarray,
+    packed: np.ndarray,
+    cmd: np.ndarray,
+    obs_col: np.ndarray,
+    obs: np.ndarray,
+    action_col: np.ndarray,
+    action: np.ndarray,
+) -> None:
+    """One whole blackbox row of a RUN tick (``loop.PolicyTick``): what fourteen scalar writes and four row copies
+    write, in one call.
+
+    scalars: ``Blackbox.scalars`` (the fields of ``telemetry.SCALAR_FIELDS``); i: the row. wide (N, 7n + 7):
+    ``Blackbox.wide``, row i receives the state's first 2n + 7 float64 values (q, dq, imu_quat, imu_gyro of
+    ``packed``, a ``PACKED_LAYOUT`` buffer) and the (5, n) command block ``cmd``. obs_col (N, D) / action_col (N, A)
+    float32 receive obs (1, D) and action (1, A) float32. Values are stored as numpy's assignment stores them (float64
+    → float32 rounded to nearest).
+    """
+    row = scalars[i]
+    row.t = t
+    row.tick = tick
+    row.mode = mode
+    row.seq = seq
+    row.state_age = state_age
+    row.verdict = verdict
+    row.verdict_action = verdict_action
+    row.lateness = lateness
+    row.t_obs = t_obs
+    row.t_inference = t_inference
+    row.t_safety = t_safety
+    row.t_tick = t_tick
+    row.overrun = overrun
+    row.ref_frame = ref_frame
+    n = cmd.shape[1]
+    k = 2 * n + 7
+    f64 = packed[: 8 * k].view(np.float64)
+    for c in range(k):
+        wide[i, c] = f64[c]
+    for r in range(5):
+        for c in range(n):
+            wide[i, k + r * n + c] = cmd[r, c]
+    for c in range(obs.shape[1]):
+        obs_col[i, c] = obs[0, c]
+    for c in range(action.shape[1]):
+        action_col[i, c] = action[0, c]
+
+
 # -- LowCmd_ -------------------------------------------------------------------------------------------------------
 
 
@@ -465,8 +579,17 @@ def warm_up() -> None:
         safety_screen(z(n), z(n), z(4), z(3), z(n), z(n, dtype=np.uint8), z(n, dtype=np.uint32),
                       z(1, f, dtype=np.float32), action, z(3, n), 0, True, True, True, 0.0, 1.0)  # fmt: skip
     work = z(7, n)
+    for action in (z(1, a, dtype=np.float32), z(1, a)):
+        safety_screen_filter(np.zeros(8 * (5 * n + 10) + 5 * n + 40, dtype=np.uint8), z(1, f, dtype=np.float32),
+                             action, z(40, n), 0, True, True, 0.0, 1.0, z(40, n)[:5], 0)  # fmt: skip
     safety_filter(work[:5], z(n), z(n), work, z(29, n), z(n), 0)
     safety_filter(z(5, n), z(n), z(n), work, z(29, n), z(n), 0)
+    from g1stack.deploy.telemetry import SCALAR_DTYPE  # deploy.telemetry does not import this module
+
+    blackbox_row(np.zeros(2, dtype=SCALAR_DTYPE), 0, 0.0, 0, 0, 0, 0.0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0,
+                 z(2, 7 * n + 7), np.zeros(8 * (5 * n + 10) + 5 * n + 40, dtype=np.uint8), z(5, n),
+                 z(2, f, dtype=np.float32), z(1, f, dtype=np.float32), z(2, a, dtype=np.float32),
+                 z(1, a, dtype=np.float32))  # fmt: skip
     raw = bytearray(1004)
     words, floats = np.frombuffer(raw, np.uint32), np.frombuffer(raw, np.float32)
     lowcmd_encode(z(n), z(n), z(n), z(n), z(n), idx, 1, 0, words, floats, CRC32_TABLE)

@@ -24,7 +24,10 @@ rather than running the missed ticks back to back.
 
 The policy tick (``PolicyTick``) and the writer cycle allocate nothing in steady state: every array is allocated
 at construction, requests from the control API (rare) are handled at the start of a tick, and the blackbox row
-is written into preallocated arrays (file writes happen on the telemetry thread).
+is written into preallocated arrays (file writes happen on the telemetry thread). In RUN after the hand-over with
+no trigger on, the safety check and the filter of the policy's command are one compiled call
+(``SafetyLayer.check_and_filter``: the state machine would pass that command through unchanged) and the blackbox
+row another (``kernels.blackbox_row``); every other tick takes the step-by-step path, with the same results.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from g1stack.deploy import kernels
 from g1stack.deploy.config import RealtimeConfig
 from g1stack.deploy.inputs import RemoteChords
 from g1stack.deploy.safety import TRIGGERS, SafetyAction, SafetyLayer, Trigger, command_block
@@ -54,6 +58,9 @@ log = logging.getLogger(__name__)
 
 _TRIGGER_CODE = {t: i + 1 for i, t in enumerate(TRIGGERS)}
 _TRIGGER_CODE[Trigger.NONE] = 0
+_NO_TRIGGER = Trigger.NONE
+_INT = tuple(range(8))
+"""_INT[e]: the plain int of a small IntEnum member e (a tuple index, the cheapest conversion there is)."""
 _KIND_OF_MODE = tuple(CommandKind(int(m)) for m in sorted(Mode))
 """CommandKind of each Mode, indexed by the mode's value (CommandKind(int(mode)) costs ~0.5 µs per tick)."""
 
@@ -653,6 +660,8 @@ class PolicyTick:
         self._last_trigger = Trigger.NONE
         self._startup = startup
         self._auto_run = startup == "run"
+        self.row_kernel = kernels.AVAILABLE
+        """Write RUN rows of the blackbox with kernels.blackbox_row (False: numpy; the tests compare the two)."""
         self.extra_handlers: dict[str, Callable[[Request, float], None]] = {}
         """Request ops handled by the daemon (load-policy swap, quit…): op → handler(request, now)."""
 
@@ -720,7 +729,8 @@ class PolicyTick:
         clock = time.perf_counter
         t_start = clock()
         state, machine = self.state, self.machine
-        self.states.read_into(state)
+        states = self.states
+        states.read_into(state)
         if not self.requests.empty():
             self._handle_requests(now)
         if self._startup is not None:
@@ -750,8 +760,19 @@ class PolicyTick:
             t_obs, t_inf = timings.obs_s, timings.inference_s + timings.decode_s
         t_policy = clock()
 
-        # Safety: every tick, every mode; a trigger acts in this same tick.
-        verdict = self.safety.check(state, obs, action, now=now)
+        # Safety: every tick, every mode; a trigger acts in this same tick. In RUN after the hand-over, with no
+        # trigger on, the state machine will pass the policy's command through unchanged if nothing fires: the check
+        # and the filter of that command are then one call (check_and_filter; its verdict is check()'s, and its
+        # command filter()'s when the verdict is ok, None otherwise).
+        safety = self.safety
+        filtered = None
+        if policy_cmd is not None and self._last_trigger is Trigger.NONE and machine.handed_over(now):
+            packed = self._packed
+            buffer = packed.buffer if packed is not None and states.read_packed else None
+            verdict = safety.check_and_filter(state, obs, action, policy_cmd, now=now, packed=buffer)
+            filtered = safety.filtered
+        else:
+            verdict = safety.check(state, obs, action, now=now)
         trigger = verdict.trigger
         if trigger is not self._last_trigger:
             self._last_trigger = trigger
@@ -764,36 +785,72 @@ class PolicyTick:
             self._force(Mode.DAMP, now, op="damp", cause="safety", reason=verdict.reason)
 
         mode = machine.mode
-        if mode is not Mode.RUN:
-            policy_cmd = None
-        cmd = machine.command(now, policy_cmd)
-        if mode is Mode.STAND or mode is Mode.RUN:
-            cmd = self.safety.filter(cmd, state)
+        if filtered is not None and mode is Mode.RUN:
+            cmd = filtered  # what machine.command(now, policy_cmd) and safety.filter would have given
             machine.note_sent(cmd)
+        else:
+            if mode is not Mode.RUN:
+                policy_cmd = None
+            cmd = machine.command(now, policy_cmd)
+            if mode is Mode.STAND or mode is Mode.RUN:
+                cmd = safety.filter(cmd, state)
+                machine.note_sent(cmd)
         t_safety = clock()
 
         self.commands.publish(cmd, _KIND_OF_MODE[mode], self.tick, now)
         if writer is not None and writer.watchdog_tripped and (mode is Mode.DAMP or mode is Mode.ESTOP):
             writer.acknowledge()  # the loop is back and sends damping itself
 
-        i = self._record_row(now, lateness, verdict, cmd, obs, action)
         bb = self.blackbox
-        bb.t_obs[i] = t_obs
-        bb.t_inference[i] = t_inf
-        bb.t_safety[i] = t_safety - t_policy
-        bb.t_tick[i] = clock() - t_start  # everything but the commit below
+        i = bb.next_row()
+        block = self._cmd_rows(cmd)
+        packed = self._packed
+        ref_frame = runtime.tick - 1 if obs is not None and runtime.motion is not None else -1
+        seq = state.seq
+        if (
+            self.row_kernel
+            and obs is not None
+            and block is not None
+            and packed is not None
+            and states.read_packed
+            and type(seq) is int
+            and type(now) is float
+            and type(lateness) is float
+            and bb.obs.shape[1] == obs.shape[1]
+        ):
+            # The whole row in one compiled call (RUN; the types it was compiled for). t_tick: the tick up to here.
+            kernels.blackbox_row(bb.scalars, i, now, self.tick, _INT[mode], seq, now - state.timestamp,
+                                 0 if trigger is _NO_TRIGGER else _TRIGGER_CODE[trigger], _INT[verdict.action],
+                                 lateness, t_obs, t_inf, t_safety - t_policy, clock() - t_start,
+                                 lateness > self.period_s, ref_frame, bb.wide, packed.buffer, block, bb.obs, obs,
+                                 bb.action, action)  # fmt: skip
+        else:
+            self._record_arrays(i, cmd, block, obs, action)
+            # The row's scalars in one write, in telemetry.SCALAR_FIELDS order. t_tick: the tick up to here.
+            bb.scalars[i] = (
+                now,
+                self.tick,
+                mode,
+                seq,
+                now - state.timestamp,
+                0 if trigger is _NO_TRIGGER else _TRIGGER_CODE[trigger],  # (an Enum's hash is Python code)
+                verdict.action,
+                lateness,
+                t_obs,
+                t_inf,
+                t_safety - t_policy,
+                clock() - t_start,
+                lateness > self.period_s,  # woke up after the next deadline had already passed
+                ref_frame,
+            )
         bb.commit()
         self.tick += 1
 
-    def _record_row(self, now, lateness, verdict, cmd, obs, action) -> int:
-        """Fill the next blackbox row (not yet committed); returns its index."""
+    def _record_arrays(
+        self, i: int, cmd: JointCommand, block: np.ndarray | None, obs: np.ndarray | None, action: np.ndarray | None
+    ) -> None:
+        """Fill the array columns of blackbox row ``i`` (not committed); ``block``: ``cmd``'s (5, n) rows or None."""
         bb, state = self.blackbox, self.state
-        i = bb.next_row()
-        bb.t[i] = now
-        bb.tick[i] = self.tick
-        bb.mode[i] = self.machine.mode
-        bb.seq[i] = state.seq
-        bb.state_age[i] = now - state.timestamp
         packed = self._packed
         if packed is not None and self.states.read_packed:  # checked intact by this tick's read_into
             bb.state_rows[i] = packed.state_columns  # q, dq, imu_quat, imu_gyro in one copy
@@ -803,12 +860,11 @@ class PolicyTick:
             np.copyto(bb.imu_quat[i], state.imu_quat)
             np.copyto(bb.imu_gyro[i], state.imu_gyro)
         if obs is not None and bb.obs.shape[1] == obs.shape[1]:
-            bb.obs[i] = obs[0]
-            bb.action[i] = action[0]
+            bb.obs[i] = obs  # (1, D) into a (D,) row: numpy drops the leading 1
+            bb.action[i] = action
         else:
             bb.obs[i].fill(np.nan)
             bb.action[i].fill(np.nan)
-        block = self._cmd_rows(cmd)
         if block is not None:
             bb.cmd_rows[i] = block  # the five command fields in one copy
         else:
@@ -817,13 +873,6 @@ class PolicyTick:
             np.copyto(bb.cmd_kp[i], cmd.kp)
             np.copyto(bb.cmd_kd[i], cmd.kd)
             np.copyto(bb.cmd_tau[i], cmd.tau)
-        bb.verdict[i] = _TRIGGER_CODE[verdict.trigger]
-        bb.verdict_action[i] = verdict.action
-        bb.lateness[i] = lateness
-        bb.overrun[i] = lateness > self.period_s  # woke up after the next deadline had already passed
-        runtime = self.runtime
-        bb.ref_frame[i] = runtime.tick - 1 if obs is not None and runtime.motion is not None else -1
-        return i
 
     def _safety_event(self, verdict, now: float) -> None:
         machine = self.machine

@@ -366,7 +366,10 @@ class SafetyLayer:
         # One (5, n) block per command: rows q, dq, kp, kd, tau. Clips of every field are then one numpy call.
         # Rows 5 and 6 of the work array below the block hold the measured q and dq, so that one comparison
         # screens the command and the state, and one subtraction gives both q* − q and dq* − dq (see filter).
-        self._work = np.zeros((7, n))
+        # Rows 0–6: the work array; 7: the previous filtered target; 8–39: the compiled screen's and filter's
+        # constants (filled below). One array, so the fused kernel (kernels.safety_screen_filter) takes one argument.
+        self._fused = np.zeros((40, n))
+        self._work = self._fused[:7]
         self._block = self._work[:5]
         self._out = JointCommand(self.joint_names, *self._block)
         self._work_rows = tuple(self._work)
@@ -398,7 +401,8 @@ class SafetyLayer:
         self._fallback = np.zeros((5, n))  # row 0 refreshed with the previous target before use
         self._fallback[3] = kd_damp
         self._finite5 = np.zeros((5, n), dtype=bool)
-        self._prev = self._home.copy()  # previous filtered target, rad
+        self._prev = self._fused[7]  # previous filtered target, rad
+        self._prev[...] = self._home
         self._have_prev = False
         self._win_lo, self._win_hi = np.zeros(n), np.zeros(n)  # rate window, rad
         self._rate = np.full(n, c.max_target_rate)
@@ -454,7 +458,8 @@ class SafetyLayer:
             (c.temperature_enabled, kernels.SCREEN_TEMPERATURE),
         )
         self._screen_flags = sum(bit for on, bit in bits if on) if kernels.AVAILABLE else -1
-        self._screen_limits = np.stack([self._limit_lo, self._limit_hi, self._temperature_limit])
+        self._screen_limits = self._fused[8:11]
+        self._screen_limits[...] = np.stack([self._limit_lo, self._limit_hi, self._temperature_limit])
         self._action_limit32_f, self._action_limit64_f = float(self._action_limit32), float(self._action_limit64)
         self._screen_obs: np.ndarray | None = None  # the last obs / action accepted by the compiled screen
         self._screen_action: np.ndarray | None = None
@@ -475,10 +480,13 @@ class SafetyLayer:
             if kernels.AVAILABLE
             else -1
         )
-        self._filter_const = np.concatenate(
+        self._filter_const = self._fused[11:]
+        self._filter_const[...] = np.concatenate(
             [self._work_bounds[:, :], self._lo_soft, self._hi_soft, self._lo_hard, self._hi_hard,
              self._rate[None], self.torque_cap[None]]
         )  # fmt: skip
+        self.filtered: JointCommand | None = None
+        """The command ``check_and_filter`` filtered this tick (the layer's own buffer), None when it did not."""
         self._obs_ok = np.zeros(0, dtype=bool)
         self._act_ok = np.zeros(0, dtype=bool)
         self.first_trip: SafetyVerdict | None = None
@@ -565,6 +573,87 @@ class SafetyLayer:
 
         if v.trigger is not self._last_logged:
             # Logged when the reported trigger changes: one that stays on must not print 50 lines a second.
+            if not v.ok:
+                log.warning("safety %s → %s: %s", v.trigger.value, v.action.name, v.reason)
+                if self.first_trip is None:
+                    self.first_trip = v.copy()
+            self._last_logged = v.trigger
+        return v
+
+    def check_and_filter(
+        self,
+        state: RobotState,
+        obs: np.ndarray | None,
+        action: np.ndarray | None,
+        cmd: JointCommand,
+        *,
+        now: float,
+        packed: np.ndarray | None = None,
+    ) -> SafetyVerdict:
+        """``check(state, obs, action, now=now)`` and, when its verdict is ok, ``filter(cmd, state)`` into
+        ``self.filtered`` (None when the verdict is not ok: nothing was filtered). The same verdict, counters,
+        command, previous target and filter_stats as the two calls (tests/deploy/test_kernels.py), in one compiled
+        call on the healthy tick (kernels.safety_screen_filter) where the two would cost two calls and their Python.
+
+        For the policy tick in RUN once the hand-over is complete, where the state machine passes the policy's
+        command through unchanged (``StateMachine.handed_over``): the command to filter is known before the
+        verdict. packed: ``state``'s bytes in ``kernels.PACKED_LAYOUT`` (``loop.PackedState.buffer``) when the
+        caller knows ``state``'s arrays are its views; None runs the screen and the filter as two calls.
+        """
+        flags = self._screen_flags
+        block = self._source_block(cmd) if flags >= 0 and self._filter_flags >= 0 else None
+        if (
+            block is None
+            or packed is None
+            or obs is None
+            or obs is not self._screen_obs
+            or action is None
+            or action is not self._screen_action
+            or not self._have_prev
+            or (state.joint_names is not self.joint_names and state.joint_names != self.joint_names)
+            or (cmd.joint_names is not self.joint_names and cmd.joint_names != self.joint_names)
+        ):
+            # The first tick of a new observation or action array (check() accepts it for the compiled screen),
+            # a command that is not one block, no packed state: the two calls.
+            verdict = self.check(state, obs, action, now=now)
+            self.filtered = self.filter(cmd, state) if verdict.ok else None
+            return verdict
+        v = self._verdict
+        if not v.ok:
+            v.clear()
+        # check()'s counters, in its order.
+        seq = state.seq
+        self._seq_repeats = self._seq_repeats + 1 if seq == self._last_seq else 0
+        self._last_seq = seq
+        tick = state.device_tick
+        if tick >= 0:
+            self._tick_repeats = self._tick_repeats + 1 if tick == self._last_tick else 0
+            self._last_tick = tick
+        self._unhealthy = 0 if state.healthy else self._unhealthy + 1
+        repeats = self._stale_repeats_limit
+        code = kernels.safety_screen_filter(
+            packed,
+            obs,
+            action,
+            self._fused,
+            flags | kernels.SCREEN_IMU if state.has_imu else flags,
+            (now - state.timestamp) * 1e3 < self._stale_ms
+            and self._seq_repeats < repeats
+            and self._tick_repeats < repeats,
+            self._unhealthy < self._bus_ticks_limit,
+            self._fall_cos_clear,
+            self._screen_action_limit,
+            block,
+            self._filter_flags,
+        )
+        if code == 2:
+            self.filtered = self._out
+        elif code == 1:
+            self.filtered = self._filter_reference(cmd, state)
+        else:
+            self._evaluate(state, obs, action, now, None)
+            self.filtered = None if not v.ok else self.filter(cmd, state)
+        if v.trigger is not self._last_logged:  # check()'s logging
             if not v.ok:
                 log.warning("safety %s → %s: %s", v.trigger.value, v.action.name, v.reason)
                 if self.first_trip is None:

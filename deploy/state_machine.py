@@ -184,6 +184,14 @@ class StateMachine:
         """True in STAND once the interpolation has reached the default pose and the stand gains."""
         return self.mode is Mode.STAND and self._progress(now, self.stand_s) >= 1.0
 
+    def handed_over(self, now: float) -> bool:
+        """True in RUN once the hand-over is complete at ``now`` (s): ``command(now, policy_cmd)`` then returns
+        ``policy_cmd`` itself, so the tick can filter the policy's command before asking for it."""
+        if self.mode is not Mode.RUN:
+            return False
+        duration = self.run_blend_s
+        return duration <= 0.0 or (now - self.entered_at) / duration >= 1.0
+
     def _progress(self, now: float, duration: float) -> float:
         if duration <= 0.0:
             return 1.0

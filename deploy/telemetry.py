@@ -28,7 +28,7 @@ key                 shape       meaning
 ``verdict_action``  (N,)        safety.SafetyAction value
 ``lateness``        (N,)        wake-up time − deadline, s
 ``t_obs`` …         (N,)        stage durations, s: ``t_obs``, ``t_inference``, ``t_safety`` (check, state
-``t_tick``                      machine, filter), ``t_tick`` (the whole tick)
+``t_tick``                      machine, filter), ``t_tick`` (the whole tick up to its row write)
 ``overrun``         (N,)        the tick woke up more than a period late
 ``ref_frame``       (N,)        row of the policy's reference motion this tick read (−1: none)
 ==================  ==========  ===========================================================================
@@ -133,6 +133,28 @@ class _Ring:
         return {name: c[order] for name, c in copies.items()}
 
 
+SCALAR_COLUMNS: tuple[tuple[str, Any, float], ...] = (
+    ("t", np.float64, np.nan),
+    ("tick", np.int64, -1),
+    ("mode", np.int8, 0),
+    ("seq", np.int64, 0),
+    ("state_age", np.float32, np.nan),
+    ("verdict", np.int8, 0),
+    ("verdict_action", np.int8, 0),
+    ("lateness", np.float32, np.nan),
+    ("t_obs", np.float32, np.nan),
+    ("t_inference", np.float32, np.nan),
+    ("t_safety", np.float32, np.nan),
+    ("t_tick", np.float32, np.nan),
+    ("overrun", np.bool_, False),
+    ("ref_frame", np.int32, -1),
+)
+"""The blackbox's per-tick scalars: name, dtype, initial value (the module docstring says what each means)."""
+SCALAR_FIELDS: tuple[str, ...] = tuple(name for name, _, _ in SCALAR_COLUMNS)
+"""Field order of ``Blackbox.scalars`` (the order of the tuple a tick writes)."""
+SCALAR_DTYPE = np.dtype([(name, dtype) for name, dtype, _ in SCALAR_COLUMNS], align=True)
+
+
 class Blackbox(_Ring):
     """The policy tick's ring (see the module docstring for the arrays)."""
 
@@ -140,15 +162,20 @@ class Blackbox(_Ring):
         super().__init__(capacity)
         n = num_joints
         self.num_joints = n
-        self._add("t", (), np.float64, np.nan)
-        self._add("tick", (), np.int64, -1)
-        self._add("mode", (), np.int8)
-        self._add("seq", (), np.int64)
-        self._add("state_age", (), np.float32, np.nan)
+        # The per-tick scalars are the fields of one structured array, so that a tick writes them as one row
+        # (``scalars[i] = (t, tick, …)``, ~0.7 µs) instead of fourteen item writes (~0.18 µs each). Each name is a
+        # view of its field, with its own dtype, read and snapshotted like any other array.
+        self.scalars = np.zeros(self.capacity, dtype=SCALAR_DTYPE)
+        """One row per tick, fields ``SCALAR_FIELDS`` in that order. Shape: (N,)."""
+        for name, _, fill in SCALAR_COLUMNS:
+            self.scalars[name] = fill
+            self._view(name, self.scalars[name])
         # q, dq, imu_quat, imu_gyro and the five command fields are column blocks of one (N, 7n + 7) float64 array,
         # so that a tick writes them as two row copies (loop.PolicyTick: the packed state's first 2n + 7 values,
         # the command's (5, n) block) instead of nine. Snapshots copy each named view as before.
         wide = np.full((self.capacity, 7 * n + 7), np.nan)
+        self.wide = wide
+        """state_rows | cmd_rows (flattened) per row. Shape: (N, 7n + 7)."""
         self.state_rows = wide[:, : 2 * n + 7]
         """q | dq | imu_quat | imu_gyro per row, a view. Shape: (N, 2n + 7)."""
         self.cmd_rows = wide[:, 2 * n + 7 :].reshape(self.capacity, 5, n)
@@ -159,12 +186,6 @@ class Blackbox(_Ring):
             col += width
         for k, name in enumerate(("cmd_q", "cmd_dq", "cmd_kp", "cmd_kd", "cmd_tau")):
             self._view(name, self.cmd_rows[:, k])
-        self._add("verdict", (), np.int8)
-        self._add("verdict_action", (), np.int8)
-        for name in ("lateness", "t_obs", "t_inference", "t_safety", "t_tick"):
-            self._add(name, (), np.float32, np.nan)
-        self._add("overrun", (), np.bool_)
-        self._add("ref_frame", (), np.int32, -1)
         self.obs: np.ndarray
         self.action: np.ndarray
         self.set_policy_dims(obs_dim, num_actions)

@@ -47,9 +47,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="per-tick compute vs bare inference, writer period error, fault-to-damping time",
         formatter_class=HelpFormatter,
         description=(
-            "1. per-tick compute (observation + inference + safety + encode) of the standing policy and of a\n"
-            "   BeyondMimic-sized MLP, as a ratio to a bare onnxruntime call of the same model (goal <= 2.0) and\n"
-            "   as a fraction of the 20 ms control period;\n"
+            "1. per-tick compute (observation + inference + decode + safety + encode) and the whole daemon tick\n"
+            "   of the shipped squat policy, the standing policy and a BeyondMimic-sized MLP, each as a ratio to a\n"
+            "   bare onnxruntime call of the same model (goal <= 2.0) and as a fraction of the 20 ms period;\n"
             "2. the 500 Hz command writer's period error (median, p99) while the policy loop runs (sim daemon);\n"
             "3. time from an injected fault (NaN action, disconnected device, stale state) to the damping command."
         ),

@@ -82,3 +82,20 @@ def test_keyboard_reads_single_keys_from_a_terminal_and_restores_it() -> None:
     # "z" is no key; spaces are estop.
     assert seen == ["stand", "estop", "run", "estop", "damp", "estop", "reset", "estop", "quit"]
     assert restored[3] == before[3]
+
+
+def test_the_same_array_changed_in_place_is_read_through_its_keys_view() -> None:
+    # The tick passes one remote array every time; update() reads its bytes 2–3 through a cached '<u2' view.
+    chords = RemoteChords(RemoteConfig())
+    raw = remote()
+    assert chords.update(raw) is None
+    raw[:] = remote("L2", "A")
+    assert chords.update(raw) == "stand"
+    assert chords.update(raw) is None  # held
+    raw[:] = remote("select")
+    assert chords.update(raw) == "estop"
+    # A strided array has no view: the same answers from the two byte reads.
+    strided = np.zeros(80, dtype=np.uint8)[::2]
+    strided[:] = remote("R1", "A")
+    assert chords.update(strided) == "run"
+    assert chords.update(strided) is None

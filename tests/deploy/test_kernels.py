@@ -291,3 +291,129 @@ def test_kernels_are_compiled_before_the_first_tick(tmp_path: Path) -> None:
     layer.filter(cmd, state)
     after = {k: len(getattr(kernels, k).signatures) for k in before}
     assert after == before
+
+
+# -- the fused safety stage and the blackbox row -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "config",
+    [SafetyConfig(), SafetyConfig(rate_limit_enabled=False, torque_cap_enabled=False, nonfinite_enabled=False)],
+    ids=["defaults", "no-rate-no-cap-no-nonfinite"],
+)
+def test_check_and_filter_equals_check_then_filter(config: SafetyConfig, monkeypatch: pytest.MonkeyPatch) -> None:
+    # check_and_filter on a PackedState (one fused call) against the numpy check() and, when ok, filter(): the
+    # same verdict, command, previous target, counters and statistics, tick by tick, faults mixed in.
+    from g1stack.deploy.loop import PackedState, copy_state
+
+    codes: list[int] = []
+    fused = kernels.safety_screen_filter
+
+    def spy(*args: object) -> int:
+        codes.append(fused(*args))
+        return codes[-1]
+
+    monkeypatch.setattr(kernels, "safety_screen_filter", spy)
+    rng = np.random.default_rng(11)
+    fast, ref = _layers(config)
+    packed = PackedState(NAMES, has_imu=True)
+    state = packed.state
+    obs = np.zeros((1, 93), dtype=np.float32)
+    action = np.zeros((1, 29), dtype=np.float32)
+    block = np.zeros((5, len(NAMES)))
+    cmd = JointCommand(NAMES, *block)  # one (5, n) block, as the runtime's command is
+    copy_state(state, _random_state(rng, NAMES))
+    fast.reset(state)
+    ref.reset(state)
+    for k in range(300):
+        source = _random_state(rng, NAMES)
+        source.q[:] = ROBOT.default_pos + rng.normal(0.0, 0.05, len(NAMES))  # mostly healthy ticks: the fused path
+        source.dq[:] = rng.normal(0.0, 1.0, len(NAMES))
+        source.imu_quat[:] = (1.0, 0.0, 0.0, 0.0)
+        source.seq = k + 1 if k % 29 else k  # now and then a repeated seq (the stale counter)
+        source.timestamp, source.healthy = 100.0 + 0.02 * k, k % 31 != 0
+        source.temperature[:] = 40.0
+        cmd.copy_from(_random_command(rng, source))
+        if k % 2:  # a gentle command (inside every limit and cap: the filter's compiled path)
+            block[0] = source.q + rng.normal(0.0, 0.02, len(NAMES))
+            block[2:4] *= 0.1
+            block[4] *= 0.1
+        _corrupt(rng, source, cmd, k)
+        copy_state(state, source)
+        obs[:] = rng.normal(0.0, 1.0, obs.shape)
+        action[:] = rng.normal(0.0, 5.0, action.shape)
+        if k % 4 == 2:
+            (obs, action)[k % 8 // 4][0, k % 29] = (np.nan, 60.0)[k % 2]
+        now = state.timestamp + (0.06 if k % 37 == 0 else 0.001)
+        va = fast.check_and_filter(state, obs, action, cmd, now=now, packed=packed.buffer).copy()
+        a = fast.filtered
+        vb = ref.check(state, obs, action, now=now)
+        b = ref.filter(cmd, state) if vb.ok else None
+        assert (va.ok, va.trigger, va.action, va.reason) == (vb.ok, vb.trigger, vb.action, vb.reason), k
+        np.testing.assert_array_equal(va.fired, vb.fired)
+        assert (a is None) == (b is None), k
+        if a is not None and b is not None:
+            for name in ("q", "dq", "kp", "kd", "tau"):
+                _assert_same_bits(getattr(a, name), getattr(b, name))
+        _assert_same_bits(fast._prev, ref._prev)
+        assert (fast._seq_repeats, fast._unhealthy) == (ref._seq_repeats, ref._unhealthy)
+    assert fast.filter_stats == ref.filter_stats
+    assert fast.first_trip is not None and fast.first_trip.reason == ref.first_trip.reason
+    # Every outcome of the fused call happened: screen failed (0), filter declined (1), both passed (2).
+    assert set(codes) == {0, 1, 2}, sorted(set(codes))
+
+
+def test_check_and_filter_without_a_packed_state_is_the_two_calls() -> None:
+    rng = np.random.default_rng(12)
+    fast, ref = _layers(SafetyConfig())
+    state = _random_state(rng, NAMES)
+    state.q[:] = ROBOT.default_pos
+    state.dq[:] = 0.0
+    state.imu_quat[:] = (1.0, 0.0, 0.0, 0.0)
+    state.seq, state.timestamp, state.healthy = 1, 10.0, True
+    fast.reset(state)
+    ref.reset(state)
+    cmd = _random_command(rng, state)  # separate arrays: not one block
+    obs, action = np.zeros((1, 93), dtype=np.float32), np.zeros((1, 29), dtype=np.float32)
+    verdict = fast.check_and_filter(state, obs, action, cmd, now=10.001)
+    assert verdict.ok and fast.filtered is fast._out
+    expected = ref.filter(cmd, state)
+    for name in ("q", "dq", "kp", "kd", "tau"):
+        _assert_same_bits(getattr(fast.filtered, name), getattr(expected, name))
+    state.q[3] = np.nan  # the verdict is not ok: nothing is filtered
+    assert not fast.check_and_filter(state, obs, action, cmd, now=10.002).ok and fast.filtered is None
+
+
+def test_the_tick_compiles_nothing_in_run(tmp_path: Path) -> None:
+    # warm_up covers the argument types the RUN tick passes to the fused safety kernel and the blackbox row.
+    from g1stack.deploy.config import RemoteConfig, StandConfig
+    from g1stack.deploy.inputs import RemoteChords
+    from g1stack.deploy.loop import CommandMailbox, PolicyTick, StateMailbox
+    from g1stack.deploy.state_machine import Mode, StateMachine
+    from g1stack.deploy.telemetry import Blackbox
+
+    kernels.warm_up()
+    names = ("safety_screen_filter", "blackbox_row", "observation", "decode")
+    before = {k: len(getattr(kernels, k).signatures) for k in names}
+    runtime = _load(write_mlp_policy(standing_policy_spec(ROBOT), tmp_path / "p.onnx", hidden=(8,)), NAMES)
+    kp, kd = StandConfig().gains(ROBOT, NAMES)
+    machine = StateMachine(NAMES, default_q=ROBOT.default_pos, stand_kp=kp, stand_kd=kd, damping_kd=2.0,
+                           stand_s=0.0, run_blend_s=0.0)  # fmt: skip
+    states = StateMailbox(NAMES, has_imu=True)
+    tick = PolicyTick(runtime=runtime, safety=SafetyLayer(SafetyConfig(), JointLimits.from_robot_spec(ROBOT), ROBOT),
+                      machine=machine, states=states, commands=CommandMailbox(NAMES), writer=None,
+                      blackbox=Blackbox(16, len(NAMES), runtime.spec.obs.dim, 29), chords=RemoteChords(RemoteConfig()),
+                      on_event=lambda *a: None)  # fmt: skip
+    state = RobotState.allocate(NAMES, has_imu=True)
+    state.q[:] = ROBOT.default_pos
+    state.healthy = True
+    for k in range(6):
+        now = 50.0 + 0.02 * k
+        state.seq, state.timestamp = k + 1, now
+        states.publish(state, now)
+        if k == 1:
+            tick._transition("stand", now, cause="test")
+            tick._transition("run", now, cause="test")
+        tick(now, 0.0)
+    assert machine.mode is Mode.RUN and tick.safety.filtered is tick.safety._out  # the fused path ran
+    assert {k: len(getattr(kernels, k).signatures) for k in names} == before

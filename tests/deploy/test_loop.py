@@ -450,3 +450,46 @@ def test_nan_policy_output_damps_and_never_reaches_the_command(tmp_path: Path) -
     cmd, kind = h.published()
     assert kind is CommandKind.DAMP and np.all(np.isfinite(cmd.q))
     assert any(k == "safety" and p["trigger"] == "nonfinite" and "raw action[0]" in p["reason"] for k, p in h.events)
+
+
+def test_the_compiled_blackbox_row_equals_the_numpy_row(standing: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Two ticks through the same sequence (startup, STAND, the RUN blend, RUN): one writes RUN rows with
+    # kernels.blackbox_row, one with numpy. Every column but the stage timings is equal, bit for bit.
+    from g1stack.deploy import kernels
+
+    if not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    calls = []
+    row = kernels.blackbox_row
+    monkeypatch.setattr(kernels, "blackbox_row", lambda *a: calls.append(1) or row(*a))
+    compiled, numpy_rows = Harness(standing), Harness(standing)
+    numpy_rows.tick.row_kernel = False
+    for h in (compiled, numpy_rows):
+        h.to_run()
+        h.step(10)
+    assert len(calls) > 10  # the RUN ticks of the first harness
+    a, b = compiled.blackbox.snapshot(), numpy_rows.blackbox.snapshot()
+    assert a.keys() == b.keys() and len(a["tick"]) == 8 + 8 + 10
+    for key in a:
+        if key in ("t_obs", "t_inference", "t_safety", "t_tick"):
+            assert np.all(np.isfinite(a[key])) and np.all(a[key] >= 0.0), key
+            continue
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert a["mode"][-1] == Mode.RUN and np.all(a["ref_frame"] == -1)  # the standing policy has no motion
+
+
+def test_run_ticks_after_the_hand_over_filter_through_one_call(standing: Path) -> None:
+    # RUN after the hand-over with no trigger on: check_and_filter, whose filtered command is what is published.
+    h = Harness(standing)
+    h.to_run()
+    assert h.machine.handed_over(h.now + 0.02)
+    h.step(1)
+    assert h.safety.filtered is h.safety._out
+    out, kind = h.published()
+    assert kind is CommandKind.RUN
+    np.testing.assert_array_equal(out.q, h.safety._out.q)
+    # A NaN state: the verdict is not ok, nothing is filtered, the same tick damps.
+    h.state.dq[4] = np.nan
+    h.step(1)
+    assert h.safety.filtered is None and h.machine.mode is Mode.DAMP
+    assert h.published()[1] is CommandKind.DAMP

@@ -241,3 +241,20 @@ def test_command_allocates_nothing_it_keeps() -> None:
     policy = policy_command()
     first = sm.command(12.5, policy)
     assert sm.command(12.6, policy) is first  # the machine's own buffer
+
+
+def test_handed_over_says_when_run_passes_the_policy_command_through() -> None:
+    sm = machine()
+    measured = np.array([0.4, 0.0])
+    assert not sm.handed_over(0.0)  # PASSIVE
+    to_run(sm, measured)  # RUN entered at t = 12 with a 1 s hand-over
+    cmd = policy_command()
+    # β = (t − 12) / 1: 0.5 at 12.5 (blending, the machine's own buffer), exactly 1 at 13 (the policy's buffer).
+    assert not sm.handed_over(12.5) and sm.command(12.5, cmd) is not cmd
+    assert sm.handed_over(13.0) and sm.command(13.0, cmd) is cmd
+    assert sm.handed_over(20.0) and not sm.handed_over(float("nan"))
+    sm.request("stand", 20.0, measured)
+    assert not sm.handed_over(30.0)
+    instant = machine(run_blend_s=0.0)
+    to_run(instant, measured)
+    assert instant.handed_over(12.0) and instant.command(12.0, cmd) is cmd

@@ -182,3 +182,20 @@ def test_plot_log_writes_the_four_pngs(tmp_path: Path) -> None:
         with image.open(p) as img:
             img.verify()
             assert img.format == "PNG"
+
+
+def test_scalars_are_one_row_with_a_view_per_field() -> None:
+    from g1stack.deploy.telemetry import SCALAR_FIELDS
+
+    bb = Blackbox(4, N, 2, 1)
+    # One tuple per tick, in SCALAR_FIELDS order, lands in the named columns with their own dtypes.
+    values = (1.5, 7, 3, 42, 0.25, 2, 1, 0.001, 1e-5, 2e-5, 3e-6, 4e-5, True, 11)
+    bb.scalars[2] = values
+    assert SCALAR_FIELDS[:4] == ("t", "tick", "mode", "seq") and len(SCALAR_FIELDS) == len(values)
+    for name, value in zip(SCALAR_FIELDS, values, strict=True):
+        assert getattr(bb, name)[2] == pytest.approx(value, rel=1e-7), name
+    assert bb.tick.dtype == np.int64 and bb.mode.dtype == np.int8 and bb.state_age.dtype == np.float32
+    assert np.isnan(bb.t[0]) and bb.tick[0] == -1 and bb.ref_frame[0] == -1  # initial values
+    bb.count = 3
+    snap = bb.snapshot()
+    assert snap["seq"].tolist() == [0, 0, 42] and snap["overrun"].dtype == np.bool_
