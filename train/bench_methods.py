@@ -174,14 +174,20 @@ def plot_methods(report: dict[str, Any], path: Path) -> Path:
 def table(report: dict[str, Any]) -> str:
     """The report as a Markdown table (the one docs/train.md carries)."""
     lines = [
-        "| method | success | falls | body error (cm) | root error (cm) | joint error (rad) | steps to criterion |",
-        "|---|---|---|---|---|---|---|",
+        "| method | success | falls | body error (cm) | root error (cm) | joint error (rad) | steps to criterion "
+        "| D(data) / D(policy), first → last | method's reward, first → last |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for method, r in report["methods"].items():
-        f, c = r["final"], r["criterion"]
+        f, c, d = r["final"], r["criterion"], r.get("discriminator")
         reached = f"{c['env_steps'] / 1e6:.2f} M" if c["reached"] else "not reached"
+        disc, reward = "–", "–"
+        if d:
+            data, policy, rew = d["disc/d_data"], d["disc/d_policy"], d["disc/reward"]
+            disc = f"{data['first']:.2f} / {policy['first']:.2f} → {data['last']:.2f} / {policy['last']:.2f}"
+            reward = f"{rew['first']:.2f} → {rew['last']:.2f}"
         lines.append(
             f"| {method} | {f['success_rate']:.2f} | {f['fall_rate']:.2f} | {100 * f['body_pos_error_m']:.1f} | "
-            f"{100 * f['root_pos_error_m']:.1f} | {f['joint_error_rad']:.3f} | {reached} |"
+            f"{100 * f['root_pos_error_m']:.1f} | {f['joint_error_rad']:.3f} | {reached} | {disc} | {reward} |"
         )
     return "\n".join(lines)

@@ -22,16 +22,18 @@ def test_discriminator_figures_average_the_first_and_last_window() -> None:
 def test_table_has_one_row_per_method_in_cm_and_millions_of_steps() -> None:
     final = {"success_rate": 0.9375, "fall_rate": 0.0625, "body_pos_error_m": 0.0312, "root_pos_error_m": 0.025,
              "joint_error_rad": 0.0471}  # fmt: skip
+    disc = {"disc/d_data": {"first": 0.04, "last": 0.71}, "disc/d_policy": {"first": -0.43, "last": -0.93},
+            "disc/reward": {"first": 0.456, "last": 0.152}}  # fmt: skip
     report = {
         "methods": {
             "deepmimic": {"final": final, "criterion": {"reached": True, "env_steps": 1_382_400}},
-            "add": {"final": final, "criterion": {"reached": False, "env_steps": None}},
+            "amp": {"final": final, "criterion": {"reached": False, "env_steps": None}, "discriminator": disc},
         }
     }
     lines = table(report).splitlines()
     assert len(lines) == 4
-    assert lines[2] == "| deepmimic | 0.94 | 0.06 | 3.1 | 2.5 | 0.047 | 1.38 M |"
-    assert lines[3].endswith("| not reached |")
+    assert lines[2] == "| deepmimic | 0.94 | 0.06 | 3.1 | 2.5 | 0.047 | 1.38 M | – | – |"
+    assert lines[3].endswith("| not reached | 0.04 / -0.43 → 0.71 / -0.93 | 0.46 → 0.15 |")
 
 
 @pytest.mark.parametrize(
