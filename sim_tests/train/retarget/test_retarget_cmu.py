@@ -69,3 +69,34 @@ def test_retargeted_walk_validates_as_a_file(walk, tmp_path: Path) -> None:
     report = validation_report(clip, kin)
     assert report["ok"], report["errors"]
     assert report["fk"]["ok"]
+
+
+@pytest.mark.slow
+def test_the_tracking_env_trains_on_the_retargeted_walk(walk, tmp_path: Path) -> None:
+    """The trainers accept the file: a TrackingEnv on it starts every env on the reference (reference state
+    initialisation) and a policy step gives finite rewards and observations."""
+    from g1stack.train.env.config import TrackingEnvConfig
+    from g1stack.train.env.randomization import DomainRandomizationConfig
+    from g1stack.train.env.tracking_env import TrackingEnv
+
+    _, _, result, _ = walk
+    path = save_motion(result.clip, tmp_path / "walk.npz")
+    cfg = TrackingEnvConfig(
+        motions=(str(path),),
+        num_envs=2,
+        physics_backend="serial",
+        num_threads=1,
+        start_mode="start",
+        reset_noise=None,
+        randomization=DomainRandomizationConfig.none(),
+    )
+    env = TrackingEnv(cfg)
+    try:
+        env.reset(seed=0)
+        # Started at frame 0 without noise: the robot is the retargeted first frame, joint for joint.
+        np.testing.assert_allclose(env.robot_state_now.joint_pos, result.clip.joint_pos[[0, 0]], atol=1e-6)
+        step = env.step(np.zeros((2, env.num_actions), dtype=np.float32))
+        assert np.all(np.isfinite(step.obs)) and np.all(np.isfinite(step.reward))
+        assert env.reference.num_ticks[0] == result.clip.num_frames  # 50 fps clip at the 50 Hz policy rate
+    finally:
+        env.close()
