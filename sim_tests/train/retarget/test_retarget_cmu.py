@@ -16,15 +16,14 @@ from g1stack.train.retarget.pipeline import retarget
 from g1stack.train.retarget.quality import measure
 
 ROOT = Path(__file__).resolve().parents[3]
-WALK = ROOT.parent / "shared" / "data" / "mocap" / "cmu" / "131_01_walk.bvh"  # ../shared beside the checkout
 CMU_MAP = ROOT / "configs" / "retarget" / "cmu.yaml"
 
 
 @pytest.fixture(scope="module")
-def walk(g1_model, robot):
+def walk(g1_model, robot, cmu_dir: Path):
     cfg = load_map(CMU_MAP)
     # 4.3–5.8 s: two steps of the straight walk (the clip also holds a crouch and a high knee raise)
-    source = read_bvh(WALK, unit_m=cfg.unit_m, up=cfg.up).to_source().slice_time(4.3, 5.8)
+    source = read_bvh(cmu_dir / "131_01_walk.bvh", unit_m=cfg.unit_m, up=cfg.up).to_source().slice_time(4.3, 5.8)
     kin = MotionKinematics(g1_model, robot)
     result = retarget(source, cfg, kin=kin)
     report, _ = measure(result, g1_model, robot, tolerance_m=cfg.ground_tolerance_m)

@@ -46,10 +46,8 @@ def test_a_map_naming_joints_the_source_lacks(capsys, tmp_path: Path) -> None:
     assert code == 2 and "map 'cmu': the source has no joint" in err and "source joints: Hips, Hips_end" in err
 
 
-def test_a_clip_too_short_to_retarget_is_refused(capsys, tmp_path: Path) -> None:
-    walk = Path(__file__).resolve().parents[4] / "shared" / "data" / "mocap" / "cmu" / "131_01_walk.bvh"
-    if not walk.is_file():
-        pytest.skip(f"{walk} is not here (the CMU clips live in ../shared/data)")
+def test_a_clip_too_short_to_retarget_is_refused(capsys, tmp_path: Path, cmu_dir: Path) -> None:
+    walk = cmu_dir / "131_01_walk.bvh"
     out = tmp_path / "o.npz"
     # 4.00 … 4.05 s of a 120 fps take: 6 frames (the one at 4.05 s is past the end by rounding), 5/120 = 0.042 s
     code, err = run(capsys, str(walk), "--map", CMU, "-o", str(out), "--start", "4", "--end", "4.05")
