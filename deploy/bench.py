@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from g1stack.contract.timing_stats import median_p99
+
 GOAL_RATIO = 2.0
 """Per-tick compute over a bare onnxruntime call of the same model that the issue asks for."""
 
@@ -46,8 +48,7 @@ SHIPPED_SQUAT = Path(__file__).resolve().parents[1] / "policies" / "g1_squat_dee
 
 
 def _stats_us(ns: np.ndarray) -> dict[str, float]:
-    ns = np.asarray(ns, dtype=np.float64)
-    return {"median_us": float(np.median(ns) / 1e3), "p99_us": float(np.percentile(ns, 99) / 1e3)}
+    return median_p99(ns, "us")
 
 
 class _NanInjector:

@@ -68,6 +68,7 @@ from g1stack.contract.obs_terms import MOTION_INPUTS, OBS_TERMS, ObsInputs
 from g1stack.contract.policy_spec import MotionRef, PolicySpec
 from g1stack.contract.robot_spec import RobotSpec
 from g1stack.contract.rotations import quat_mul
+from g1stack.contract.timing_stats import median_p99
 from g1stack.deploy import kernels
 from g1stack.deploy.errors import PolicyLoadError
 from g1stack.hw_drivers.types import JointCommand, RobotState
@@ -970,7 +971,7 @@ def _backend_joint_mismatches(spec: PolicySpec, robot: RobotSpec, names: tuple[s
 
 
 def _stats(prefix: str, ns: np.ndarray) -> dict[str, float]:
-    return {f"{prefix}_median_us": float(np.median(ns)) / 1e3, f"{prefix}_p99_us": float(np.percentile(ns, 99)) / 1e3}
+    return median_p99(ns, "us", prefix=f"{prefix}_")
 
 
 def measure_tick(

@@ -10,12 +10,12 @@ scheduling on these 2 cores: an upper bound of the host-side cost, not a measure
 from __future__ import annotations
 
 import platform
-import statistics
 import time
 from typing import Any
 
 import numpy as np
 
+from g1stack.contract.timing_stats import median_p99 as timing_median_p99
 from g1stack.hw_drivers import registry
 from g1stack.hw_drivers.codecs import bench as codec_bench
 from g1stack.hw_drivers.types import JointCommand
@@ -27,12 +27,11 @@ EXCHANGES = {"can": "can_29_motor_exchange", "serial": "rs485_bus_cycle_29_motor
 
 def median_p99(samples: list[float], period_us: float = PERIOD_US) -> dict[str, float]:
     """Median and p99 of timings in µs, also as fractions of ``period_us`` (the 2 ms period at 500 Hz)."""
-    ordered = sorted(samples)
-    median = statistics.median(ordered)
-    p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
+    stats = timing_median_p99(np.asarray(samples, dtype=np.float64) * 1e3, "us")
+    median, p99 = stats["median_us"], stats["p99_us"]
     return {"median_us": round(median, 1), "p99_us": round(p99, 1),
             "median_fraction_of_period": round(median / period_us, 4),
-            "p99_fraction_of_period": round(p99 / period_us, 4), "samples": len(ordered)}  # fmt: skip
+            "p99_fraction_of_period": round(p99 / period_us, 4), "samples": len(samples)}  # fmt: skip
 
 
 def exchange_timing(backend: str, cycles: int) -> dict[str, Any]:

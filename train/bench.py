@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from g1stack.contract.timing_stats import median_p99
+
 GOAL_RATIO = 0.85
 """Env policy steps/s over bare physics steps/s that the issue asks for."""
 BLOCK_STEPS = 20
@@ -60,8 +62,7 @@ EVAL_LOG = "eval.jsonl"
 
 
 def _stats_ms(ns: np.ndarray) -> dict[str, float]:
-    ns = np.asarray(ns, dtype=np.float64)
-    return {"median_ms": float(np.median(ns) / 1e6), "p99_ms": float(np.percentile(ns, 99) / 1e6)}
+    return median_p99(ns, "ms")
 
 
 # -- 1. env throughput ----------------------------------------------------------------------------------------------

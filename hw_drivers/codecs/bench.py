@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import statistics
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -20,6 +19,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from g1stack.contract import g1_robot_spec
+from g1stack.contract.timing_stats import median_p99
 from g1stack.hw_drivers.codecs import gom8010, mit_can
 from g1stack.hw_drivers.codecs.crc import crc32_unitree
 from g1stack.hw_drivers.codecs.unitree_hg import LowCmdCodec, LowState, LowStateCodec
@@ -36,10 +36,9 @@ def _time(fn: Callable[[], object], iterations: int, warmup: int) -> dict[str, f
     for _ in range(iterations):
         t0 = clock()
         fn()
-        samples.append((clock() - t0) / 1000.0)
-    samples.sort()
-    median = statistics.median(samples)
-    p99 = samples[min(len(samples) - 1, int(0.99 * len(samples)))]
+        samples.append(clock() - t0)
+    stats = median_p99(samples, "us")
+    median, p99 = stats["median_us"], stats["p99_us"]
     return {
         "median_us": round(median, 2),
         "p99_us": round(p99, 2),
