@@ -1,5 +1,6 @@
-"""Makes the toy env importable as ``adversarial_toy_env`` and runs these tests on one torch thread (tiny networks
-gain nothing from more; on a shared 2-core machine thread contention makes them much slower)."""
+"""Makes the toy env importable as ``adversarial_toy_env`` (and the PPO one it extends) and runs these tests on
+one torch thread (tiny networks gain nothing from more; on a shared 2-core machine thread contention makes them
+much slower)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,9 @@ import pytest
 import torch
 
 HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
+for folder in (HERE, HERE.parent / "ppo"):  # adversarial_toy_env builds on ppo_toy_env's point mass
+    if str(folder) not in sys.path:
+        sys.path.insert(0, str(folder))
 
 
 @pytest.fixture(autouse=True)

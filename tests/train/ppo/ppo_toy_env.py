@@ -22,22 +22,31 @@ X_LIMIT = 3.0
 
 
 class PointMassEnv:
-    """N independent point masses; all state in (N,) arrays, no per-env loops."""
+    """N independent point masses; all state in (N,) arrays, no per-env loops.
+
+    ``episode_steps`` and ``x_limit`` (inf: never terminate) default to the module's figures; a subclass changes
+    the reward by overriding :meth:`reward` (the adversarial tests' toy env does)."""
 
     obs_dim = 1
     critic_obs_dim = 2
     num_actions = 1
 
-    def __init__(self, num_envs: int = 64) -> None:
+    def __init__(self, num_envs: int = 64, *, episode_steps: int = EPISODE_STEPS, x_limit: float = X_LIMIT) -> None:
         self.num_envs = num_envs
+        self.episode_steps = episode_steps
+        self.x_limit = x_limit
         self.rng = np.random.default_rng(0)
         self.x = np.zeros(num_envs)
         self.t = np.zeros(num_envs, dtype=np.int64)
 
     def _obs(self) -> tuple[np.ndarray, np.ndarray]:
         obs = self.x[:, None].astype(np.float32)
-        critic = np.stack([self.x, self.t / EPISODE_STEPS], axis=1).astype(np.float32)
+        critic = np.stack([self.x, self.t / self.episode_steps], axis=1).astype(np.float32)
         return obs, critic
+
+    def reward(self) -> np.ndarray:
+        """r_t = −x_{t+1}², after the move. Shape: (N,)."""
+        return -np.square(self.x)
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         if seed is not None:
@@ -50,9 +59,9 @@ class PointMassEnv:
         assert actions.shape == (self.num_envs, 1) and actions.dtype == np.float32
         self.x = self.x + DT * np.clip(actions[:, 0].astype(np.float64), -1.0, 1.0)
         self.t += 1
-        reward = -np.square(self.x)
-        terminated = np.abs(self.x) > X_LIMIT
-        truncated = (self.t >= EPISODE_STEPS) & ~terminated
+        reward = self.reward()
+        terminated = np.abs(self.x) > self.x_limit
+        truncated = (self.t >= self.episode_steps) & ~terminated
         _, final_critic = self._obs()
         done = terminated | truncated
         self.x[done] = self.rng.uniform(-2.0, 2.0, int(done.sum()))
