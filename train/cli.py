@@ -4,7 +4,7 @@ Module level stays light (argparse only): the handlers import the training code 
 ``g1stack --help`` stays instant. How a config is resolved, lowest to highest precedence:
 
 1. the TrainConfig defaults;
-2. ``--config configs/train/<preset>.yaml`` (or, with ``--resume`` and no ``--config``, the run's own
+2. ``--config NAME`` (the packaged ``configs/train/NAME.yaml``) or ``--config PATH`` (or, with ``--resume`` and no ``--config``, the run's own
    ``config.yaml``);
 3. the flags (``--method``, ``--motion``, ``--iterations``, ``--num-envs``, ``--seed``, ``--reward``,
    ``--randomization``);
@@ -50,17 +50,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "config is saved as RUN/config.yaml before training starts. Ctrl-C keeps the last checkpoint\n"
             "(every runner.save_interval iterations): continue with --resume. docs/train.md.\n\n"
             "examples:\n"
-            "  g1stack train --config configs/train/deepmimic_squat.yaml        # the shipped policy's recipe\n"
-            "  g1stack train --config configs/train/smoke.yaml --run runs/smoke        # 2 iterations, seconds\n"
+            "  g1stack train --config deepmimic_squat                   # the shipped policy's recipe, by name\n"
+            "  g1stack train --config smoke --run runs/smoke            # 2 iterations, seconds\n"
+            "  g1stack train --list-presets                             # the recipes that ship with g1stack\n"
             "  g1stack train --motion squat --iterations 500 --num-envs 128 --run runs/squat\n"
             "  g1stack train --run runs/squat --resume --iterations 800              # continue to 800\n"
-            "  g1stack train --config configs/train/anchor_tracking.yaml --set ppo.learning_rate=5.0e-4\n"
+            "  g1stack train --config anchor_tracking --set ppo.learning_rate=5.0e-4\n"
+            "  g1stack train --config my_recipe.yaml --run runs/mine   # a preset file of your own, by path\n"
             "  g1stack train --method amp --motion arm_wave squat --no-export --set amp.task=heading_velocity\n"
             "  g1stack train --method add --motion squat --run runs/squat-add\n"
             "  g1stack train --motion walk.npz --randomization no_actuator_latency --print-config"
         ),
     )
-    train.add_argument("--config", metavar="YAML", help="training preset (configs/train/<preset>.yaml)")
+    train.add_argument(
+        "--config",
+        metavar="NAME_OR_YAML",
+        help="training preset: a name from --list-presets (configs/train/NAME.yaml, shipped in the package) or a path",
+    )
+    train.add_argument(
+        "--list-presets", action="store_true", help="list the training presets that ship with g1stack and exit"
+    )
     train.add_argument(
         "--method",
         choices=METHOD_CHOICES,
@@ -226,10 +235,23 @@ def _train(args: argparse.Namespace) -> int:
     from g1stack.contract.errors import G1StackError
     from g1stack.train.config_io import ConfigError
 
+    if args.list_presets:
+        return _list_presets()
     try:
         return _train_checked(args)
     except ConfigError as exc:  # a ValueError, not a G1StackError: give it the one-line treatment (exit 2)
         raise G1StackError(str(exc)) from None
+
+
+def _list_presets() -> int:
+    from g1stack.presets import list_presets, preset_summary, presets_root
+
+    names = list_presets("train")
+    width = max(map(len, names), default=0)
+    for name in names:
+        print(f"{name:<{width}}  {preset_summary(presets_root() / 'train' / f'{name}.yaml')}")
+    print(f"\n{len(names)} presets in {presets_root() / 'train'}; use one with: g1stack train --config NAME")
+    return 0
 
 
 def _train_checked(args: argparse.Namespace) -> int:
@@ -250,7 +272,12 @@ def _train_checked(args: argparse.Namespace) -> int:
                 "and at its end); start a new run instead"
             )
         saved = load_config(run_dir / CONFIG_FILE)
-    base = Path(args.config) if args.config else (run_dir / CONFIG_FILE if saved is not None else None)
+    if args.config:
+        from g1stack.presets import resolve_preset
+
+        base: Path | None = resolve_preset("train", args.config)
+    else:
+        base = run_dir / CONFIG_FILE if saved is not None else None
     cfg = resolve_config(args, base)
     if saved is not None:
         # train() keeps the run's own settings on resume, all but the runner's: refuse a flag that would change

@@ -431,7 +431,7 @@ def _render_or_error(render: Callable[[], dict[str, Any]]) -> dict[str, Any]:
 
 
 def resolve_policy(path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
-    """``(policy.onnx, config.yaml or None)`` for an ONNX file or a run folder.
+    """``(policy.onnx, config.yaml or None)`` for an ONNX file, a run folder or a shipped policy's name.
 
     A run folder gives ``<run>/export/policy.onnx`` and ``<run>/config.yaml``; an export folder its
     ``policy.onnx``; an ONNX file inside ``<run>/export/`` also picks up that run's config.yaml.
@@ -450,7 +450,13 @@ def resolve_policy(path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
     elif p.is_file():
         onnx = p
     else:
-        raise EvalError(f"{p}: no such policy file or run folder")
+        from g1stack.presets import PresetNotFound
+        from g1stack.presets import resolve_policy as resolve_shipped
+
+        try:
+            onnx = resolve_shipped(path)  # a policy that ships with g1stack, by name
+        except PresetNotFound as exc:
+            raise EvalError(str(exc)) from None
     run_dir = onnx.parent.parent if onnx.parent.name == EXPORT_DIR else (p if p.is_dir() else None)
     config = run_dir / CONFIG_FILE if run_dir is not None else None
     return onnx.resolve(), (config.resolve() if config is not None and config.is_file() else None)

@@ -55,6 +55,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "the reference motion as a translucent green ghost) and, with --sim2sim, the sim2sim run into\n"
             "DIR/sim2sim/render/. run.mp4 only when ffmpeg is installed. Needs EGL or OSMesa without a display.\n\n"
             "examples:\n"
+            "  g1stack eval --policy g1_squat_deepmimic              # the policy that ships with g1stack\n"
             "  g1stack eval runs/stand_01\n"
             "  g1stack eval runs/stand_01/export/policy.onnx --episodes 64 --seed 3 --randomization none\n"
             "  g1stack eval runs/stand_01 --randomization no_actuator_latency --pushes --json\n"
@@ -62,7 +63,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "  g1stack eval runs/stand_01 --sim2sim --render"
         ),
     )
-    p.add_argument("policy", metavar="POLICY_OR_RUN", help="an exported policy.onnx, or a training run folder")
+    p.add_argument(
+        "policy",
+        nargs="?",
+        metavar="POLICY_OR_RUN",
+        help="an exported policy.onnx, a training run folder, or the name of a shipped policy (g1_squat_deepmimic)",
+    )
+    p.add_argument("--policy", dest="policy_option", metavar="NAME_OR_PATH", help="the same, as an option")
     p.add_argument(
         "--episodes", type=int, default=32, metavar="N", help="episodes, run as N parallel envs (default 32)"
     )
@@ -112,15 +119,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def default_out_dir(onnx_path: Path) -> Path:
-    """``<run>/eval`` for ``<run>/export/policy.onnx``, else ``eval_<stem>`` beside the ONNX."""
+    """``<run>/eval`` for ``<run>/export/policy.onnx``, ``eval_<name>`` in the working folder for a shipped
+    policy (never inside the installed package), else ``eval_<stem>`` beside the ONNX."""
+    from g1stack.presets import policies_root
+
     if onnx_path.parent.name == "export":
         return onnx_path.parent.parent / "eval"
+    if onnx_path.resolve().parent.parent == policies_root().resolve():
+        return Path(f"eval_{onnx_path.parent.name}")
     return onnx_path.parent / f"eval_{onnx_path.stem}"
 
 
 def _eval(args: argparse.Namespace) -> int:
     from g1stack.train.eval import EvalError, evaluate_onnx, parse_perturbation, perturbation_options, resolve_policy
 
+    if (args.policy is None) == (args.policy_option is None):
+        raise EvalError("name the policy once: g1stack eval POLICY_OR_RUN, or g1stack eval --policy NAME_OR_PATH")
+    args.policy = args.policy if args.policy is not None else args.policy_option
     if args.episodes < 1:
         raise EvalError(f"--episodes must be >= 1, got {args.episodes}")
     if args.threads is not None and args.threads < 1:

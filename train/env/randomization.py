@@ -504,12 +504,20 @@ def _body_id(model: mujoco.MjModel, name: str) -> int:
     return int(bid)
 
 
+# Per-geom contact parameters a priority decides between. MuJoCo < 4.1 also has a per-geom ``geom_solmix`` (the
+# weight of an equal-priority mix); 4.1 replaced it with the global ``opt.solmix``/``opt.fricmix``, which no priority
+# changes, so only the per-geom arrays the model actually has are compared.
+_PRIORITY_DECIDED_GEOM_PARAMETERS = ("geom_solref", "geom_solimp", "geom_condim", "geom_solmix", "geom_margin", "geom_gap")
+
+
 def _check_priority_is_friction_only(model: mujoco.MjModel, randomised: np.ndarray, others: np.ndarray) -> None:
     """Raising the priority of the randomised geoms must change only which friction a contact uses: their
     contact parameters must equal those of every other colliding geom."""
     collides = (model.geom_contype[others] != 0) | (model.geom_conaffinity[others] != 0)
     others = others[collides]
-    for name in ("geom_solref", "geom_solimp", "geom_condim", "geom_solmix", "geom_margin", "geom_gap"):
+    for name in _PRIORITY_DECIDED_GEOM_PARAMETERS:
+        if not hasattr(model, name):
+            continue
         values = getattr(model, name)
         reference = values[randomised[0]]
         if not (np.all(values[randomised] == reference) and np.all(values[others] == reference)):

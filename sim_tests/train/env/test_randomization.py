@@ -310,6 +310,45 @@ def test_friction_draw_is_the_contact_friction(base: mujoco.MjModel, idx: G1Indi
     assert every.friction_geom_ids.size > randomizer.friction_geom_ids.size  # knees, hands, torso... too
 
 
+def test_randomised_contacts_match_the_floors_but_for_sliding_friction(base: mujoco.MjModel, idx: G1Indices) -> None:
+    """The priority raise must change only the sliding friction of a contact. The same pose is evaluated on the
+    base model and on a fully randomised one (friction on every colliding geom); every other contact parameter
+    (solref, solimp, condim, margin, torsional and rolling friction) must be the same, whatever mixing rule this
+    MuJoCo version has (per-geom solmix before 4.1, opt.solmix/opt.fricmix since)."""
+    models = clone_models(base, 1)
+    cfg = DomainRandomizationConfig(friction=Range(0.35, 0.35), friction_geoms="all")
+    ModelRandomizer(base, cfg, idx).apply(models, [0], np.random.default_rng(11))
+    poses = []
+    for m in (base, models[0]):
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        d.qpos[2] -= 0.01  # m: push the feet 1 cm into the floor so contacts exist without stepping
+        mujoco.mj_forward(m, d)
+        poses.append(d)
+    plain, randomised = poses
+    assert plain.ncon == randomised.ncon > 0
+    n = plain.ncon
+    for field in ("solref", "solreffriction", "solimp", "dim", "includemargin", "geom1", "geom2"):
+        np.testing.assert_array_equal(
+            getattr(randomised.contact, field)[:n], getattr(plain.contact, field)[:n], err_msg=field
+        )
+    # contact.friction: two tangential (sliding), one torsional, two rolling coefficients
+    np.testing.assert_array_equal(randomised.contact.friction[:n, 2:], plain.contact.friction[:n, 2:])
+    np.testing.assert_array_equal(randomised.contact.friction[:n, :2], 0.35)
+    np.testing.assert_array_equal(plain.contact.friction[:n, :2], 1.0)
+
+
+def test_friction_refused_where_the_priority_would_change_more_than_friction(
+    base: mujoco.MjModel, idx: G1Indices
+) -> None:
+    floor = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+    softer = clone_models(base, 1)[0]
+    softer.geom_solref[floor, 0] = 0.05  # s: a softer floor than the feet
+    with pytest.raises(ValueError, match="their solref too"):
+        ModelRandomizer(softer, DomainRandomizationConfig(), idx)
+    ModelRandomizer(softer, DomainRandomizationConfig(friction=None), idx)  # friction off: nothing to refuse
+
+
 # -- per-env draws and pushes --------------------------------------------------------------------------------------
 
 

@@ -173,7 +173,10 @@ def test_add_discriminator_learns_that_only_zero_error_is_perfect() -> None:
     with torch.no_grad():
         r_zero = add_reward(hook.discriminator(torch.zeros(1, 64))).item()
         r_policy = add_reward(hook.discriminator(torch.tensor(env.value, dtype=torch.float32))).mean().item()
-    assert r_zero > 1.0 > 0.3 > r_policy  # −log(1 − D): large at perfect tracking, small far from it
+    # −log(1 − D): large at perfect tracking, small far from it. r_policy lands at 0.20–0.30 depending on torch's
+    # thread count and what ran before in the process (0.302 once in the full suite), so the bound has margin.
+    assert r_zero > 1.0 > 0.4 > r_policy
+    assert r_zero > 3.0 * r_policy
     assert len(hook.replay) == 30 * 256  # every iteration's Δ joined the replay buffer
 
 
