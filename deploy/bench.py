@@ -43,7 +43,6 @@ GOAL_RATIO = 2.0
 STAGES = ("obs", "inference", "decode", "safety", "encode")
 """The tick's compute stages, in order (``compute`` is their sum per tick)."""
 
-SHIPPED_SQUAT = Path(__file__).resolve().parents[1] / "policies" / "g1_squat_deepmimic" / "policy.onnx"
 """The shipped squat tracking policy (159 → 512 → 256 → 128 → 29, with its reference motion), in a checkout."""
 
 
@@ -348,10 +347,9 @@ def run(
             "tick": {},
         }
         ticks = report["tick"]
-        if SHIPPED_SQUAT.is_file():
-            ticks["squat"] = measure_tick_cost(SHIPPED_SQUAT, iterations=iterations)
-        else:
-            ticks["squat"] = {"skipped": f"{SHIPPED_SQUAT} not found (an installed package ships no policies)"}
+        from g1stack.presets import shipped_policy_path
+
+        ticks["squat"] = measure_tick_cost(shipped_policy_path(), iterations=iterations)
         ticks["standing"] = measure_tick_cost(standing, iterations=iterations)
         ticks["mlp"] = measure_tick_cost(mlp, iterations=iterations)
         if daemon:

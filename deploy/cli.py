@@ -57,13 +57,19 @@ def _register_deploy(subparsers: argparse._SubParsersAction, fmt: type) -> None:
         ),
     )
     source = deploy.add_mutually_exclusive_group(required=True)
-    source.add_argument("--profile", metavar="YAML", help="deploy profile (configs/deploy/<name>.yaml)")
+    source.add_argument(
+        "--profile", metavar="NAME_OR_YAML", help="deploy profile: a name (configs/deploy/NAME.yaml, shipped) or a path"
+    )
     source.add_argument(
         "--backend",
         choices=("sim",),
         help="sim: the MuJoCo G1 in real time, STAND gains that stand unaided, the builtin standing policy",
     )
-    deploy.add_argument("--policy", metavar="ONNX", help="policy to arm (overrides the profile's)")
+    deploy.add_argument(
+        "--policy",
+        metavar="ONNX_OR_NAME",
+        help="policy to arm (overrides the profile's): an ONNX path or a shipped policy's name (g1_squat_deepmimic)",
+    )
     deploy.add_argument(
         "--hold",
         choices=("none", "band", "fixed"),
@@ -201,9 +207,16 @@ def _deploy(args: argparse.Namespace) -> int:
     if args.hold and not args.backend:
         raise G1StackError("deploy: --hold applies to --backend sim; set hardware.options.hold in the profile")
     sim = args.backend == "sim"
-    config = default_sim_config(hold=args.hold or "none") if sim else load_deploy_config(args.profile)
+    from g1stack.presets import resolve_policy, resolve_preset
+
+    config = (
+        default_sim_config(hold=args.hold or "none")
+        if sim
+        else load_deploy_config(resolve_preset("deploy", args.profile))
+    )
     if args.policy:
-        config = config.replace(policy=PolicyConfig(path=str(Path(args.policy).expanduser().resolve())))
+        policy = resolve_policy(Path(args.policy).expanduser())
+        config = config.replace(policy=PolicyConfig(path=str(policy.resolve())))
     if args.startup:
         config = config.replace(startup=StartupConfig(state=args.startup))
     elif args.headless and args.backend == "sim":

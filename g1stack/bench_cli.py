@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-SHIPPED_POLICY = "policies/g1_squat_deepmimic/policy.onnx"
+SHIPPED_POLICY = "g1_squat_deepmimic"  # by name: g1stack.presets
 """``bench train`` also measures the env driven by this policy when it exists (relative to the working folder)."""
 
 
@@ -90,7 +89,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--policy",
         metavar="ONNX",
         help="also time the env driven by this tracking policy (long episodes, few resets: late training); default: "
-        f"{SHIPPED_POLICY} when it exists; 'none' to skip",
+        f"the shipped {SHIPPED_POLICY}; 'none' to skip",
     )
     tr.add_argument("--json", action="store_true", help="print JSON on one line (default: the same, indented)")
     tr.set_defaults(handler=_train)
@@ -151,12 +150,14 @@ def _train(args: argparse.Namespace) -> int:
         raise G1StackError("bench train: --num-envs and --threads must be >= 1 and --seconds > 0")
     if args.no_throughput and args.run is None and args.compare is None:
         raise G1StackError("bench train: --no-throughput leaves nothing to do without --run or --compare")
-    policy = args.policy
-    if policy is None and Path(SHIPPED_POLICY).is_file():
-        policy = SHIPPED_POLICY
+    from g1stack.presets import resolve_policy, shipped_policy_path
+
+    policy = None if args.policy in (None, "none") else str(resolve_policy(args.policy))
+    if args.policy is None:
+        policy = str(shipped_policy_path())  # always packaged
     report = run(num_envs=args.num_envs, threads=args.threads, seconds=args.seconds, run_dir=args.run,
                  compare=args.compare, throughput=not args.no_throughput,
-                 policy=None if args.policy == "none" else policy)  # fmt: skip
+                 policy=policy)  # fmt: skip
     print(json.dumps(report, indent=2 if not args.json else None))
     return 0
 

@@ -60,7 +60,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     source = mon.add_mutually_exclusive_group(required=True)
-    source.add_argument("--profile", help="backend profile YAML (configs/hw/…)")
+    source.add_argument(
+        "--profile", metavar="NAME_OR_YAML", help="backend profile: a name (configs/hw/NAME.yaml, shipped) or a path"
+    )
     source.add_argument("--simulated", metavar="BACKEND", help="a backend against its simulated device")
     mon.add_argument("--rate", type=float, default=5.0, help="table refreshes per second (default 5)")
     mon.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
@@ -122,7 +124,12 @@ def _monitor(args: argparse.Namespace) -> int:
     if args.rate <= 0:
         raise HardwareError("hw monitor: --rate must be > 0")
     pair = registry.simulated_pair(args.simulated) if args.simulated else None
-    backend = pair.backend if pair else registry.open_backend(args.profile)
+    if pair is None:
+        from g1stack.presets import resolve_preset
+
+        backend = registry.open_backend(resolve_preset("hw", args.profile))
+    else:
+        backend = pair.backend
     period = 1.0 / args.rate
     interactive = sys.stdout.isatty()
     try:

@@ -10,7 +10,9 @@
 # cannot interoperate with the robot's 0.10 (type-object errors; the 0.10 side crashes).
 #
 # Idempotent: exits early when `import cyclonedds` already gives 0.10.2. apt-get runs only when the headers are
-# missing and we are root; otherwise the script says what to run. Exit status 0 = installed.
+# missing and we are root; otherwise the script says what to run. Exit status: 0 = installed; 3 = the C library is
+# missing and cannot be installed here (no root or no apt-get): `make install` goes on without DDS and says so;
+# anything else = a real failure.
 set -euo pipefail
 
 CYCLONEDDS_VERSION="0.10.2"
@@ -65,9 +67,10 @@ else
             fi
             DEBIAN_FRONTEND=noninteractive apt-get install -y -qq cyclonedds-dev >/dev/null
         else
-            die "the Cyclone DDS 0.10 C headers are missing (/usr/include/dds/dds.h). Run as root:
+            say "the Cyclone DDS 0.10 C headers are missing (/usr/include/dds/dds.h) and this is not root. Run:
     sudo apt-get update && sudo apt-get install -y cyclonedds-dev
 or build Cyclone DDS 0.10.2 from source, then re-run with CYCLONEDDS_HOME=<its install prefix>."
+            exit 3
         fi
     fi
     [ -f /usr/include/dds/dds.h ] || die "cyclonedds-dev installed but /usr/include/dds/dds.h is missing"

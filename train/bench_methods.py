@@ -24,7 +24,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-DEFAULT_CONFIG = "configs/train/deepmimic_squat.yaml"
+DEFAULT_CONFIG = "deepmimic_squat"
+"""The training preset, by name (g1stack.presets)."""
 DEFAULT_METHODS = ("deepmimic", "amp", "add")
 EVAL_FIGURES = ("success_rate", "fall_rate", "body_pos_error_m", "root_pos_error_m", "joint_error_rad")
 """The final evaluation's figures in the table (errors: the mean over episodes of each episode's mean)."""

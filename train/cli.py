@@ -4,8 +4,8 @@ Module level stays light (argparse only): the handlers import the training code 
 ``g1stack --help`` stays instant. How a config is resolved, lowest to highest precedence:
 
 1. the TrainConfig defaults;
-2. ``--config NAME`` (the packaged ``configs/train/NAME.yaml``) or ``--config PATH`` (or, with ``--resume`` and no ``--config``, the run's own
-   ``config.yaml``);
+2. ``--config NAME`` (the packaged ``configs/train/NAME.yaml``) or ``--config PATH`` (or, with ``--resume`` and
+   no ``--config``, the run's own ``config.yaml``);
 3. the flags (``--method``, ``--motion``, ``--iterations``, ``--num-envs``, ``--seed``, ``--reward``,
    ``--randomization``);
 4. each ``--set key.path=value``, in order.
@@ -272,12 +272,7 @@ def _train_checked(args: argparse.Namespace) -> int:
                 "and at its end); start a new run instead"
             )
         saved = load_config(run_dir / CONFIG_FILE)
-    if args.config:
-        from g1stack.presets import resolve_preset
-
-        base: Path | None = resolve_preset("train", args.config)
-    else:
-        base = run_dir / CONFIG_FILE if saved is not None else None
+    base = args.config if args.config else (run_dir / CONFIG_FILE if saved is not None else None)
     cfg = resolve_config(args, base)
     if saved is not None:
         # train() keeps the run's own settings on resume, all but the runner's: refuse a flag that would change

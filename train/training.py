@@ -101,9 +101,13 @@ def load_config(
 ) -> TrainConfig:
     """The defaults, then the YAML preset ``path`` (if any), then each override mapping, validated at the end.
 
-    A preset may start from another: ``extends: deepmimic_squat.yaml`` (a path relative to the preset's folder)
-    reads that file first and merges this one over it (nested mappings merged, lists and values replaced)."""
-    data = _preset_mapping(Path(path)) if path is not None else {}
+    ``path`` is a file, or the name of a packaged preset (``deepmimic_squat``: configs/train/deepmimic_squat.yaml,
+    g1stack.presets). A preset may start from another: ``extends: deepmimic_squat.yaml`` (a path relative to the
+    preset's folder) reads that file first and merges this one over it (nested mappings merged, lists and values
+    replaced)."""
+    from g1stack.presets import resolve_preset
+
+    data = _preset_mapping(resolve_preset("train", path)) if path is not None else {}
     for o in overrides or []:
         data = merge(data, o)
     return from_plain(TrainConfig, data)

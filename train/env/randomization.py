@@ -507,7 +507,14 @@ def _body_id(model: mujoco.MjModel, name: str) -> int:
 # Per-geom contact parameters a priority decides between. MuJoCo < 4.1 also has a per-geom ``geom_solmix`` (the
 # weight of an equal-priority mix); 4.1 replaced it with the global ``opt.solmix``/``opt.fricmix``, which no priority
 # changes, so only the per-geom arrays the model actually has are compared.
-_PRIORITY_DECIDED_GEOM_PARAMETERS = ("geom_solref", "geom_solimp", "geom_condim", "geom_solmix", "geom_margin", "geom_gap")
+_PRIORITY_DECIDED_GEOM_PARAMETERS = (
+    "geom_solref",
+    "geom_solimp",
+    "geom_condim",
+    "geom_solmix",
+    "geom_margin",
+    "geom_gap",
+)
 
 
 def _check_priority_is_friction_only(model: mujoco.MjModel, randomised: np.ndarray, others: np.ndarray) -> None:

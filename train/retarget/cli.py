@@ -73,9 +73,10 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from g1stack.contract.motion import save_motion, validate_against_robot
+    from g1stack.presets import resolve_preset
     from g1stack.train.retarget.mapping import load_map
 
-    cfg = load_map(args.map)
+    cfg = load_map(resolve_preset("retarget", args.map))
     changes: dict[str, object] = {}
     if args.fps is not None:
         changes["fps"] = args.fps
