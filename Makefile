@@ -86,7 +86,7 @@ format: $(STAMP)
 # run on it by `make test`. uv comes with the dev extra.
 lock: $(STAMP)
 	$(BIN)/uv pip compile pyproject.toml --all-extras --universal --python-version 3.11 \
-		--custom-compile-command "make lock" --quiet -o $(LOCK)
+		--upgrade --custom-compile-command "make lock" --quiet -o $(LOCK)
 	@echo "lock: $(LOCK) re-resolved; run make test before committing it"
 
 # The newest versions the pyproject ranges admit, in a venv of their own (torch stays the pinned CPU build, which

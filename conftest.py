@@ -23,3 +23,17 @@ def cmu_dir() -> Path:
         if folder and (Path(folder) / "131_01_walk.bvh").is_file():
             return Path(folder)
     pytest.skip(f"the CMU clips are not here: looked in {[f for f in MOCAP_DIRS if f]}; set $G1STACK_CMU_DIR")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests marked ``dds`` are skipped where cyclonedds is not installed, with the install's reason (the one line
+    `make install` wrote, or how to build it): the rest of the suite runs."""
+    from g1stack.hw_drivers.registry import unavailable_reason
+
+    reason = unavailable_reason("unitree_dds")
+    if reason is None:
+        return
+    skip = pytest.mark.skip(reason=reason)
+    for item in items:
+        if item.get_closest_marker("dds") is not None:
+            item.add_marker(skip)

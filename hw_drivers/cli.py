@@ -70,19 +70,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from g1stack.hw_drivers.registry import backend_entry, backend_names, missing_requirements
+    from g1stack.hw_drivers.registry import backend_entry, backend_names, missing_requirements, unavailable_reason
 
     rows = []
     for name in backend_names():
         entry, missing = backend_entry(name), missing_requirements(name)
         rows.append({"name": name, "available": not missing, "missing": missing, "extra": entry.extra,
-                     "description": entry.description})  # fmt: skip
+                     "reason": unavailable_reason(name), "description": entry.description})  # fmt: skip
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
     for row in rows:
-        status = "ok" if row["available"] else f"needs pip install 'g1stack[{row['extra']}]'"
-        print(f"{row['name']:<12} {status:<38} {row['description']}")
+        status = "ok" if row["available"] else f"not installed (extra: {row['extra']})"
+        print(f"{row['name']:<12} {status:<30} {row['description']}")
+    for row in rows:
+        if row["reason"]:
+            print(f"\n{row['reason']}")
     return 0
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import os
+import sys
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Any
 
@@ -43,7 +45,7 @@ def register_backend(entry: BackendEntry) -> None:
 
 
 for _entry in (
-    BackendEntry("sim", f"{_HW}.backends.sim:SimBackend", f"{_HW}.backends.sim:simulated_pair", None, ("mujoco",),
+    BackendEntry("sim", f"{_HW}.backends.sim:SimBackend", f"{_HW}.backends.sim:simulated_pair", "sim", ("mujoco",),
                  "MuJoCo G1 in real time or lock-step (PD at every physics step, latency, noise, elastic band)"),
     BackendEntry("unitree_dds", f"{_HW}.backends.unitree_dds:UnitreeDdsBackend",
                  f"{_HW}.devices.dds_g1:simulated_pair", "dds", ("cyclonedds",),
@@ -79,13 +81,34 @@ def missing_requirements(name: str) -> list[str]:
     return [m for m in backend_entry(name).requires if importlib.util.find_spec(m) is None]
 
 
+INSTALL_NOTES: dict[str, str] = {"unitree_dds": ".g1stack-no-dds"}
+"""Backend → the file in the environment's prefix where `make install` says why it left the backend out."""
+
+
+def unavailable_reason(name: str) -> str | None:
+    """Why the backend cannot be used here and how to enable it, in one line (None: usable).
+
+    The install's own note (INSTALL_NOTES, e.g. "DDS is off: … cannot be installed without root …") is the hint
+    where there is one; else the pip extra to install."""
+    missing = missing_requirements(name)
+    if not missing:
+        return None
+    entry = backend_entry(name)
+    note = Path(sys.prefix) / INSTALL_NOTES[name] if name in INSTALL_NOTES else None
+    if note is not None and note.is_file():
+        hint = note.read_text(encoding="utf-8").strip()
+    elif entry.extra == "dds":
+        hint = "scripts/install_cyclonedds.sh builds it (cyclonedds 0.10.2 against Debian's cyclonedds-dev)"
+    else:
+        hint = f"pip install 'g1stack[{entry.extra}]'" if entry.extra else "reinstall g1stack"
+    return f"backend {name!r} needs {', '.join(missing)}, which is not installed: {hint}"
+
+
 def _load(target: str, name: str) -> Any:
     module_name, _, attr = target.partition(":")
-    entry = backend_entry(name)
-    missing = missing_requirements(name)
-    if missing:
-        hint = f"pip install 'g1stack[{entry.extra}]'" if entry.extra else "reinstall g1stack"
-        raise BackendUnavailable(f"backend {name!r} needs {', '.join(missing)}, which is not installed: {hint}")
+    reason = unavailable_reason(name)
+    if reason is not None:
+        raise BackendUnavailable(reason)
     module = importlib.import_module(module_name)
     return getattr(module, attr)
 

@@ -15,6 +15,8 @@ import g1stack
 REPO = Path(__file__).resolve().parents[1]
 AREAS = {"g1stack": "g1stack", "contract": "g1stack.contract", "sim": "g1stack.sim", "train": "g1stack.train",
          "deploy": "g1stack.deploy", "hw_drivers": "g1stack.hw_drivers"}  # fmt: skip
+DATA_AREAS = {"configs": "g1stack.configs", "policies": "g1stack.policies"}
+"""Folders packaged for their data (presets, shipped policies), read through g1stack.presets."""
 
 
 def _run(code: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -76,9 +78,9 @@ def test_a_users_own_files_never_shadow_the_package(tmp_path: Path) -> None:
 def test_every_package_folder_is_listed_in_pyproject() -> None:
     tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
     config = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
-    assert config["package-dir"] == {v: k for k, v in AREAS.items()}
+    assert config["package-dir"] == {v: k for k, v in (AREAS | DATA_AREAS).items()}
     expected = set()
-    for folder, package in AREAS.items():
+    for folder, package in (AREAS | DATA_AREAS).items():
         for init in (REPO / folder).rglob("__init__.py"):
             rel = init.parent.relative_to(REPO / folder).parts
             expected.add(".".join((package, *rel)))

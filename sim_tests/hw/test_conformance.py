@@ -24,7 +24,7 @@ from g1stack.hw_drivers.devices.pair import SimPair
 from g1stack.hw_drivers.selftest import moderate_gains
 from g1stack.hw_drivers.types import JointCommand, JointFault, LifecycleError, RobotState
 
-BACKENDS = ("sim", "unitree_dds", "can", "serial", "dynamixel", "composite")
+BACKENDS = ("sim", pytest.param("unitree_dds", marks=pytest.mark.dds), "can", "serial", "dynamixel", "composite")
 CYCLE_S = 0.002
 """One exchange, s (the 500 Hz command rate of the G1)."""
 

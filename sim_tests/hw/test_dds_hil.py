@@ -17,6 +17,11 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import pytest
 
+from g1stack.hw_drivers.registry import unavailable_reason
+
+if (_no_dds := unavailable_reason("unitree_dds")) is not None:
+    pytest.skip(_no_dds, allow_module_level=True)
+
 from g1stack.contract import g1_robot_spec
 from g1stack.hw_drivers.base import Lifecycle
 from g1stack.hw_drivers.codecs.unitree_hg import NUM_MOTOR_SLOTS, LowCmd, LowCmdCodec

@@ -14,7 +14,14 @@ def test_hw_list_json_names_every_backend(capsys: pytest.CaptureFixture[str]) ->
     rows = {row["name"]: row for row in json.loads(capsys.readouterr().out)}
     assert set(rows) == {"sim", "unitree_dds", "can", "serial", "dynamixel", "composite"}
     assert rows["can"]["extra"] == "can"
-    assert all(row["available"] for row in rows.values()), rows  # make install puts every extra in
+    assert rows["sim"]["extra"] == "sim"
+    # make install puts every extra in; DDS only where cyclonedds could be built, and otherwise says why
+    for name, row in rows.items():
+        assert row["available"] == (row["reason"] is None), row
+        if name != "unitree_dds":
+            assert row["available"], row
+    if not rows["unitree_dds"]["available"]:
+        assert "cyclonedds" in rows["unitree_dds"]["reason"]
 
 
 def test_hw_selftest_passes_and_reports_figures(capsys: pytest.CaptureFixture[str]) -> None:
@@ -52,7 +59,11 @@ def test_hw_monitor_prints_the_joint_table(capsys: pytest.CaptureFixture[str]) -
 
 def test_hw_monitor_missing_profile(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
     assert main(["hw", "monitor", "--profile", str(tmp_path / "none.yaml"), "--duration", "0.1"]) == 2
-    assert "does not exist" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "none.yaml: no such file, and no hw preset of that name" in err
+    assert "unitree_dds_g1" in err  # the presets there are
+    assert main(["hw", "monitor", "--profile", "no_such_preset", "--duration", "0.1"]) == 2
+    assert "no_such_preset: no such file" in capsys.readouterr().err
 
 
 @pytest.mark.slow

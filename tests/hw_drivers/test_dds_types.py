@@ -15,6 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from g1stack.hw_drivers.registry import unavailable_reason
+
+if (_no_dds := unavailable_reason("unitree_dds")) is not None:
+    pytest.skip(_no_dds, allow_module_level=True)
+
 from g1stack.contract import g1_robot_spec
 from g1stack.hw_drivers import registry
 from g1stack.hw_drivers.backends.unitree_dds import UnitreeDdsBackend, UnitreeDdsConfig
