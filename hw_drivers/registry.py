@@ -10,8 +10,8 @@ import importlib
 import importlib.util
 import os
 import sys
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from g1stack.hw_drivers.base import HardwareBackend
