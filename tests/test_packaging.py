@@ -80,11 +80,18 @@ def test_every_package_folder_is_listed_in_pyproject() -> None:
     config = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
     assert config["package-dir"] == {v: k for k, v in (AREAS | DATA_AREAS).items()}
     expected = set()
-    for folder, package in (AREAS | DATA_AREAS).items():
+    for folder, package in AREAS.items():
         for init in (REPO / folder).rglob("__init__.py"):
             rel = init.parent.relative_to(REPO / folder).parts
             expected.add(".".join((package, *rel)))
-    assert set(config["packages"]) == expected
+    data_packages = set()
+    for folder, package in DATA_AREAS.items():  # every folder of data is a package, or its files are left out
+        for sub in (REPO / folder, *(p for p in (REPO / folder).rglob("*") if p.is_dir())):
+            if sub.name != "__pycache__":
+                data_packages.add(".".join((package, *sub.relative_to(REPO / folder).parts)))
+    assert set(config["packages"]) == expected | data_packages
+    missing_data = data_packages - set(config["package-data"])
+    assert not missing_data, f"no package-data entry, so their files would not be installed: {sorted(missing_data)}"
 
 
 def test_version_is_single_sourced() -> None:
