@@ -105,9 +105,12 @@ def load_config(
     g1stack.presets). A preset may start from another: ``extends: deepmimic_squat.yaml`` (a path relative to the
     preset's folder) reads that file first and merges this one over it (nested mappings merged, lists and values
     replaced)."""
-    from g1stack.presets import resolve_preset
+    from g1stack.presets import PresetNotFound, resolve_preset
 
-    data = _preset_mapping(resolve_preset("train", path)) if path is not None else {}
+    try:
+        data = _preset_mapping(resolve_preset("train", path)) if path is not None else {}
+    except PresetNotFound as exc:
+        raise ConfigError(str(exc)) from None
     for o in overrides or []:
         data = merge(data, o)
     return from_plain(TrainConfig, data)

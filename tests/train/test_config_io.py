@@ -123,8 +123,11 @@ def test_an_invalid_value_is_a_config_error_naming_the_section() -> None:
 
 
 def test_a_missing_or_non_mapping_preset_is_refused(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="no such config file"):
+    with pytest.raises(ConfigError, match=r"nope.yaml: no such file, and no train preset .*deepmimic_squat"):
         load_config(tmp_path / "nope.yaml")
+    with pytest.raises(ConfigError, match="deepmimic_sqaut: no such file"):
+        load_config("deepmimic_sqaut")  # a misspelt name lists the presets
+    assert load_config("smoke").as_dict() == load_config(PRESETS / "smoke.yaml").as_dict()
     bad = tmp_path / "list.yaml"
     bad.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="expected a mapping at the top level, got list"):

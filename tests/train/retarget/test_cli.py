@@ -30,7 +30,7 @@ def test_missing_map_and_malformed_bvh(capsys, tmp_path: Path) -> None:
     bvh = tmp_path / "bad.bvh"
     bvh.write_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 1 Qrotation\n}\nMOTION\nFrames: 0\n")
     code, err = run(capsys, str(bvh), "--map", str(tmp_path / "none.yaml"), "-o", str(tmp_path / "o.npz"))
-    assert code == 2 and "no such retarget map" in err
+    assert code == 2 and "none.yaml: no such file, and no retarget preset of that name (presets: cmu)" in err
     code, err = run(capsys, str(bvh), "--map", CMU, "-o", str(tmp_path / "o.npz"))
     assert code == 2 and "bad.bvh:5: unknown channel 'Qrotation' of joint 'Hips'" in err
 
