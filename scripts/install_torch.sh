@@ -21,7 +21,10 @@ CPU_INDEX="https://download.pytorch.org/whl/cpu"
 say() { printf 'install_torch: %s\n' "$*" >&2; }
 pip() { "$PYTHON" -m pip --quiet --disable-pip-version-check "$@"; }
 
-installed="$("$PYTHON" -c 'import torch; print(torch.__version__)' 2>/dev/null || true)"
+# The distribution's metadata, not `import torch`: that would warn when numpy is not installed yet.
+version_of_torch() { "$PYTHON" -c 'import importlib.metadata as m; print(m.version("torch"))' 2>/dev/null; }
+
+installed="$(version_of_torch || true)"
 if [ "${installed%%+*}" = "$VERSION" ]; then
     say "torch $installed already installed for $PYTHON"
     exit 0
@@ -44,5 +47,5 @@ else
     pip install --index-url "$CPU_INDEX" "torch==$VERSION"
 fi
 
-installed="$("$PYTHON" -c 'import torch; print(torch.__version__)')"
+installed="$(version_of_torch)"
 say "torch $installed installed for $PYTHON"
