@@ -448,7 +448,8 @@ class MotionRef:
     """The reference motion a tracking policy was trained on; deploy must load the same clip (same sha256)."""
 
     id: str
-    """Motion id, e.g. the clip's file stem ``"cmu_walk_01"``."""
+    """Motion id, e.g. the clip's file stem ``"cmu_walk_01"``: a plain file stem (no ``/`` or ``\\``, not
+    starting with a dot, no control characters), never a path — deploy opens ``<motion_dir>/<id>.npz``."""
     sha256: str
     """SHA-256 of the motion file's bytes, 64 lowercase hex digits."""
     fps: float
@@ -462,7 +463,7 @@ class MotionRef:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        set_(self, "id", _str("id", self.id))
+        set_(self, "id", _motion_id(self.id))
         sha = _str("sha256", self.sha256)
         if len(sha) != 64 or any(c not in "0123456789abcdef" for c in sha):
             raise SpecError("sha256", f"must be 64 lowercase hex digits, got {sha!r}")
@@ -470,6 +471,22 @@ class MotionRef:
         set_(self, "num_frames", _int("num_frames", self.num_frames, minimum=1))
         set_(self, "anchor_body", _str("anchor_body", self.anchor_body, allow_empty=True))
         set_(self, "source", _str("source", self.source, allow_empty=True))
+
+
+def _motion_id(value: object) -> str:
+    """A MotionRef id, refused unless it is a plain file stem (train.export's rule): a policy's metadata must not
+    choose which file deploy opens (``../elsewhere/x``, ``/etc/x``, ``..``, a hidden ``.x``)."""
+    text = _str("id", value)
+    if (
+        text.startswith(".")
+        or any(c in text for c in "/\\")
+        or any(ord(c) < 32 for c in text)
+        or len(text.encode("utf-8", "surrogatepass")) > 200
+    ):
+        raise SpecError(
+            "id", f"a motion id is a plain file stem such as 'walk_01' (no folders, no leading '.'), got {text!r}"
+        )
+    return text
 
 
 # -- the whole policy ----------------------------------------------------------------------------------------------

@@ -97,8 +97,27 @@ class PolicyConfig:
     """Proportional correction gain of the builtin standing policy, dimensionless, [0, 1/3)."""
     motion_dir: str | None = None
     """Folder of the reference motion ``<MotionRef.id>.npz`` (default: next to the ONNX file)."""
+    sha256: str | None = None
+    """Expected SHA-256 of ``path``'s bytes, 64 hex digits: another file is refused (``policy.sha256``) before it is
+    parsed. None: not pinned (``sha256sum policy.onnx`` gives the value)."""
+    max_bytes: int = 64 << 20
+    """Largest policy file read (at start and by ``ctl load-policy``), bytes; a larger one is refused unread."""
+    max_warmup_fraction: float = 0.5
+    """At load, p99 of the warm-up inferences must stay below this fraction of the policy period, else the policy is
+    refused (it would overrun in RUN), dimensionless; 1.0 switches the check off."""
 
     def __post_init__(self) -> None:
+        if self.sha256 is not None and (
+            not isinstance(self.sha256, str)
+            or len(self.sha256) != 64
+            or any(c not in "0123456789abcdef" for c in self.sha256.lower())
+        ):
+            raise DeployConfigError("policy.sha256", f"must be 64 hex digits, got {self.sha256!r}")
+        if self.sha256 is not None and self.builtin is not None:
+            raise DeployConfigError("policy.sha256", "pins a policy file: not with 'builtin'")
+        if isinstance(self.max_bytes, bool) or not isinstance(self.max_bytes, int) or self.max_bytes < 1024:
+            raise DeployConfigError("policy.max_bytes", f"must be an integer >= 1024, got {self.max_bytes!r}")
+        _finite("policy.max_warmup_fraction", self.max_warmup_fraction, lo_open=True, hi=1.0)
         if self.path is not None and self.builtin is not None:
             raise DeployConfigError("policy", "give 'path' or 'builtin', not both")
         if self.builtin is not None and self.builtin not in BUILTIN_POLICIES:

@@ -39,9 +39,10 @@ import yaml
 from g1stack.contract.errors import ContractMismatch, G1StackError
 from g1stack.contract.g1_constants import g1_robot_spec
 from g1stack.contract.robot_spec import RobotSpec
+from g1stack.deploy.admission import check_inference_time
 from g1stack.deploy.config import DeployConfig, StandConfig
 from g1stack.deploy.control_api import ControlServer, default_socket_path
-from g1stack.deploy.errors import PolicyLoadError
+from g1stack.deploy.errors import PolicyLoadError, PolicyTooSlow
 from g1stack.deploy.inputs import KeyboardInput, RemoteChords
 from g1stack.deploy.loop import (
     CommandMailbox,
@@ -72,6 +73,10 @@ DEFAULT_CONTROL_DT = 0.02
 
 class DaemonError(G1StackError):
     """The daemon cannot start or keep running (no state from the backend, a thread died, …)."""
+
+
+def _figures(figures: dict[str, float]) -> str:
+    return ", ".join(f"{k} {v:.3g}" for k, v in figures.items())
 
 
 # -- builtin policy ------------------------------------------------------------------------------------------------
@@ -215,6 +220,8 @@ class Daemon:
             robot=self.robot,
             control_dt=loop.control_dt,
             motion_dir=self.config.resolve(pc.motion_dir) if pc.motion_dir else None,
+            max_bytes=pc.max_bytes,
+            expected_sha256=pc.sha256 if pc.builtin is None else None,
         )
 
     def start(self) -> Daemon:
@@ -244,6 +251,8 @@ class Daemon:
         if self.runtime is not None:
             self.period_s = float(self.runtime.spec.control_dt)
             log.info("policy: %s", self.runtime.summary())
+            timing = check_inference_time(self.runtime, self.period_s, cfg.policy.max_warmup_fraction)
+            log.info("policy inference at load: %s", _figures(timing))
         elif cfg.loop.control_dt is not None:
             self.period_s = float(cfg.loop.control_dt)
         if cfg.loop.control_dt is not None and not math.isclose(cfg.loop.control_dt, self.period_s, rel_tol=1e-9):
@@ -426,8 +435,9 @@ class Daemon:
         req.reply(ok=True, state=self.machine.mode.name)
         self.stop(f"quit ({req.cause})")
 
-    def load_policy(self, path: str | os.PathLike[str]) -> dict[str, Any]:
-        """Load, check and swap in a policy; refused unless in DAMP or PASSIVE (the contract checks run first)."""
+    def load_policy(self, path: str | os.PathLike[str], *, sha256: str | None = None) -> dict[str, Any]:
+        """Load, check and swap in a policy; refused unless in DAMP or PASSIVE (the contract checks run first, then
+        the inference is timed against the period). ``sha256``: the file must have these bytes."""
         from g1stack.deploy.policy_runtime import PolicyRuntime
 
         if self.mode not in (Mode.DAMP, Mode.PASSIVE):
@@ -437,7 +447,12 @@ class Daemon:
             runtime = PolicyRuntime.load(
                 Path(path).expanduser(), backend_joint_names=backend.joint_names,
                 backend_provides=backend.provides, robot=self.robot, control_dt=self.period_s,
+                max_bytes=self.config.policy.max_bytes, expected_sha256=sha256,
             )  # fmt: skip
+            timing = check_inference_time(runtime, self.period_s, self.config.policy.max_warmup_fraction)
+        except PolicyTooSlow as exc:
+            log.warning("load-policy %s refused: %s", path, exc)
+            return {"ok": False, "error": str(exc), "refusal": "timing", "p99_ms": exc.p99_s * 1e3}
         except ContractMismatch as exc:
             log.warning("load-policy %s refused: %s", path, exc)
             return {"ok": False, "error": str(exc), "field": exc.field, "refusal": "contract"}
@@ -447,7 +462,7 @@ class Daemon:
         columns = self.blackbox.policy_columns(runtime.spec.obs.dim, runtime.spec.action.num_actions)
         reply = self.request("swap_policy", runtime=runtime, columns=columns)
         if reply.get("ok"):
-            log.info("policy loaded: %s", runtime.summary())
+            log.info("policy loaded: %s; inference at load: %s", runtime.summary(), _figures(timing))
         return reply
 
     def set_velocity(self, velocity: Any) -> dict[str, Any]:
@@ -495,7 +510,10 @@ class Daemon:
             path = req.get("path")
             if not isinstance(path, str) or not path:
                 return {"ok": False, "error": "load-policy needs 'path': the ONNX file"}
-            return self.load_policy(path)
+            sha256 = req.get("sha256")
+            if sha256 is not None and not isinstance(sha256, str):
+                return {"ok": False, "error": "load-policy 'sha256' must be the file's 64 hex digits"}
+            return self.load_policy(path, sha256=sha256)
         if op == "set-command":
             if "motion" in req:
                 return self.select_motion(req["motion"])

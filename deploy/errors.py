@@ -41,3 +41,25 @@ class DeployConfigError(G1StackError, ValueError):
 
     def __reduce__(self) -> tuple[type, tuple[str, str]]:
         return (type(self), (self.field, self.message))
+
+
+class PolicyTooSlow(G1StackError):
+    """A policy whose inference, timed at load, would not fit the period it must run at (refused before arming).
+
+    ``p99_s`` is the p99 of the timed inference calls, ``period_s`` the policy period, ``fraction`` the allowed share.
+    """
+
+    def __init__(self, path: str | Path, p99_s: float, period_s: float, fraction: float, runs: int) -> None:
+        super().__init__(
+            f"policy {str(path)!r} is too slow for its period: p99 inference {p99_s * 1e3:.2f} ms over {runs} runs "
+            f"at load, more than {fraction:.0%} of the {period_s * 1e3:.1f} ms period "
+            f"({fraction * period_s * 1e3:.2f} ms; policy.max_warmup_fraction)"
+        )
+        self.path = str(path)
+        self.p99_s = float(p99_s)
+        self.period_s = float(period_s)
+        self.fraction = float(fraction)
+        self.runs = int(runs)
+
+    def __reduce__(self) -> tuple[type, tuple[str, float, float, float, int]]:
+        return (type(self), (self.path, self.p99_s, self.period_s, self.fraction, self.runs))

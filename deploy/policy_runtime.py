@@ -49,7 +49,9 @@ clip of K ticks. See docs/deploy/policy_runtime.md.
 from __future__ import annotations
 
 import hashlib
+import io
 import math
+import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -93,6 +95,12 @@ IMU_INPUTS = frozenset({"base_quat_wxyz", "base_ang_vel"})
 PELVIS_BODIES = frozenset({"pelvis"})
 """Anchor bodies whose orientation is the base IMU's (the G1's main IMU sits in the pelvis)."""
 
+MAX_POLICY_BYTES = 64 << 20
+"""Largest policy file ``PolicyRuntime.load`` reads by default, bytes (64 MiB: a BeyondMimic-sized MLP is ~1 MiB;
+reading a 300 MB file held the interpreter lock for most of a second). ``policy.max_bytes`` in the deploy profile."""
+MAX_MOTION_BYTES = 256 << 20
+"""Largest reference-motion file ``load_motion`` reads, bytes (256 MiB: a 29-joint clip at 50 fps with body poses
+is ~1 MiB per minute)."""
 DEFAULT_WARMUP_RUNS = 20
 """Dummy inference runs at load: onnxruntime allocates its arena and picks kernels on the first calls."""
 
@@ -187,8 +195,17 @@ def _resample(values: np.ndarray, frames: np.ndarray, weights: np.ndarray) -> np
     return values[frames] * (1.0 - w) + values[nxt] * w
 
 
-def load_motion(path: str | Path, ref: MotionRef, joint_names: Sequence[str], control_dt: float) -> MotionReference:
+def load_motion(
+    path: str | Path,
+    ref: MotionRef,
+    joint_names: Sequence[str],
+    control_dt: float,
+    *,
+    max_bytes: int = MAX_MOTION_BYTES,
+) -> MotionReference:
     """Read and check the clip ``ref`` names from ``path``; resample it to ``control_dt``.
+
+    The file is read once (at most ``max_bytes``, else PolicyLoadError); the SHA-256 is that of the bytes parsed.
 
     Raises ContractMismatch (``motion``, ``motion.sha256``, ``motion.fps``, ``motion.num_frames``,
     ``motion.joint_names``, ``motion.<key>``) when the file does not fit, PolicyLoadError when a file with the
@@ -197,14 +214,17 @@ def load_motion(path: str | Path, ref: MotionRef, joint_names: Sequence[str], co
     path = Path(path)
     if not path.is_file():
         raise _motion_problem("", f"reference motion {ref.id!r} not found: {path} does not exist")
-    digest = sha256_file(path)
+    # One read: the bytes hashed are the bytes parsed (re-opening the file after hashing it would let a file
+    # swapped in between pass the check).
+    raw = read_capped(path, max_bytes, what="reference motion")
+    digest = hashlib.sha256(raw).hexdigest()
     if digest != ref.sha256:
         raise _motion_problem(
             "sha256",
             f"policy was trained on motion {ref.id!r} with sha256 {ref.sha256}, {path} has sha256 {digest}",
         )
     try:
-        data = np.load(path, allow_pickle=False)
+        data = np.load(io.BytesIO(raw), allow_pickle=False)
     except Exception as exc:  # zipfile.BadZipFile, OSError, EOFError, ValueError
         raise PolicyLoadError(path, f"reference motion is not a readable .npz ({type(exc).__name__}: {exc})") from None
     with data:
@@ -308,15 +328,38 @@ def _session_options() -> ort.SessionOptions:
     return options
 
 
-def _read_bytes(path: Path) -> bytes:
+def read_capped(path: Path, max_bytes: int, *, what: str = "policy") -> bytes:
+    """The bytes of ``path``, read once through one open file, refused (PolicyLoadError) beyond ``max_bytes``.
+
+    The size is checked on the open file (fstat) and again by reading at most ``max_bytes + 1`` bytes, so a file
+    that grows after the check is still refused, and nothing larger is ever held in memory.
+    """
     if not path.exists():
         raise PolicyLoadError(path, "no such file")
     if not path.is_file():
         raise PolicyLoadError(path, "not a regular file")
     try:
-        data = path.read_bytes()
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size > max_bytes:
+                raise PolicyLoadError(path, _too_big(what, size, max_bytes))
+            data = f.read(max_bytes + 1)
     except OSError as exc:
         raise PolicyLoadError(path, f"cannot read it ({exc.strerror or exc})") from None
+    if len(data) > max_bytes:
+        raise PolicyLoadError(path, _too_big(what, len(data), max_bytes))
+    return data
+
+
+def _too_big(what: str, size: int, max_bytes: int) -> str:
+    return (
+        f"the {what} file is {size / 2**20:.1f} MiB, over the {max_bytes / 2**20:.1f} MiB limit "
+        "(policy.max_bytes in the deploy profile)"
+    )
+
+
+def _read_bytes(path: Path, max_bytes: int = MAX_POLICY_BYTES) -> bytes:
+    data = read_capped(path, max_bytes)
     if not data:
         raise PolicyLoadError(path, "the file is empty (0 bytes): an interrupted copy or export?")
     return data
@@ -686,6 +729,8 @@ class PolicyRuntime:
         control_dt: float | None,
         motion_dir: str | Path | None = None,
         warmup: int = DEFAULT_WARMUP_RUNS,
+        max_bytes: int = MAX_POLICY_BYTES,
+        expected_sha256: str | None = None,
     ) -> PolicyRuntime:
         """Load, check and warm up a policy for a backend; refuse on any mismatch.
 
@@ -695,12 +740,20 @@ class PolicyRuntime:
         control_dt: the period the daemon will run at, s; None skips that check (offline tools only).
         motion_dir: where to look for ``<MotionRef.id>.npz``; default: the ONNX file's folder.
         warmup: dummy inference runs before the runtime is returned.
+        max_bytes: largest policy file read, bytes (PolicyLoadError beyond it, before it is read).
+        expected_sha256: the SHA-256 (64 hex digits) the deploy profile pins the policy to; another file is refused
+            (ContractMismatch ``policy.sha256``) before onnxruntime parses it. None: any file.
 
         Raises PolicyLoadError (file or metadata unreadable) or ContractMismatch (first problem; its message
         counts and names the others).
         """
         path = Path(onnx_path)
-        data = _read_bytes(path)
+        data = _read_bytes(path, max_bytes)
+        digest = hashlib.sha256(data).hexdigest()  # of the bytes parsed below: no window between check and use
+        if expected_sha256 is not None and digest != expected_sha256.lower():
+            raise ContractMismatch(
+                "policy.sha256", f"the deploy profile expects sha256 {expected_sha256.lower()}, {path} has {digest}"
+            )
         session = _open_session(data, path)
         spec = _read_spec(session, path)
         names = tuple(backend_joint_names)
@@ -721,6 +774,7 @@ class PolicyRuntime:
         if spec.motion is not None:
             folder = path.parent if motion_dir is None else Path(motion_dir)
             try:
+                # MotionRef.id is a plain file stem (contract.policy_spec): the clip is always inside ``folder``.
                 motion = load_motion(
                     folder / f"{spec.motion.id}.npz", spec.motion, spec.robot.joint_names, spec.control_dt
                 )
@@ -746,7 +800,7 @@ class PolicyRuntime:
             spec=spec,
             session=session,
             path=path,
-            sha256=hashlib.sha256(data).hexdigest(),
+            sha256=digest,
             robot=robot,
             backend_joint_names=names,
             motion=motion,
@@ -766,6 +820,18 @@ class PolicyRuntime:
 
     def _session_run(self) -> None:
         self._run_bound(self._bound, None)
+
+    def time_inference(self, runs: int) -> np.ndarray:
+        """Wall time of ``runs`` inference calls on the current observation buffer, s (for the admission check at
+        load, ``deploy.admission``; never on the tick). Shape: (runs,)."""
+        out = np.empty(int(runs))
+        clock = time.perf_counter
+        for i in range(out.size):
+            t0 = clock()
+            self._session_run()
+            out[i] = clock() - t0
+        self._raw.fill(0.0)
+        return out
 
     # -- per tick --------------------------------------------------------------------------------------------------
 

@@ -301,3 +301,17 @@ def test_policy_spec_version_and_types(policy_factory: Callable[..., PolicySpec]
     with pytest.raises(SpecError, match="must not be empty") as info:
         policy_factory(g1, onnx_input_name="")
     assert info.value.field == "onnx_input_name"
+
+
+@pytest.mark.parametrize(
+    "motion_id", ["../elsewhere/x", "/etc/x", "sub/x", "..", ".", ".hidden", "a\\b", "tab\there", "x" * 201]
+)
+def test_a_motion_id_is_a_plain_file_stem_never_a_path(motion_id: str) -> None:
+    with pytest.raises(SpecError, match="plain file stem") as info:
+        MotionRef(motion_id, "0" * 64, 50.0, 10)
+    assert info.value.field == "id"
+
+
+@pytest.mark.parametrize("motion_id", ["cmu_walk_01", "walk.v2", "Tänze+1", "a-b"])
+def test_plain_motion_ids_are_accepted(motion_id: str) -> None:
+    assert MotionRef(motion_id, "0" * 64, 50.0, 10).id == motion_id

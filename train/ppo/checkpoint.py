@@ -1,7 +1,8 @@
 """Crash-safe checkpoints: write to a temp file beside the target, fsync, atomically rename, fsync the folder.
 
 A kill at any moment leaves either the previous file or the complete new one under the final name, never a
-half-written one; a temp file left by a kill is never mistaken for a checkpoint (its name does not match).
+half-written one; a temp file left by a kill is never mistaken for a checkpoint (its name does not match), and the
+next save in that folder removes it (``.<name>.<pid>.<random>.tmp``: its writer's pid is no longer running).
 
 Layout of a run folder: ``<run_dir>/checkpoints/ckpt_<iteration:06d>.pt``.
 """
@@ -24,6 +25,8 @@ CHECKPOINT_DIR = "checkpoints"
 """Sub-folder of a run folder holding its checkpoints."""
 
 _CKPT_RE = re.compile(r"^ckpt_(\d+)\.pt$")
+_TMP_RE = re.compile(r"^\..+\.pt\.(\d+)\.[^.]+\.tmp$")
+"""A save's temp file, ``.<checkpoint name>.<pid of the writer>.<random>.tmp``."""
 
 
 class CheckpointError(G1StackError):
@@ -46,8 +49,10 @@ def save_checkpoint(path: str | os.PathLike[str], payload: dict[str, Any]) -> Pa
     path = Path(path)
     folder = path.parent
     folder.mkdir(parents=True, exist_ok=True)
-    # Same folder as the target: os.replace is only atomic within one filesystem.
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    remove_stale_temp_files(folder)
+    # Same folder as the target: os.replace is only atomic within one filesystem. The pid in the name tells a later
+    # save whether the writer of a leftover temp file is still running.
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=folder)
     try:
         with os.fdopen(fd, "wb") as f:
             torch.save(payload, f)
@@ -59,6 +64,36 @@ def save_checkpoint(path: str | os.PathLike[str], payload: dict[str, Any]) -> Pa
         raise
     _fsync_dir(folder)  # the rename itself durable
     return path
+
+
+def remove_stale_temp_files(folder: str | os.PathLike[str]) -> list[Path]:
+    """Delete the temp files of saves in ``folder`` whose writing process is gone (killed mid-save: up to a whole
+    checkpoint each); a save still running in another process keeps its file. Returns the files removed."""
+    removed = []
+    for entry in Path(folder).glob(".*.tmp"):
+        match = _TMP_RE.match(entry.name)
+        if match is None or _process_running(int(match.group(1))):
+            continue
+        try:
+            entry.unlink()
+        except OSError:
+            continue
+        removed.append(entry)
+    return removed
+
+
+def _process_running(pid: int) -> bool:
+    if pid == os.getpid():
+        return True  # our own: another thread may be saving now
+    try:
+        os.kill(pid, 0)  # signal 0: only asks whether the process exists
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # exists, another user's
+    except OSError:
+        return True
+    return True
 
 
 def _fsync_dir(folder: Path) -> None:

@@ -254,10 +254,25 @@ class _Tokens:
         return value
 
 
+MAX_DEPTH = 200
+"""Deepest joint nesting a BVH may have (a mocap skeleton is ~10 deep, a finger chain ~15): beyond it the file is
+refused with its line, before Python's own recursion limit would end the parse in a bare RecursionError."""
+
+
 def _parse_joint(
-    toks: _Tokens, name: str, parent: int, out: list[tuple[str, int, tuple[float, float, float], tuple[str, ...]]]
+    toks: _Tokens,
+    name: str,
+    parent: int,
+    out: list[tuple[str, int, tuple[float, float, float], tuple[str, ...]]],
+    depth: int = 1,
 ) -> None:
-    """One ``{ OFFSET … CHANNELS … JOINT…/End Site… }`` block (the name was read by the caller)."""
+    """One ``{ OFFSET … CHANNELS … JOINT…/End Site… }`` block (the name was read by the caller); ``depth``: 1 for
+    the root."""
+    if depth > MAX_DEPTH:
+        raise BvhError(
+            f"{toks.where()}: joint {name!r} is nested {depth} deep, more than the {MAX_DEPTH} levels a skeleton "
+            "may have (a corrupt or hostile file?)"
+        )
     toks.expect("{")
     toks.expect("OFFSET")
     offset = tuple(toks.number(f"OFFSET {axis} of joint {name!r}") for axis in "xyz")
@@ -283,7 +298,7 @@ def _parse_joint(
         if tok == "}":
             return
         if tok == "JOINT":
-            _parse_joint(toks, toks.next("a joint name"), me, out)
+            _parse_joint(toks, toks.next("a joint name"), me, out, depth + 1)
         elif tok == "End":
             toks.expect("Site")
             toks.expect("{")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import fractions
+import os
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,7 @@ from g1stack.train.ppo.checkpoint import (
     latest_checkpoint,
     list_checkpoints,
     load_checkpoint,
+    remove_stale_temp_files,
     save_checkpoint,
 )
 
@@ -84,3 +86,31 @@ def test_weights_only_rejects_arbitrary_objects_unless_trusted(tmp_path: Path) -
     with pytest.raises(CheckpointError, match=r"obj\.pt"):
         load_checkpoint(path)
     assert load_checkpoint(path, weights_only=False)["x"] == fractions.Fraction(1, 3)
+
+
+def test_a_save_killed_midway_leaves_a_temp_file_that_the_next_save_removes(tmp_path: Path) -> None:
+    """SIGKILL during torch.save: the temp file (a whole checkpoint's size) stays; the next save in the folder
+    deletes it, but never the temp file of a save still running in another process."""
+    import subprocess
+    import sys
+
+    folder = tmp_path / "checkpoints"
+    script = (
+        "import os, signal, sys, torch\n"
+        "from g1stack.train.ppo import checkpoint\n"
+        "def save(obj, f):\n"
+        "    f.write(b'x' * 100000); f.flush(); os.kill(os.getpid(), signal.SIGKILL)\n"
+        "torch.save = save\n"
+        f"checkpoint.save_checkpoint({str(folder / 'ckpt_000001.pt')!r}, {{'w': 1}})\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
+    assert result.returncode == -9, result.stderr.decode()
+    left = sorted(folder.glob(".*.tmp"))
+    assert len(left) == 1 and left[0].stat().st_size == 100000  # what the kill leaves
+    # A save of a process that is still running (ours, here: the pid in the name is alive) is left alone.
+    live = folder / f".ckpt_000003.pt.{os.getpid()}.abcd1234.tmp"
+    live.write_bytes(b"being written")
+    save_checkpoint(checkpoint_path(tmp_path, 2), {"iteration": 2})
+    assert sorted(folder.glob(".*.tmp")) == [live]
+    assert remove_stale_temp_files(folder) == []
+    assert [it for it, _ in list_checkpoints(tmp_path)] == [2]

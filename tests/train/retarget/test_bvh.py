@@ -142,3 +142,19 @@ def test_read_bvh_missing_file(tmp_path: Path) -> None:
 def test_cmu_unit() -> None:
     # 1 CMU unit = 1/0.45 inch = 0.0254 / 0.45 m
     assert pytest.approx(0.056444, abs=1e-6) == CMU_UNIT_M
+
+
+def test_a_skeleton_nested_too_deep_is_refused_with_its_line_not_a_recursion_error() -> None:
+    depth = 3000  # the issue's probe: a bare RecursionError before
+    joints = "".join(f"JOINT j{i}\n{{\nOFFSET 0 0 1\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(depth))
+    text = (
+        "HIERARCHY\nROOT hips\n{\nOFFSET 0 0 0\n"
+        + "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+        + joints
+        + "}\n" * (depth + 1)
+        + "MOTION\nFrames: 1\nFrame Time: 0.01\n"
+        + " ".join(["0"] * (6 + 3 * depth))
+        + "\n"
+    )
+    with pytest.raises(BvhError, match=r"deep.bvh:\d+: joint 'j199' is nested 201 deep, more than the 200 levels"):
+        parse_bvh(text, path="deep.bvh")
