@@ -43,11 +43,8 @@ $(STAMP): pyproject.toml $(LOCK) scripts/install_cyclonedds.sh scripts/install_t
 	$(PIP) install pip==$(PIP_VERSION)
 	bash scripts/install_torch.sh $(BIN)/python $(TORCH_VERSION) "$(TORCH_INDEX)"
 	$(PIP) install -c $(LOCK) -e '.[all,dev]'
-	@rm -f $(NO_DDS); status=0; bash scripts/install_cyclonedds.sh $(BIN)/python || status=$$?; \
-	if [ $$status -eq 3 ]; then \
-		echo "DDS is off: the Cyclone DDS 0.10 C library (Debian: cyclonedds-dev) is missing and cannot be installed without root; enable it with: sudo apt-get install cyclonedds-dev && make install" > $(NO_DDS); \
-		echo "install: $$(cat $(NO_DDS))"; \
-	elif [ $$status -ne 0 ]; then exit $$status; fi
+	bash scripts/install_cyclonedds.sh $(BIN)/python --or-note $(NO_DDS)
+	@if [ -f $(NO_DDS) ]; then echo "install: $$(cat $(NO_DDS))"; fi
 	touch $@
 
 # Idempotent and offline once done: re-running costs a size check of 37 files.

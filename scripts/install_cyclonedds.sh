@@ -1,7 +1,11 @@
 #!/usr/bin/env bash
 # Install cyclonedds-python 0.10.2 (the Cyclone DDS release the G1 speaks) into a Python environment.
 #
-#   scripts/install_cyclonedds.sh [PYTHON]        PYTHON defaults to .venv/bin/python
+#   scripts/install_cyclonedds.sh [PYTHON] [--or-note FILE]      PYTHON defaults to .venv/bin/python
+#
+# --or-note FILE: where the C library is missing and cannot be installed here, write the one-line reason (and how to
+# enable DDS) into FILE and exit 0 instead of 3, so an install goes on without DDS; FILE is removed on success.
+# `make install` passes .venv/.g1stack-no-dds, which `make demo`, the tests and `g1stack hw list` read.
 #
 # Why this script: cyclonedds 0.10.2 has no wheel for Python >= 3.11, so pip builds it from source against the C
 # library, which it finds through CYCLONEDDS_HOME (include/, lib/, bin/ below one folder). Debian ships that C library
@@ -17,6 +21,10 @@ set -euo pipefail
 
 CYCLONEDDS_VERSION="0.10.2"
 PYTHON="${1:-.venv/bin/python}"
+NOTE=""
+if [ "${2:-}" = "--or-note" ]; then
+    NOTE="${3:?--or-note needs a file}"
+fi
 
 say() { printf 'install_cyclonedds: %s\n' "$*" >&2; }
 die() { say "error: $*"; exit 1; }
@@ -37,6 +45,7 @@ EOF
 current="$(installed_version)"
 if [ "$current" = "$CYCLONEDDS_VERSION" ]; then
     say "cyclonedds $current already installed for $PYTHON"
+    [ -z "$NOTE" ] || rm -f "$NOTE"
     exit 0
 fi
 if [ -n "$current" ]; then
@@ -70,6 +79,12 @@ else
             say "the Cyclone DDS 0.10 C headers are missing (/usr/include/dds/dds.h) and this is not root. Run:
     sudo apt-get update && sudo apt-get install -y cyclonedds-dev
 or build Cyclone DDS 0.10.2 from source, then re-run with CYCLONEDDS_HOME=<its install prefix>."
+            if [ -n "$NOTE" ]; then
+                echo "DDS is off: the Cyclone DDS 0.10 C library (Debian: cyclonedds-dev) is missing and cannot be \
+installed without root; enable it with: sudo apt-get install cyclonedds-dev && make install" > "$NOTE"
+                say "going on without DDS ($NOTE says why)"
+                exit 0
+            fi
             exit 3
         fi
     fi
@@ -99,4 +114,5 @@ CYCLONEDDS_HOME="$HOME_DIR" "$PYTHON" -m pip install --quiet --disable-pip-versi
 
 current="$(installed_version)"
 [ "$current" = "$CYCLONEDDS_VERSION" ] || die "cyclonedds did not import after the build (got '${current:-nothing}')"
+[ -z "$NOTE" ] || rm -f "$NOTE"
 say "cyclonedds $current installed for $PYTHON"

@@ -146,6 +146,26 @@ def test_missing_sdk_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     assert registry.missing_requirements("composite") == []
 
 
+def test_a_missing_dds_gives_the_installs_own_reason(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    real_find_spec = registry.importlib.util.find_spec
+    monkeypatch.setattr(
+        registry.importlib.util, "find_spec", lambda m: None if m == "cyclonedds" else real_find_spec(m)
+    )
+    monkeypatch.setattr(registry.sys, "prefix", str(tmp_path))
+    # no note from the install: how to build it
+    assert registry.unavailable_reason("unitree_dds") == (
+        "backend 'unitree_dds' needs cyclonedds, which is not installed: scripts/install_cyclonedds.sh builds it "
+        "(cyclonedds 0.10.2 against Debian's cyclonedds-dev)"
+    )
+    (tmp_path / ".g1stack-no-dds").write_text("DDS is off: no root here.\n")  # what make install writes
+    assert registry.unavailable_reason("unitree_dds") == (
+        "backend 'unitree_dds' needs cyclonedds, which is not installed: DDS is off: no root here."
+    )
+    with pytest.raises(BackendUnavailable, match="DDS is off: no root here"):
+        registry.backend_class("unitree_dds")
+    assert registry.unavailable_reason("composite") is None
+
+
 def test_importing_the_registry_loads_no_sdk() -> None:
     import subprocess
     import sys
