@@ -252,7 +252,10 @@ class ControlConfig:
     max_line_bytes: int = 65536
     """Longest request line accepted, bytes; a longer one gets an error reply and the connection is closed."""
     request_timeout_s: float = 2.0
-    """How long a request waits for the policy loop to act on it, s."""
+    """How long a request waits for the policy loop to act on it, s; one not acted on by then is dropped, unrun."""
+    idle_timeout_s: float = 30.0
+    """A connection that sends nothing for this long is closed, s (two reserved slots stay free for estop/stop
+    whatever the other connections do)."""
 
     def __post_init__(self) -> None:
         if (
@@ -262,6 +265,7 @@ class ControlConfig:
         ):
             raise DeployConfigError("control.max_line_bytes", f"must be an integer >= 64, got {self.max_line_bytes!r}")
         _finite("control.request_timeout_s", self.request_timeout_s, lo_open=True)
+        _finite("control.idle_timeout_s", self.idle_timeout_s, lo_open=True)
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,7 @@ import socket
 import stat
 import struct
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -69,7 +70,14 @@ OPS: tuple[str, ...] = (
 """Every op the API knows."""
 
 MAX_CLIENTS = 8
-"""Concurrent connections served; more are answered with an error and closed."""
+"""Concurrent connections served for every op; beyond them only the reserved slots are left."""
+RESERVED_SLOTS = 2
+"""Connections kept beyond MAX_CLIENTS for the ops that make the robot safe (``SAFE_OPS``): eight idle or busy
+clients can never lock out an ``estop``. A reserved connection gets one request, within ``RESERVED_TIMEOUT_S``."""
+RESERVED_TIMEOUT_S = 1.0
+"""How long a connection in a reserved slot may take to send its request, s."""
+SAFE_OPS: frozenset[str] = frozenset({"estop", "stop", "damp", "ping"})
+"""Ops served on a reserved slot (``ping`` so a client can tell the daemon is alive)."""
 SUN_PATH_MAX = 107
 """Longest Unix socket path Linux accepts, bytes."""
 
@@ -132,11 +140,21 @@ class ControlServer:
     """
 
     def __init__(
-        self, path: str | os.PathLike[str], handler: Callable[[dict[str, Any]], dict[str, Any]], *, max_line_bytes: int
+        self,
+        path: str | os.PathLike[str],
+        handler: Callable[[dict[str, Any]], dict[str, Any]],
+        *,
+        max_line_bytes: int,
+        idle_timeout_s: float = 30.0,
     ) -> None:
         self.path = Path(path)
         self.handler = handler
         self.max_line_bytes = int(max_line_bytes)
+        self.idle_timeout_s = float(idle_timeout_s)
+        """A connection that sends nothing for this long is closed, s (a client that forgot its socket)."""
+        self._reserved: set[socket.socket] = set()
+        self.idle_closed = 0
+        """Connections closed for being idle."""
         self._sock: socket.socket | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -175,7 +193,7 @@ class ControlServer:
         finally:
             os.umask(old)
         os.chmod(path, 0o600)
-        sock.listen(MAX_CLIENTS)
+        sock.listen(MAX_CLIENTS + RESERVED_SLOTS)
         sock.settimeout(0.2)
         self._sock = sock
         self._thread = threading.Thread(target=self._accept_loop, name="deploy-control", daemon=True)
@@ -189,12 +207,13 @@ class ControlServer:
             self._thread.join(timeout=2.0)
             self._thread = None
         with self._lock:
-            for client in list(self._clients):
+            for client in list(self._clients | self._reserved):
                 with contextlib.suppress(OSError):
                     client.shutdown(socket.SHUT_RDWR)
                 with contextlib.suppress(OSError):
                     client.close()
             self._clients.clear()
+            self._reserved.clear()
         if self._sock is not None:
             with contextlib.suppress(OSError):
                 self._sock.close()
@@ -218,28 +237,42 @@ class ControlServer:
                 conn.close()
                 continue
             with self._lock:
-                too_many = len(self._clients) >= MAX_CLIENTS
-                if not too_many:
+                reserved = False
+                if len(self._clients) < MAX_CLIENTS:
                     self._clients.add(conn)
-            if too_many:
-                _send(conn, _error(f"too many control connections (max {MAX_CLIENTS})"))
-                conn.close()
+                elif len(self._reserved) < RESERVED_SLOTS:
+                    self._reserved.add(conn)
+                    reserved = True
+                else:
+                    refused, conn = conn, None
+            if conn is None:
+                _send(refused, _error(f"too many control connections (max {MAX_CLIENTS} + {RESERVED_SLOTS} reserved)"))
+                refused.close()
                 continue
-            threading.Thread(target=self._serve, args=(conn,), name="deploy-control-client", daemon=True).start()
+            threading.Thread(
+                target=self._serve, args=(conn, reserved), name="deploy-control-client", daemon=True
+            ).start()
 
-    def _serve(self, conn: socket.socket) -> None:
-        conn.settimeout(0.5)
+    def _serve(self, conn: socket.socket, reserved: bool = False) -> None:
+        conn.settimeout(0.2)
         buffer = bytearray()
+        idle_limit = RESERVED_TIMEOUT_S if reserved else self.idle_timeout_s
+        last = time.monotonic()
         try:
             while not self._stop.is_set():
                 try:
                     chunk = conn.recv(65536)
                 except TimeoutError:
+                    if time.monotonic() - last > idle_limit:
+                        self.idle_closed += 1
+                        self._reply(conn, _error(f"idle for {idle_limit:g} s: connection closed"))
+                        return
                     continue
                 except OSError:
                     return
                 if not chunk:
                     return
+                last = time.monotonic()
                 buffer += chunk
                 while True:
                     end = buffer.find(b"\n")
@@ -251,8 +284,10 @@ class ControlServer:
                         self._reply(conn, _error(f"request line too long ({len(line)} > {self.max_line_bytes} bytes)"))
                         self.bad_requests += 1
                         return
-                    if not self._answer(conn, line):
+                    if not self._answer(conn, line, reserved):
                         return
+                    if reserved and line.strip():
+                        return  # a reserved slot serves one request, then frees itself
                 if len(buffer) > self.max_line_bytes:
                     self.bad_requests += 1
                     self._reply(conn, _error(f"request line too long (over {self.max_line_bytes} bytes, no newline)"))
@@ -260,16 +295,36 @@ class ControlServer:
         finally:
             with self._lock:
                 self._clients.discard(conn)
+                self._reserved.discard(conn)
             with contextlib.suppress(OSError):
                 conn.close()
 
-    def _answer(self, conn: socket.socket, line: bytes) -> bool:
+    def _answer(self, conn: socket.socket, line: bytes, reserved: bool = False) -> bool:
+        received = time.monotonic()
         request, error = parse_request(line)
         if error is not None:
             self.bad_requests += 1
             return self._reply(conn, error)
         if request is None:
             return True
+        if reserved and request["op"] not in SAFE_OPS:
+            self.bad_requests += 1
+            return self._reply(
+                conn,
+                _error(
+                    f"every control connection is busy ({MAX_CLIENTS}); this reserved one serves only "
+                    f"{', '.join(sorted(SAFE_OPS))}",
+                    request,
+                ),
+            )
+        request.pop("expires_at", None)  # set here only, from timeout_s and the time the line arrived
+        timeout = request.get("timeout_s")
+        if timeout is not None:
+            # The client gives up after timeout_s: past that, acting on the request would surprise its sender.
+            if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not timeout > 0:
+                self.bad_requests += 1
+                return self._reply(conn, _error("'timeout_s' must be a positive number of seconds", request))
+            request["expires_at"] = received + float(timeout)
         try:
             reply = self.handler(request)
         except Exception as exc:  # the handler's bug must not take the API down
@@ -318,16 +373,45 @@ def _sanitize(value: Any) -> Any:
     return value
 
 
-def _peer_allowed(conn: socket.socket) -> bool:
-    """The connecting process runs as our uid, or as root (SO_PEERCRED; True where the OS has no such option)."""
+def _peer_uid(conn: socket.socket) -> int | None:
+    """uid of the process at the other end (SO_PEERCRED); None where the OS has no such option. OSError if it fails."""
     option = getattr(socket, "SO_PEERCRED", None)
     if option is None:
-        return True
+        return None
+    _pid, uid, _gid = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, option, struct.calcsize("3i")))
+    return uid
+
+
+def _peer_allowed(conn: socket.socket) -> bool:
+    """The connecting process runs as our uid, or as root (SO_PEERCRED; True where the OS has no such option)."""
     try:
-        _pid, uid, _gid = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, option, struct.calcsize("3i")))
+        uid = _peer_uid(conn)
     except OSError:
         return False
-    return uid in (os.getuid(), 0)
+    return uid is None or uid in (os.getuid(), 0)
+
+
+def check_socket_owner(path: Path) -> None:
+    """ControlError unless the socket at ``path`` (not followed if a link) and its folder belong to us or root.
+
+    A missing path is left to ``connect`` (DaemonNotRunning with its message). In a shared /tmp anyone could
+    have put a socket where ours is expected, to collect our commands or answer them.
+    """
+    allowed = (os.getuid(), 0)
+    info = None
+    for target in (path.parent, path):
+        try:
+            info = os.lstat(target)
+        except FileNotFoundError:
+            return
+        except OSError as exc:
+            raise ControlError(f"cannot inspect {target}: {exc}") from None
+        if info.st_uid not in allowed:
+            raise ControlError(
+                f"{target} belongs to uid {info.st_uid}, not to us ({os.getuid()}) or root: refusing to talk to it"
+            )
+    if info is not None and not stat.S_ISSOCK(info.st_mode):
+        raise DaemonNotRunning(f"no deploy daemon is listening: {path} is not a socket")
 
 
 def _listening(path: Path) -> bool:
@@ -348,9 +432,14 @@ def _listening(path: Path) -> bool:
 def request(
     op: str, *, socket_path: str | os.PathLike[str] | None = None, timeout: float = 5.0, **args: Any
 ) -> dict[str, Any]:
-    """Send one request (``{"op": op, **args}``) and return the reply. Raises DaemonNotRunning when nothing listens
-    on ``socket_path`` (default: ``default_socket_path()``)."""
+    """Send one request (``{"op": op, "timeout_s": timeout, **args}``) and return the reply. Raises DaemonNotRunning
+    when nothing listens on ``socket_path`` (default: ``default_socket_path()``), ControlError when the socket or the
+    process serving it belongs to another user (neither ours nor root: someone else's daemon, or a trap).
+
+    ``timeout_s`` tells the daemon when this client gives up: a request still queued then is dropped, never run late.
+    """
     sock_path = Path(socket_path) if socket_path is not None else default_socket_path()
+    check_socket_owner(sock_path)
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     sock.settimeout(timeout)
     try:
@@ -370,7 +459,11 @@ def request(
             if exc.errno in (errno.ENOTSOCK, errno.ECONNREFUSED):
                 raise DaemonNotRunning(f"no deploy daemon is listening on {sock_path}") from None
             raise ControlError(f"cannot connect to {sock_path}: {exc}") from None
-        sock.sendall((json.dumps({"op": op, **args}) + "\n").encode())
+        peer = _peer_uid(sock)
+        if peer is not None and peer not in (os.getuid(), 0):
+            raise ControlError(f"{sock_path} is served by a process of uid {peer}, not ours ({os.getuid()}) or root")
+        # A little under our own timeout: the reply must still have time to come back.
+        sock.sendall((json.dumps({"op": op, "timeout_s": max(0.05, 0.9 * timeout), **args}) + "\n").encode())
         buffer = bytearray()
         while b"\n" not in buffer:
             try:

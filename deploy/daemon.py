@@ -331,7 +331,10 @@ class Daemon:
         ).start()  # fmt: skip
         if cfg.control.enabled:
             self.socket_path = Path(cfg.control.socket).expanduser() if cfg.control.socket else default_socket_path()
-            self._server = ControlServer(self.socket_path, self.handle, max_line_bytes=cfg.control.max_line_bytes)
+            self._server = ControlServer(
+                self.socket_path, self.handle, max_line_bytes=cfg.control.max_line_bytes,
+                idle_timeout_s=cfg.control.idle_timeout_s,
+            )  # fmt: skip
             self._server.start()
         if cfg.keyboard:
             self._keyboard = KeyboardInput(lambda op: self.request(op, cause="keyboard", wait=False))
@@ -391,18 +394,33 @@ class Daemon:
         return self.machine.mode if self.machine is not None else Mode.PASSIVE
 
     def request(
-        self, op: str, *, cause: str = "api", wait: bool = True, timeout: float | None = None, **args: Any
+        self,
+        op: str,
+        *,
+        cause: str = "api",
+        wait: bool = True,
+        timeout: float | None = None,
+        expires_at: float = math.inf,
+        **args: Any,
     ) -> dict[str, Any]:
-        """Submit a transition (or ``set_velocity``, ``swap_policy``, ``quit``) to the policy loop; its reply."""
+        """Submit a transition (or ``set_velocity``, ``swap_policy``, ``quit``) to the policy loop; its reply.
+
+        ``expires_at`` (time.monotonic(), s): the sender gives up then. A request not acted on within ``timeout``
+        (default ``control.request_timeout_s``) or by ``expires_at`` is cancelled: it never runs later.
+        """
         tick = self.tick
         if tick is None or self.policy_loop is None or not self.policy_loop.is_alive():
             return {"ok": False, "error": "the policy loop is not running"}
-        req = tick.submit(Request(op, dict(args), cause))
+        limit = self.config.control.request_timeout_s if timeout is None else timeout
+        if wait:
+            expires_at = min(expires_at, time.monotonic() + limit)
+        req = tick.submit(Request(op, dict(args), cause, expires_at=expires_at))
         if not wait:
             return {"ok": True, "queued": True}
-        limit = self.config.control.request_timeout_s if timeout is None else timeout
-        if not req.done.wait(limit):
-            return {"ok": False, "error": f"the policy loop did not act on {op!r} within {limit:g} s"}
+        if not req.done.wait(max(0.0, expires_at - time.monotonic())) and req.cancel():
+            return {"ok": False, "error": f"the policy loop did not act on {op!r} within {limit:g} s (dropped)"}
+        if not req.done.wait(1.0):  # taken just in time: the tick is acting on it and replies within the tick
+            return {"ok": False, "error": f"the policy loop took {op!r} but did not answer"}
         return dict(req.result)
 
     def _swap_policy(self, req: Request, now: float) -> None:
@@ -504,8 +522,9 @@ class Daemon:
             return {"ok": True}
         if op == "status":
             return {"ok": True, **self.status()}
+        expires_at = float(req.get("expires_at", math.inf))  # set by the server from the client's timeout_s
         if op in ("stand", "run", "stop", "damp", "passive", "estop", "reset"):
-            return self.request(op, cause="api", reason=str(req.get("reason", ""))[:200])
+            return self.request(op, cause="api", reason=str(req.get("reason", ""))[:200], expires_at=expires_at)
         if op == "load-policy":
             path = req.get("path")
             if not isinstance(path, str) or not path:

@@ -577,10 +577,34 @@ class Request:
     cause: str = "api"
     done: threading.Event = field(default_factory=threading.Event)
     result: dict[str, Any] = field(default_factory=dict)
+    expires_at: float = math.inf
+    """time.monotonic() after which the request is dropped unrun: its sender has given up waiting, s."""
+    _state: int = 0  # 0 queued, 1 taken by the tick, 2 cancelled; changed under _lock
+    _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def reply(self, **result: Any) -> None:
         self.result = result
         self.done.set()
+
+    def take(self, now: float) -> bool:
+        """The tick takes the request to act on it: False (and never acted on) when it was cancelled or expired."""
+        with self._lock:
+            if self._state == 0 and now <= self.expires_at:
+                self._state = 1
+                return True
+            cancelled = self._state == 2
+            self._state = 2
+        if not cancelled:
+            self.reply(ok=False, error=f"{self.op!r} expired unrun: its sender gave up waiting")
+        return False
+
+    def cancel(self) -> bool:
+        """The sender gives up: True when the request will never be acted on, False when the tick already took it."""
+        with self._lock:
+            if self._state == 1:
+                return False
+            self._state = 2
+            return True
 
 
 @dataclass
@@ -662,6 +686,8 @@ class PolicyTick:
         self._auto_run = startup == "run"
         self.row_kernel = kernels.AVAILABLE
         """Write RUN rows of the blackbox with kernels.blackbox_row (False: numpy; the tests compare the two)."""
+        self.expired_requests = 0
+        """Requests dropped unrun: their sender had given up (timed out) before the tick reached them."""
         self.extra_handlers: dict[str, Callable[[Request, float], None]] = {}
         """Request ops handled by the daemon (load-policy swap, quit…): op → handler(request, now)."""
 
@@ -706,6 +732,9 @@ class PolicyTick:
                 request = self.requests.get_nowait()
             except queue.Empty:
                 return
+            if not request.take(time.monotonic()):
+                self.expired_requests += 1
+                continue
             try:
                 handler = self.extra_handlers.get(request.op)
                 if handler is not None:

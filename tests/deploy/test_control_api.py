@@ -14,7 +14,9 @@ from pathlib import Path
 
 import pytest
 
+from g1stack.deploy import control_api
 from g1stack.deploy.control_api import (
+    MAX_CLIENTS,
     OPS,
     ControlError,
     ControlServer,
@@ -160,3 +162,106 @@ def test_parse_request_accepts_every_op() -> None:
         req, err = parse_request(json.dumps({"op": op}).encode())
         assert err is None and req == {"op": op}
     assert parse_request(b"   \n") == (None, None)
+
+
+# -- issue 16: slots, idle connections, requests whose sender gave up, the socket's owner ------------------------
+
+
+def test_eight_idle_connections_never_lock_out_estop(short_dir: Path) -> None:
+    answered: list[str] = []
+
+    def record(req: dict) -> dict:
+        answered.append(req["op"])
+        return {"ok": True}
+
+    srv = ControlServer(short_dir / "d.sock", record, max_line_bytes=1024).start()
+    idle = []
+    try:
+        for _ in range(MAX_CLIENTS):
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            s.connect(str(srv.path))
+            idle.append(s)
+        deadline = time.monotonic() + 2.0
+        while len(srv._clients) < MAX_CLIENTS and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert len(srv._clients) == MAX_CLIENTS  # every ordinary slot is taken by a silent client
+        t0 = time.monotonic()
+        assert request("estop", socket_path=srv.path, timeout=1.0)["ok"]
+        assert time.monotonic() - t0 < 1.0
+        # The reserved slot serves only the ops that make the robot safe.
+        reply = request("load-policy", socket_path=srv.path, timeout=1.0, path="x.onnx")
+        assert not reply["ok"] and "reserved" in reply["error"]
+        assert answered == ["estop"]
+    finally:
+        for s in idle:
+            s.close()
+        srv.stop()
+
+
+def test_an_idle_connection_is_closed_after_the_idle_timeout(short_dir: Path) -> None:
+    srv = ControlServer(short_dir / "d.sock", handler, max_line_bytes=1024, idle_timeout_s=0.3).start()
+    try:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.settimeout(3.0)
+            s.connect(str(srv.path))
+            t0 = time.monotonic()
+            data = s.recv(4096)  # the server's goodbye, then EOF
+            waited = time.monotonic() - t0
+            assert json.loads(data.splitlines()[0])["error"].startswith("idle for 0.3 s")
+            assert s.recv(4096) == b""
+        assert 0.25 < waited < 2.0 and srv.idle_closed == 1
+    finally:
+        srv.stop()
+
+
+def test_the_client_tells_the_server_when_it_gives_up(server: ControlServer) -> None:
+    reply = request("ping", socket_path=server.path, timeout=2.0)
+    assert reply["ok"]
+    echoed = request("stand", socket_path=server.path, timeout=2.0)["echo"]
+    assert echoed["timeout_s"] == pytest.approx(1.8)
+    assert echoed["expires_at"] == pytest.approx(time.monotonic() + 1.8, abs=0.5)
+    # A client cannot set the expiry itself, nor send a nonsense timeout.
+    reply = raw_exchange(server.path, b'{"op": "stand", "expires_at": "never"}\n')[0]
+    assert "expires_at" not in reply["echo"]
+    reply = raw_exchange(server.path, b'{"op": "stand", "timeout_s": -1}\n')[0]
+    assert not reply["ok"] and "timeout_s" in reply["error"]
+
+
+def test_a_request_whose_sender_gave_up_is_never_acted_on() -> None:
+    from g1stack.deploy.loop import Request
+
+    late = Request("run", expires_at=10.0)
+    assert not late.take(10.5)  # the tick reaches it after its sender stopped waiting
+    assert late.done.is_set() and "expired" in late.result["error"]
+    cancelled = Request("run")
+    assert cancelled.cancel()
+    assert not cancelled.take(0.0)
+    taken = Request("run")
+    assert taken.take(0.0)
+    assert not taken.cancel()  # too late to cancel: the tick is acting on it
+
+
+def test_the_client_refuses_a_socket_that_belongs_to_another_user(
+    short_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    srv = ControlServer(short_dir / "d.sock", handler, max_line_bytes=1024).start()
+    try:
+        real_lstat = os.lstat
+
+        def foreign(path, *a, **k):
+            info = real_lstat(path, *a, **k)
+            if str(path) == str(srv.path):
+                fields = list(info)
+                fields[4] = 4242  # st_uid
+                return os.stat_result(fields)
+            return info
+
+        monkeypatch.setattr(os, "lstat", foreign)
+        with pytest.raises(ControlError, match="belongs to uid 4242"):
+            request("estop", socket_path=srv.path)
+        monkeypatch.setattr(os, "lstat", real_lstat)
+        monkeypatch.setattr(control_api, "_peer_uid", lambda sock: 4242)
+        with pytest.raises(ControlError, match="served by a process of uid 4242"):
+            request("estop", socket_path=srv.path)
+    finally:
+        srv.stop()
