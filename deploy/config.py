@@ -151,6 +151,10 @@ class LoopConfig:
     """How long start waits for the first fresh state from the backend, s."""
     shutdown_damping_s: float = 0.2
     """On stop, the writer keeps sending the damping command this long before the backend is closed, s."""
+    writer_wedged_exit_s: float = 1.0
+    """A command writer that has not completed a cycle for this long cannot be relied on to recover: the daemon
+    sends the damping command from its main thread, stops and exits non-zero, s (the ``writer`` safety trigger
+    fires long before, at ``safety.writer_max_gap_ms``)."""
     gil_switch_interval_s: float | None = 0.001
     """``sys.setswitchinterval`` for the daemon process, s: how long a busy Python thread may hold the GIL while
     the writer waits for it (CPython's default is 0.005 s, two and a half writer periods). None: leave it."""
@@ -168,6 +172,7 @@ class LoopConfig:
         _finite("loop.rebase_after_periods", self.rebase_after_periods, lo_open=True)
         _finite("loop.first_state_timeout_s", self.first_state_timeout_s, lo_open=True)
         _finite("loop.shutdown_damping_s", self.shutdown_damping_s, hi=10.0)
+        _finite("loop.writer_wedged_exit_s", self.writer_wedged_exit_s, lo_open=True, hi=60.0)
         if self.gil_switch_interval_s is not None:
             _finite("loop.gil_switch_interval_s", self.gil_switch_interval_s, lo_open=True, hi=1.0)
 
@@ -312,8 +317,18 @@ class TelemetryConfig:
     """At most this many fault dumps per session (a flapping trigger must not fill the disk)."""
     log_level: str = "INFO"
     """Level of the session log and of the console (DEBUG, INFO, WARNING, ERROR)."""
+    journal: bool = True
+    """Append the blackbox to ``<session>/journal/`` as fsynced segments (``deploy.journal``): after SIGKILL, OOM
+    or a power loss the last seconds are still there for ``g1stack log``."""
+    journal_interval_s: float = 1.0
+    """Time between journal segments, s (at most this much is lost by a kill)."""
+    min_free_mb: float = 64.0
+    """Free space the session folder's filesystem must have at start, MiB (the daemon refuses to start below it;
+    60 s of journal for a 29-joint policy is ~6 MiB, a dump ~3 MiB, max_fault_dumps of them ~60 MiB)."""
 
     def __post_init__(self) -> None:
+        _finite("telemetry.journal_interval_s", self.journal_interval_s, lo_open=True, hi=60.0)
+        _finite("telemetry.min_free_mb", self.min_free_mb)
         _finite("telemetry.blackbox_s", self.blackbox_s, lo_open=True, hi=3600.0)
         _finite("telemetry.writer_log_s", self.writer_log_s, lo_open=True, hi=600.0)
         if self.log_level.upper() not in ("DEBUG", "INFO", "WARNING", "ERROR"):

@@ -44,6 +44,7 @@ from g1stack.deploy.config import DeployConfig, StandConfig
 from g1stack.deploy.control_api import ControlServer, default_socket_path
 from g1stack.deploy.errors import PolicyLoadError, PolicyTooSlow
 from g1stack.deploy.inputs import KeyboardInput, RemoteChords
+from g1stack.deploy.journal import JOURNAL_DIR, BlackboxJournal, InsufficientSpace, check_free_space
 from g1stack.deploy.loop import (
     CommandMailbox,
     CommandWriter,
@@ -67,6 +68,8 @@ from g1stack.hw_drivers.types import HardwareError
 
 log = logging.getLogger(__name__)
 
+_STATUS_COLUMNS = ("t", "mode", "t_obs", "t_inference", "t_safety", "t_tick", "state_age")
+_STATUS_WRITER_COLUMNS = ("w_t", "w_read", "w_write", "w_late")
 DEFAULT_CONTROL_DT = 0.02
 """Policy period without a policy (and for the builtin standing policy), s."""
 
@@ -173,6 +176,7 @@ class Daemon:
         self.period_s = DEFAULT_CONTROL_DT
         self.socket_path: Path | None = None
         self.final_dump: Path | None = None
+        self.journal: BlackboxJournal | None = None
         self._old_switch_interval: float | None = None
 
     # -- building ------------------------------------------------------------------------------------------------
@@ -241,7 +245,12 @@ class Daemon:
 
     def _start(self) -> None:
         cfg = self.config
+        try:
+            free_mb = check_free_space(self.session_dir, cfg.telemetry.min_free_mb)
+        except InsufficientSpace as exc:
+            raise DaemonError(f"refusing to start: {exc.strerror}") from None
         (self.session_dir / "config.yaml").write_text(yaml.safe_dump(cfg.as_dict(), sort_keys=False))
+        log.info("session folder: %.0f MiB free", free_mb)
         log.info("session %s: %s", cfg.name, self.session_dir)
         if self.backend is None:
             self.backend = self._build_backend()
@@ -297,6 +306,12 @@ class Daemon:
         )
         self._worker = TelemetryWorker(self.session_dir, self._collect, max_fault_dumps=cfg.telemetry.max_fault_dumps)
         self._worker.start()
+        if cfg.telemetry.journal:
+            keep = math.ceil(cfg.telemetry.blackbox_s / cfg.telemetry.journal_interval_s) + 1
+            self.journal = BlackboxJournal(
+                self.session_dir / JOURNAL_DIR, self.blackbox, self.writer_log, self._meta,
+                interval_s=cfg.telemetry.journal_interval_s, keep=keep,
+            ).start()  # fmt: skip
 
         if cfg.loop.gc_freeze:
             # Before the motors are reachable: a full collection of this heap (onnxruntime, the model) holds the GIL
@@ -550,8 +565,10 @@ class Daemon:
         if machine is None or bb is None or wl is None:
             return {**out, "state": "STARTING"}
         now = time.monotonic()
-        rows = bb.snapshot()
-        wrows = wl.snapshot()
+        # Only the columns shown, over the last 10 s: a status poll copies ~30 kB, not the whole 60 s blackbox
+        # (two clients polling a full snapshot pushed the writer's p99 to 5.8 ms).
+        rows = bb.tail(math.ceil(10.0 / self.period_s) + 1, _STATUS_COLUMNS)
+        wrows = wl.tail(math.ceil(10.0 * self.config.loop.writer_rate_hz) + 1, _STATUS_WRITER_COLUMNS)
         recent = rows["t"] >= now - 10.0
         wrecent = wrows["w_t"] >= now - 10.0
         latency = {
@@ -566,6 +583,8 @@ class Daemon:
         }
         tick, policy_loop, writer_loop, writer = self.tick, self.policy_loop, self.writer_loop, self.writer
         events = tick.safety_events if tick is not None else []
+        heartbeat_ms = self.writer_heartbeat_age(now) * 1e3
+        wedged = bool(writer_loop is not None and heartbeat_ms >= self.config.safety.writer_max_gap_ms)
         backend = self.backend
         state = tick.state if tick is not None else None
         out.update(
@@ -589,7 +608,10 @@ class Daemon:
                 "cycles": writer_loop.ticks if writer_loop else 0,
                 "overruns": writer_loop.overruns if writer_loop else 0,
                 "rebases": writer_loop.rebases if writer_loop else 0,
-                "alive": bool(writer_loop and writer_loop.is_alive()),
+                # Alive means cycling: a thread stuck inside backend.read is alive to the OS and useless to the robot.
+                "alive": bool(writer_loop and writer_loop.is_alive()) and not wedged,
+                "wedged": wedged,
+                "heartbeat_age_ms": heartbeat_ms if math.isfinite(heartbeat_ms) else None,
                 "watchdog_trips": writer.watchdog_trips if writer else 0,
                 "write_failures": writer.write_failures if writer else 0,
                 "last_kind": writer.last_kind.name if writer else "NONE",
@@ -608,6 +630,12 @@ class Daemon:
                 "health": backend.health.as_dict() if backend else {},
             },
             control_socket=str(self.socket_path) if self.socket_path else None,
+            telemetry={
+                "journal_segments": self.journal.segments if self.journal else 0,
+                "journal_failed": self.journal.failed if self.journal else 0,
+                "errors": list(self.journal.errors) if self.journal else [],
+                "dumps_failed": self._worker.failed if self._worker else 0,
+            },
         )
         return out
 
@@ -617,6 +645,10 @@ class Daemon:
         """(arrays, meta) of a blackbox dump (called on the telemetry thread or at shutdown)."""
         arrays = self.blackbox.snapshot()
         arrays.update(self.writer_log.snapshot())
+        return arrays, self._meta()
+
+    def _meta(self) -> dict[str, Any]:
+        """The metadata of a dump or a journal segment (no arrays)."""
         safety, backend, tick, writer = self.safety, self.backend, self.tick, self.writer
         with self._events_lock:
             events = list(self.events)
@@ -652,7 +684,7 @@ class Daemon:
             "stop_reason": self.stop_reason,
             "health": backend.health.as_dict(),
         }
-        return arrays, meta
+        return meta
 
     # -- running and stopping ------------------------------------------------------------------------------------
 
@@ -674,8 +706,27 @@ class Daemon:
             if remaining <= 0:
                 self.stop(f"duration {duration_s:g} s elapsed")
                 break
-            self._stop.wait(min(remaining, 0.2))
+            self._watch_writer()
+            self._stop.wait(min(remaining, 0.1))
         return self.stop_reason
+
+    def writer_heartbeat_age(self, now: float | None = None) -> float:
+        """Seconds since the command writer last completed a cycle (inf before its first; 0 without a writer)."""
+        writer = self.writer
+        if writer is None or self.writer_loop is None:
+            return 0.0
+        return (time.monotonic() if now is None else now) - writer.heartbeat
+
+    def _watch_writer(self) -> None:
+        """A writer wedged past ``loop.writer_wedged_exit_s`` will not recover in time: stop with an error (the
+        shutdown sends damping from this thread: the backend's read/write take no lock the writer holds)."""
+        age = self.writer_heartbeat_age()
+        limit = self.config.loop.writer_wedged_exit_s
+        if self.writer_loop is not None and self.writer_loop.is_alive() and limit < age < math.inf:
+            reason = f"command writer wedged: no cycle completed for {age:.2f} s (limit {limit:g} s)"
+            self._event("error", {"reason": reason})
+            self.exit_error = DaemonError(reason)
+            self.stop(reason)
 
     def wait(self, duration_s: float | None = None) -> str:
         """Block until stopped (or ``duration_s`` passed), then shut down; returns the stop reason."""
@@ -744,6 +795,8 @@ class Daemon:
                     backend.close()  # deactivate sends the backend's damping command
             except (HardwareError, OSError) as exc:
                 log.error("closing the backend failed: %s", exc)
+        if self.journal is not None:
+            self.journal.stop()  # the rows since the last segment
         if self._worker is not None:
             self._worker.stop()
             if self.blackbox is not None and self.writer_log is not None:

@@ -48,6 +48,7 @@ import numpy as np
 from g1stack.deploy import kernels
 from g1stack.deploy.config import RealtimeConfig
 from g1stack.deploy.inputs import RemoteChords
+from g1stack.deploy.monitors import LoopMonitors
 from g1stack.deploy.safety import TRIGGERS, SafetyAction, SafetyLayer, Trigger, command_block
 from g1stack.deploy.state_machine import Mode, StateMachine, Transition, TransitionRefused
 from g1stack.deploy.telemetry import Blackbox, CommandKind, WriterLog
@@ -463,6 +464,9 @@ class CommandWriter:
         self.first_damping_time = math.inf
         """time.monotonic() of the first damping-kind write after ``arm_damping_probe`` (benchmarks), s."""
         self._probe_armed = False
+        self.heartbeat = -math.inf
+        """time.monotonic() at the end of the last completed cycle, s: the policy loop's ``writer`` trigger and
+        ``status`` read its age (a writer wedged in ``backend.read`` stops it)."""
 
     @property
     def write_failing(self) -> bool:
@@ -556,6 +560,7 @@ class CommandWriter:
         ring.w_kind[i] = kind
         ring.w_tick[i] = tick
         ring.commit()
+        self.heartbeat = time.monotonic()
 
     def send_damping_once(self) -> bool:
         """Best effort from an error path: one damping command now (False if the backend refused or raised)."""
@@ -656,6 +661,7 @@ class PolicyTick:
         startup: str = "passive",
         has_imu: bool = True,
         period_s: float = 0.02,
+        monitors: LoopMonitors | None = None,
     ) -> None:
         self.runtime = runtime
         self.period_s = float(period_s)
@@ -690,6 +696,8 @@ class PolicyTick:
         """Requests dropped unrun: their sender had given up (timed out) before the tick reached them."""
         self.extra_handlers: dict[str, Callable[[Request, float], None]] = {}
         """Request ops handled by the daemon (load-policy swap, quit…): op → handler(request, now)."""
+        self.monitors = monitors or LoopMonitors(safety.config, tuple(machine.joint_names), self.period_s)
+        """The loop triggers (writer heartbeat, overrun rate, frozen encoder), checked every tick after the layer's."""
 
     # -- requests --------------------------------------------------------------------------------------------------
 
@@ -713,6 +721,7 @@ class PolicyTick:
         if transition is not None:
             if target is Mode.STAND and source in (Mode.PASSIVE, Mode.DAMP):
                 self.safety.reset(state)  # arming: the rate limit starts from the measured pose
+                self.monitors.reset()
             self._record(transition)
         return transition
 
@@ -802,6 +811,12 @@ class PolicyTick:
             filtered = safety.filtered
         else:
             verdict = safety.check(state, obs, action, now=now)
+        loop_verdict = self.monitors.check(state, now, writer.heartbeat if writer is not None else math.nan)
+        if not loop_verdict.ok and (
+            verdict.ok or loop_verdict.action > verdict.action or loop_verdict.trigger is Trigger.WRITER
+        ):
+            # A wedged writer explains the stale states that come with it: it is the reason reported.
+            verdict, filtered = loop_verdict, None
         trigger = verdict.trigger
         if trigger is not self._last_trigger:
             self._last_trigger = trigger
@@ -827,6 +842,7 @@ class PolicyTick:
         t_safety = clock()
 
         self.commands.publish(cmd, _KIND_OF_MODE[mode], self.tick, now)
+        self.monitors.note_command(cmd)
         if writer is not None and writer.watchdog_tripped and (mode is Mode.DAMP or mode is Mode.ESTOP):
             writer.acknowledge()  # the loop is back and sends damping itself
 
@@ -874,6 +890,8 @@ class PolicyTick:
             )
         bb.commit()
         self.tick += 1
+        # Overran: this tick ends after the next deadline (wake-up lateness + its own duration > one period).
+        self.monitors.note_tick(lateness + (clock() - t_start) > self.period_s)
 
     def _record_arrays(
         self, i: int, cmd: JointCommand, block: np.ndarray | None, obs: np.ndarray | None, action: np.ndarray | None

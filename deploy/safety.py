@@ -21,6 +21,11 @@ trigger             fires when
 ``action_limit``    a raw action element reaches ``max_abs_action`` in magnitude (a runaway policy)
 ==================  =========================================================================================
 
+Three more triggers need more than one state and are evaluated on the policy tick by ``deploy.monitors``
+(``LOOP_TRIGGERS``, configured here like the others): ``writer`` (the command writer's heartbeat is
+``writer_max_gap_ms`` old), ``overrun`` (``overrun_max_late`` of the last ``overrun_window`` ticks overran) and
+``frozen_encoder`` (a joint commanded to move reads a bit-identical position ``frozen_encoder_ticks`` times).
+
 When several fire in one tick the verdict reports the most severe action (ESTOP over DAMP) and, among equals, the
 first in the table; ``verdict.fired`` marks all of them. The caller sends ``damping_command()`` (DAMP) or latches
 an emergency stop (ESTOP) in the same tick, so a trigger acts within one policy period.
@@ -92,10 +97,18 @@ class Trigger(enum.Enum):
     JOINT_LIMIT = "joint_limit"
     FALL = "fall"
     ACTION_LIMIT = "action_limit"
+    WRITER = "writer"
+    OVERRUN = "overrun"
+    FROZEN_ENCODER = "frozen_encoder"
 
 
-TRIGGERS: tuple[Trigger, ...] = tuple(t for t in Trigger if t is not Trigger.NONE)
-"""Every trigger, in evaluation order."""
+LOOP_TRIGGERS: tuple[Trigger, ...] = (Trigger.WRITER, Trigger.OVERRUN, Trigger.FROZEN_ENCODER)
+"""Triggers that need more than one state to see: the command writer's heartbeat, the policy loop's own timing, a
+joint that does not follow its command. Evaluated by ``deploy.monitors.LoopMonitors`` on the policy tick."""
+STATE_TRIGGERS: tuple[Trigger, ...] = tuple(t for t in Trigger if t is not Trigger.NONE and t not in LOOP_TRIGGERS)
+"""Triggers ``SafetyLayer.check`` evaluates on one state, observation and action."""
+TRIGGERS: tuple[Trigger, ...] = STATE_TRIGGERS + LOOP_TRIGGERS
+"""Every trigger, in evaluation order (the blackbox's ``verdict`` column is 1 + the index here)."""
 _INDEX = {t: i for i, t in enumerate(TRIGGERS)}
 
 
@@ -191,6 +204,36 @@ class SafetyConfig:
     action_limit_action: SafetyAction = SafetyAction.DAMP
     """What a runaway action asks for (ESTOP suits hardware: a policy that diverged once will diverge again)."""
 
+    # -- loop triggers (deploy.monitors, on the policy tick) --
+    writer_enabled: bool = True
+    """Trip when the command writer's heartbeat (the end of its last cycle) is too old: it is wedged (e.g. inside
+    ``backend.read``) and nothing reaches the motors."""
+    writer_max_gap_ms: float = 40.0
+    """Heartbeat age that trips, ms (20 writer cycles at 500 Hz; the stale trigger follows at 50 ms)."""
+    writer_action: SafetyAction = SafetyAction.DAMP
+    """What a wedged writer asks for."""
+
+    overrun_enabled: bool = True
+    """Trip when too many recent policy ticks ended after the next deadline (a policy slower than its period runs
+    at the wrong rate: the observation history and the motion's clock no longer match training)."""
+    overrun_max_late: int = 10
+    """k: overran ticks among the last ``overrun_window`` that trip, ticks."""
+    overrun_window: int = 50
+    """n: ticks looked back over, ticks (1 s at 50 Hz)."""
+    overrun_action: SafetyAction = SafetyAction.DAMP
+    """What too many overruns ask for."""
+
+    frozen_encoder_enabled: bool = True
+    """Trip when a joint commanded to move reports exactly the same position for ``frozen_encoder_ticks`` fresh
+    states in a row (a stuck encoder: valid checksum, in-range value, never changing)."""
+    frozen_encoder_ticks: int = 25
+    """Fresh states in a row with a bit-identical position that trip, ticks (0.5 s at 50 Hz)."""
+    frozen_encoder_min_error: float = 0.05
+    """|q* − q| (with kp > 0) from which a joint counts as commanded to move, rad (a joint held at its target may
+    legitimately read the same count)."""
+    frozen_encoder_action: SafetyAction = SafetyAction.DAMP
+    """What a frozen encoder asks for."""
+
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         for f in fields(self):
@@ -221,10 +264,19 @@ class SafetyConfig:
         if self.fall_min_height is not None:
             number("fall_min_height", lo_open=False)
         number("max_abs_action")
-        for name in ("stale_max_repeats", "bus_max_unhealthy_ticks"):
+        number("writer_max_gap_ms")
+        number("frozen_encoder_min_error")
+        for name in (
+            "stale_max_repeats", "bus_max_unhealthy_ticks", "overrun_max_late", "overrun_window",
+            "frozen_encoder_ticks",
+        ):  # fmt: skip
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise DeployConfigError(name, f"must be an integer >= 1, got {value!r}")
+        if self.overrun_max_late > self.overrun_window:
+            raise DeployConfigError(
+                "overrun_max_late", f"must be <= overrun_window ({self.overrun_window}), got {self.overrun_max_late}"
+            )
         mask = self.motor_error_mask
         if isinstance(mask, bool) or not isinstance(mask, int) or not 0 <= mask <= 0xFFFFFFFF:
             raise DeployConfigError("motor_error_mask", f"must be an unsigned 32-bit integer, got {mask!r}")

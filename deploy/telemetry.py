@@ -40,10 +40,12 @@ the command). Events (transitions, safety triggers, watchdog, errors) are a list
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import json
 import logging
 import logging.handlers
+import os
 import queue
 import threading
 import time
@@ -131,6 +133,27 @@ class _Ring:
         # before − cap … after − cap while we copied: keep only rows older than before and newer than after − cap.
         order = np.arange(max(0, after + 1 - cap), before) % cap
         return {name: c[order] for name, c in copies.items()}
+
+    def rows_since(self, start: int, names: Sequence[str] | None = None) -> tuple[dict[str, np.ndarray], int]:
+        """Copies of the rows committed from row number ``start`` on (oldest first, whole rows only), of ``names``
+        (default: every array), and the row number to pass next time. Copies only those rows: the journal's
+        segments and ``status`` read a second or ten, not the whole ring."""
+        cap = self.capacity
+        before = self.count
+        first = max(start, before + 1 - cap)  # older rows are gone (overwritten) or being written
+        slots = np.arange(first, before) % cap
+        arrays = self._arrays if names is None else {n: self._arrays[n] for n in names}
+        copies = {name: a[slots] for name, a in arrays.items()}  # fancy indexing: copies
+        after = self.count
+        # Rows numbered before … after went into slots of rows before − cap … after − cap while we copied.
+        drop = max(0, after + 1 - cap - first)
+        if drop:
+            copies = {name: c[drop:] for name, c in copies.items()}
+        return copies, before
+
+    def tail(self, seconds_rows: int, names: Sequence[str]) -> dict[str, np.ndarray]:
+        """The last ``seconds_rows`` rows of ``names`` (whole rows only)."""
+        return self.rows_since(self.count - int(seconds_rows), names)[0]
 
 
 SCALAR_COLUMNS: tuple[tuple[str, Any, float], ...] = (
@@ -269,13 +292,39 @@ class SessionLog:
 # -- dumps ---------------------------------------------------------------------------------------------------------
 
 
-def write_npz(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
-    """Write arrays plus ``meta`` (JSON, key ``meta_json``) atomically (temp file, then rename)."""
+def write_npz(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any], *, durable: bool = True) -> Path:
+    """Write arrays plus ``meta`` (JSON, key ``meta_json``) atomically: a temp file beside it, fsynced (``durable``),
+    renamed over ``path``, the folder fsynced. On any failure (ENOSPC, EFBIG, …) the temp file is removed and the
+    error propagates: a full disk never leaves partial ``*.tmp.npz`` files behind."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, meta_json=np.array(json.dumps(meta, default=_json_default)), **arrays)
-    tmp.replace(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, meta_json=np.array(json.dumps(meta, default=_json_default)), **arrays)
+            f.flush()
+            if durable:
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    if durable:
+        _fsync_dir(path.parent)
     return path
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def _json_default(value: Any) -> Any:
@@ -370,7 +419,16 @@ def find_blackbox(source: str | Path) -> Path:
 
 
 def load_log(source: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """(arrays, meta) of a blackbox dump or a session folder."""
+    """(arrays, meta) of a blackbox dump or a session folder. A session without its final ``blackbox.npz`` (a
+    daemon killed by SIGKILL, OOM or power loss) is read from its journal (``deploy.journal``): the segments
+    fsynced up to the last second."""
+    from g1stack.deploy.journal import JOURNAL_DIR, read_journal
+
+    folder = Path(source).expanduser()
+    if folder.is_dir() and folder.name == JOURNAL_DIR:
+        return read_journal(folder)
+    if folder.is_dir() and not (folder / "blackbox.npz").is_file() and (folder / JOURNAL_DIR).is_dir():
+        return read_journal(folder / JOURNAL_DIR)
     path = find_blackbox(source)
     with np.load(path, allow_pickle=False) as data:
         arrays = {k: data[k] for k in data.files if k != "meta_json"}

@@ -21,6 +21,7 @@ from g1stack.deploy.policy_runtime import PolicyRuntime
 from g1stack.deploy.safety import (
     STATE_DQ_BOUND,
     STATE_Q_BOUND,
+    STATE_TRIGGERS,
     TRIGGERS,
     SafetyAction,
     SafetyConfig,
@@ -293,7 +294,7 @@ def test_every_trigger_can_be_switched_off() -> None:
     raw = np.full((1, 4), 1e6, np.float32)
     assert layer(**off).check(state, None, raw, now=50.0, base_height=0.0).ok
     verdict = layer().check(state, None, raw, now=50.0, base_height=0.0)
-    assert set(verdict.fired_triggers()) == set(TRIGGERS)
+    assert set(verdict.fired_triggers()) == set(STATE_TRIGGERS)  # the loop triggers: tests/deploy/test_monitors.py
 
 
 def test_the_most_severe_trigger_is_reported_and_all_are_marked() -> None:

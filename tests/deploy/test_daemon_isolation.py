@@ -1,0 +1,151 @@
+"""The whole daemon on a fake backend (no simulator): a writer wedged in backend.read is reported and, if it does
+not recover, the daemon damps and exits with an error; eight idle control clients never lock out estop."""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from g1stack.deploy.config import (
+    ControlConfig,
+    DeployConfig,
+    HardwareConfig,
+    LoopConfig,
+    PolicyConfig,
+    RunConfig,
+    StandConfig,
+    StartupConfig,
+    TelemetryConfig,
+)
+from g1stack.deploy.control_api import MAX_CLIENTS, request
+from g1stack.deploy.daemon import Daemon, DaemonError
+from g1stack.deploy.safety import TRIGGERS, Trigger
+from g1stack.deploy.state_machine import Mode
+from g1stack.hw_drivers.types import RobotState
+
+from .test_loop import FakeBackend
+
+
+class WedgingBackend(FakeBackend):
+    """FakeBackend whose read blocks for ``wedge_s`` once ``wedge`` is set (a driver stuck in a syscall)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.wedge = threading.Event()
+        self.wedge_s = 0.0
+        self.writes_during_wedge = 0
+        self._in_read = False
+
+    def _read(self, state: RobotState) -> bool:
+        if self.wedge.is_set():
+            self.wedge.clear()
+            self._in_read = True
+            time.sleep(self.wedge_s)
+            self._in_read = False
+        return super()._read(state)
+
+    def _write(self, cmd) -> None:
+        if self._in_read:
+            self.writes_during_wedge += 1
+        super()._write(cmd)
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.005)
+
+
+@pytest.fixture
+def folder() -> Iterator[Path]:
+    path = Path(tempfile.mkdtemp(prefix="g1s-iso-"))  # short: the socket path must stay < 108 bytes
+    yield path
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def make_daemon(folder: Path, backend: FakeBackend, **loop: object) -> Daemon:
+    config = DeployConfig(
+        hardware=HardwareConfig(simulated="sim"),  # not built: the test's backend is driven instead
+        policy=PolicyConfig(builtin="standing"),
+        loop=LoopConfig(**loop),  # type: ignore[arg-type]
+        stand=StandConfig(duration_s=0.1),
+        run=RunConfig(blend_s=0.1),
+        control=ControlConfig(socket=str(folder / "d.sock")),
+        telemetry=TelemetryConfig(session_root=str(folder)),
+        startup=StartupConfig(state="run"),
+    )
+    return Daemon(config, session_dir=folder / "session", backend=backend, console_log=False)
+
+
+def test_a_short_wedge_is_reported_and_status_says_so(folder: Path) -> None:
+    backend = WedgingBackend()
+    daemon = make_daemon(folder, backend).start()
+    try:
+        wait_for(lambda: daemon.mode is Mode.RUN, 5.0, "RUN")
+        assert daemon.status()["writer"]["alive"] and not daemon.status()["writer"]["wedged"]
+        backend.wedge_s = 0.4
+        backend.wedge.set()
+        wait_for(lambda: daemon.status()["writer"]["wedged"], 1.0, "status to say the writer is wedged")
+        status = daemon.status()["writer"]
+        assert not status["alive"] and status["heartbeat_age_ms"] >= 40.0
+        wait_for(lambda: daemon.mode is Mode.DAMP, 1.0, "DAMP")
+        triggers = [e.trigger for e in daemon.tick.safety_events]
+        assert "writer" in triggers, triggers
+        wait_for(lambda: not daemon.status()["writer"]["wedged"], 2.0, "the writer to recover")
+        assert not daemon.stopping and daemon.exit_error is None  # recovered within writer_wedged_exit_s
+        bb = daemon.blackbox.snapshot()
+        assert np.any(bb["verdict"] == 1 + TRIGGERS.index(Trigger.WRITER))  # the reason, in the blackbox
+    finally:
+        daemon.shutdown(reason="test end")
+
+
+def test_a_writer_that_stays_wedged_ends_in_damping_and_an_error_exit(folder: Path) -> None:
+    backend = WedgingBackend()
+    daemon = make_daemon(folder, backend, writer_wedged_exit_s=0.3)
+    daemon.start()
+    try:
+        wait_for(lambda: daemon.mode is Mode.RUN, 5.0, "RUN")
+        backend.wedge_s = 3.0
+        backend.wedge.set()
+        t0 = time.monotonic()
+        reason = daemon.wait_until_stopped(5.0)
+        assert time.monotonic() - t0 < 2.0
+        assert "command writer wedged" in reason
+        assert isinstance(daemon.exit_error, DaemonError)
+    finally:
+        daemon.shutdown(reason="test end")
+    # The damping command went out from the daemon's own thread while the writer was still stuck in read.
+    assert backend.writes_during_wedge >= 1
+    last = backend.sent[-1]
+    assert np.all(last.kp == 0.0) and np.all(last.kd > 0.0)
+
+
+def test_eight_idle_clients_then_estop_within_a_second(folder: Path) -> None:
+    daemon = make_daemon(folder, FakeBackend()).start()
+    idle = []
+    try:
+        wait_for(lambda: daemon.mode is Mode.RUN, 5.0, "RUN")
+        for _ in range(MAX_CLIENTS):
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            s.connect(str(daemon.socket_path))
+            idle.append(s)
+        time.sleep(0.2)
+        t0 = time.monotonic()
+        reply = request("estop", socket_path=daemon.socket_path, timeout=1.0)
+        assert reply["ok"] and reply["state"] == "ESTOP"
+        assert time.monotonic() - t0 < 1.0
+        assert daemon.mode is Mode.ESTOP
+    finally:
+        for s in idle:
+            s.close()
+        daemon.shutdown(reason="test end")
