@@ -186,6 +186,19 @@ def _register_log(subparsers: argparse._SubParsersAction, fmt: type) -> None:
     plot.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the PNGs")
     plot.add_argument("--joints", nargs="+", metavar="JOINT", help="only these joints in the per-joint plots")
     plot.set_defaults(handler=_log_plot)
+    show = actions.add_parser(
+        "show",
+        help="what a session recorded: time span, rows, modes, events (a killed session: from its journal)",
+        formatter_class=fmt,
+        description=(
+            "Summarise a session folder, a blackbox*.npz or a journal folder. A session without its final\n"
+            "blackbox.npz (SIGKILL, OOM, power loss) is read from journal/, fsynced every second.\n\n"
+            "examples:\n  g1stack log show runs/deploy/20250101-120000-sim2sim --json"
+        ),
+    )
+    show.add_argument("source", help="session folder, blackbox*.npz or journal folder")
+    show.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    show.set_defaults(handler=_log_show)
 
 
 # -- handlers ------------------------------------------------------------------------------------------------------
@@ -319,6 +332,41 @@ def _num(value: Any) -> str:
     if isinstance(value, (int, float)) and value == value:
         return f"{value:.1f}"
     return "-"
+
+
+def _log_show(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from g1stack.contract.errors import G1StackError
+    from g1stack.deploy.telemetry import load_log
+
+    try:
+        arrays, meta = load_log(args.source)
+    except (FileNotFoundError, ValueError, OSError) as exc:
+        raise G1StackError(f"log show: {exc}") from None
+    t = arrays.get("t", np.zeros(0))
+    names = meta.get("mode_names", {})
+    modes = arrays.get("mode", np.zeros(0, dtype=np.int8))
+    summary = {
+        "source": meta.get("source"),
+        "rows": int(t.size),
+        "writer_rows": int(arrays.get("w_t", np.zeros(0)).size),
+        "t_first": float(t[0]) if t.size else None,
+        "t_last": float(t[-1]) if t.size else None,
+        "last_mode": names.get(str(int(modes[-1])), str(int(modes[-1]))) if modes.size else None,
+        "events": len(meta.get("events", [])),
+        "safety_events": [e.get("trigger") for e in meta.get("safety_events", [])],
+        "stop_reason": meta.get("stop_reason", ""),
+        "journal_segments": meta.get("journal_segments"),
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for key, value in summary.items():
+            print(f"{key:16s} {value}")
+    return 0
 
 
 def _log_plot(args: argparse.Namespace) -> int:
