@@ -31,6 +31,8 @@ from g1stack.deploy.safety import (
 from g1stack.deploy.standing_policy import build_standing_policy, standing_policy_spec, write_linear_policy
 from g1stack.hw_drivers.types import JointCommand, JointFault, JointLimits, RobotState
 
+from .hypothesis_profiles import examples
+
 G1 = g1_robot_spec("g1_29dof")
 # A knee (139 N·m), an ankle roll (50 N·m, ±0.2618 rad), a shoulder pitch (25 N·m) and a wrist pitch (5 N·m).
 JOINTS = ("left_knee_joint", "left_ankle_roll_joint", "left_shoulder_pitch_joint", "left_wrist_pitch_joint")
@@ -500,7 +502,7 @@ TICK = st.tuples(
 
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")  # a numpy warning in the tick would be I/O
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(400), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     ticks=st.lists(TICK, min_size=1, max_size=4),
     rate=st.booleans(),
@@ -540,7 +542,7 @@ def test_no_command_ever_leaves_beyond_the_limits(
 
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150), deadline=None)
 @given(
     q=_values(st.floats(-4.0, 4.0)),
     dq=_values(st.floats(-80.0, 80.0)),
@@ -627,3 +629,109 @@ def test_the_standing_policy_passes_the_safety_layer_untouched(tmp_path: Path, g
     for field in ("q", "dq", "kp", "kd", "tau"):
         assert np.array_equal(getattr(out, field), getattr(cmd, field)), field
     assert g1_safety.filter_stats == {"torque_capped": 0, "sanitized": 0}
+
+
+# -- issue 16: detection, all 29 joints, the compiled RUN path ------------------------------------------------------
+
+FULL = JointLimits.from_robot_spec(G1)
+FAULTS = ("nonfinite", "stale", "bus", "motor_error", "temperature", "joint_limit", "fall", "action_limit")
+
+
+def _g1_healthy() -> RobotState:
+    state = healthy(G1.joint_names)
+    state.timestamp = 100.0
+    return state
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@settings(max_examples=examples(300), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    fault=st.sampled_from(FAULTS),
+    joint=st.integers(0, 28),
+    beyond=st.floats(0.0, 1e3),
+    noise=hnp.arrays(np.float64, 29, elements=st.floats(-0.05, 0.05)),
+    bits=st.integers(1, 2**32 - 1),
+    use_compiled=st.booleans(),
+)
+def test_every_state_outside_the_limits_fires_the_matching_trigger(
+    fault: str, joint: int, beyond: float, noise: np.ndarray, bits: int, use_compiled: bool
+) -> None:
+    """Detection, not only "no crash": the all-triggers-off mutant (or any one trigger's) fails this property."""
+    safety = SafetyLayer(SafetyConfig(), FULL, G1)
+    c = safety.config
+    state = _g1_healthy()
+    state.q[:] = np.clip(state.q + noise, FULL.lower, FULL.upper)  # healthy elsewhere, anywhere in range
+    raw = np.zeros((1, 29), np.float32)
+    now, base_height = 100.0, 0.7
+    if fault == "nonfinite":
+        state.dq[joint] = [np.nan, np.inf, -np.inf][int(beyond) % 3]
+    elif fault == "stale":
+        now = state.timestamp + (c.stale_max_age_ms + beyond) * 1e-3 + 1e-9  # (1 ns: float rounding of s → ms)
+    elif fault == "bus":
+        state.joint_fault[joint] = JointFault.DISCONNECTED
+    elif fault == "motor_error":
+        state.motor_error[joint] = bits
+    elif fault == "temperature":
+        state.temperature[joint] = c.max_temperature_c + beyond
+    elif fault == "joint_limit":
+        margin = c.joint_limit_margin + beyond
+        state.q[joint] = FULL.upper[joint] + margin if joint % 2 else FULL.lower[joint] - margin
+    elif fault == "fall":
+        tilt = min(c.fall_max_tilt + 1e-7 + beyond / 1e3 * (math.pi - c.fall_max_tilt), math.pi)  # 1e-7: acos
+        state.imu_quat[:] = [math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0]
+    else:
+        raw[0, joint] = np.float32(c.max_abs_action + beyond) * (1 if joint % 2 else -1)
+    if use_compiled:
+        verdict = safety.check(state, raw, raw, now=now)  # the compiled screen (kernels.safety_screen)
+    else:
+        verdict = safety.check(state, raw, raw, now=now, base_height=base_height)
+    assert not verdict.ok, (fault, verdict)
+    assert Trigger(fault) in verdict.fired_triggers(), (fault, verdict)
+    assert verdict.action is SafetyAction.DAMP and verdict.reason
+
+
+def _g1_values(typical: st.SearchStrategy[float]) -> st.SearchStrategy[np.ndarray]:
+    return hnp.arrays(np.float64, 29, elements=st.one_of(typical, typical, typical, ANY_FLOAT))
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@settings(max_examples=examples(200), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    q_t=_g1_values(st.floats(-4.0, 4.0)),
+    dq_t=_g1_values(st.floats(-60.0, 60.0)),
+    kp=_g1_values(st.floats(-10.0, 600.0)),
+    kd=_g1_values(st.floats(-1.0, 60.0)),
+    tau=_g1_values(st.floats(-200.0, 200.0)),
+    q=hnp.arrays(np.float64, 29, elements=st.floats(-3.0, 3.0)),
+    dq=hnp.arrays(np.float64, 29, elements=st.floats(-30.0, 30.0)),
+)
+def test_no_command_leaves_beyond_the_limits_on_all_29_joints_and_the_compiled_run_path(
+    q_t: np.ndarray, dq_t: np.ndarray, kp: np.ndarray, kd: np.ndarray, tau: np.ndarray, q: np.ndarray, dq: np.ndarray
+) -> None:
+    from g1stack.deploy.loop import PackedState
+
+    safety = SafetyLayer(SafetyConfig(), FULL, G1)
+    names = G1.joint_names
+    packed = PackedState(names, has_imu=True)
+    state = packed.state
+    state.q[:] = np.clip(q, FULL.lower, FULL.upper)  # measured: inside the range (else the joint-limit trigger)
+    state.dq[:], state.healthy, state.timestamp = dq, True, 100.0
+    block = np.zeros((5, 29))
+    cmd = JointCommand(names, *block)
+    obs, raw = np.zeros((1, 3), np.float32), np.zeros((1, 29), np.float32)
+    cap = safety.torque_cap
+    for seq in (1, 2, 3):  # the first tick accepts obs/action for the compiled screen; later ones use the fused call
+        block[...] = (q_t, dq_t, kp, kd, tau)
+        state.seq = seq
+        verdict = safety.check_and_filter(state, obs, raw, cmd, now=100.0, packed=packed.buffer)
+        assert verdict.ok, verdict
+        out = safety.filtered
+        for field in ("q", "dq", "kp", "kd", "tau"):
+            assert np.all(np.isfinite(getattr(out, field))), field
+        assert np.all((out.q >= safety.soft_lower - 1e-12) & (out.q <= safety.soft_upper + 1e-12))
+        assert np.all(np.abs(out.dq) <= FULL.velocity)
+        assert np.all((out.kp >= 0.0) & (out.kp <= FULL.kp_max))
+        assert np.all((out.kd >= 0.0) & (out.kd <= FULL.kd_max))
+        assert np.all(np.abs(out.tau) <= cap)
+        tau_hat = torque_estimate(out, state)
+        assert np.all(np.abs(tau_hat) <= cap * (1 + 1e-9) + 1e-9), tau_hat
