@@ -114,6 +114,10 @@ finite = st.one_of(
 nonneg = finite.map(abs)
 positive = finite.map(abs).filter(lambda x: x > 0.0)
 names = st.text(min_size=1, max_size=6)
+motion_ids = st.text(
+    st.characters(exclude_categories=("Cc", "Cs"), exclude_characters="/\\"), min_size=1, max_size=6
+).filter(lambda s: not s.startswith("."))
+"""Plain file stems, the only motion ids a PolicySpec accepts (no folders, no leading '.', no control characters)."""
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | finite | st.text(max_size=6),
     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner, max_size=3),
@@ -168,7 +172,7 @@ def policy_specs(draw: st.DrawFn) -> PolicySpec:
         st.none()
         | st.builds(
             MotionRef,
-            id=names,
+            id=motion_ids,
             sha256=st.text("0123456789abcdef", min_size=64, max_size=64),
             fps=positive,
             num_frames=st.integers(1, 10**6),
