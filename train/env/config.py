@@ -29,7 +29,10 @@ class TrackingEnvConfig:
     num_envs: int = 64
     """Parallel envs (count)."""
     physics_backend: str = "rollout"
-    """``rollout`` (mujoco.rollout, multithreaded) or ``serial`` (single-threaded reference)."""
+    """A name in ``physics.PHYSICS_BACKENDS``: ``rollout`` (mujoco.rollout, multithreaded, zero warm start per
+    step), ``batch`` (mujoco.batch with one persistent MjData per env: warm starts kept, sensors from bound fields
+    once per policy step, expanded model fields; the fastest CPU backend) or ``serial`` (single-threaded
+    reference)."""
     num_threads: int | None = None
     """Physics threads (default: the machine's CPU count)."""
     control_dt: float = 0.02

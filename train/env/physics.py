@@ -10,6 +10,11 @@ Backends (see :data:`PHYSICS_BACKENDS` and :func:`make_physics`):
   ``MjData`` per thread; the fast CPU backend.
 - ``"serial"`` — :class:`SerialPhysics`: one ``MjData``, ``mj_step`` in a Python loop; the readable reference the
   tests compare the rollout backend against, bit for bit.
+- ``"batch"`` — :class:`~g1stack.train.env.physics_batch.BatchPhysics`: ``mujoco.batch.Batch`` with one persistent
+  ``MjData`` per env (warm starts kept), no sensors on substeps, expanded model fields instead of a model per env;
+  the fastest CPU backend (see its module for how it differs).
+
+The docstring below describes the two reference backends, rollout and serial.
 
 State. Each env's state is MuJoCo's ``mjSTATE_FULLPHYSICS`` vector (time, qpos, qvel, act, history, plugin and
 plastic state), kept in one ``(num_envs, nstate)`` array; qpos and qvel are column views of it. Every step starts
@@ -43,6 +48,7 @@ _CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL.value)
 PHYSICS_BACKENDS: dict[str, str] = {
     "rollout": f"{__name__}:RolloutPhysics",
     "serial": f"{__name__}:SerialPhysics",
+    "batch": "g1stack.train.env.physics_batch:BatchPhysics",
 }
 """Backend name → ``"module:Class"``, imported only when asked for. A GPU backend goes here as
 ``"warp": "g1stack.train.env.physics_warp:WarpPhysics"`` (its module imports mujoco_warp; this one never does)."""
@@ -56,8 +62,6 @@ class BatchedPhysics(Protocol):
     """N independent MuJoCo worlds stepped together. Every array is float64 and batch-first."""
 
     num_envs: int
-    models: list[mujoco.MjModel]
-    """One model per env, same size signature; domain randomisation writes into these between steps."""
 
     def get_qpos(self) -> np.ndarray:
         """Current generalised positions (free joint: m and quaternion wxyz; hinges: rad). Shape: (num_envs, nq)."""
@@ -72,7 +76,9 @@ class BatchedPhysics(Protocol):
     def sensordata(self) -> np.ndarray:
         """Sensor values, in the models' ``sensordata`` layout. Shape: (num_envs, nsensordata).
 
-        After :meth:`step`: the values MuJoCo computed during the LAST substep. ``mj_step`` evaluates the sensors
+        The batch backend fills the tracking sensors from bound fields of the CURRENT state (its module says
+        how). The rollout and serial backends: after :meth:`step`, the values MuJoCo computed during the LAST
+        substep. ``mj_step`` evaluates the sensors
         inside its forward pass, before integrating, so they describe the state one substep (one ``timestep``)
         before the current ``get_qpos()``/``get_qvel()``. After :meth:`set_state`, the rows of the envs just set
         describe the state just set (computed with ``mj_forward``).
@@ -93,6 +99,16 @@ class BatchedPhysics(Protocol):
     def step(self, ctrl: np.ndarray, nstep: int) -> None:
         """Advance every env by ``nstep`` physics steps, holding ``ctrl`` (shape (num_envs, nu): position targets,
         rad) constant. MuJoCo clamps ctrl into each actuator's ctrlrange."""
+        ...
+
+    def set_model_fields(self, env_ids: np.ndarray, fields: dict[str, np.ndarray]) -> None:
+        """Give the envs ``env_ids`` (shape (n,)) new model values (domain randomisation): ``fields[name]`` is
+        the whole field per env, shape ``(n, *MjModel.<name>.shape)``. Derived constants (``mj_setConst``) follow
+        when a field it reads changed."""
+        ...
+
+    def get_model(self, env: int) -> mujoco.MjModel:
+        """Env ``env``'s model as it is now (its randomised values): the model itself or a copy."""
         ...
 
     def close(self) -> None:
@@ -161,6 +177,48 @@ def _signature(model: mujoco.MjModel) -> tuple[int, ...]:
         model.nbody,
         model.ngeom,
     )
+
+
+def _check_env_ids(env_ids: np.ndarray, num_envs: int) -> np.ndarray:
+    """``env_ids`` as a 1-D intp array of unique indices in [0, num_envs); ValueError otherwise."""
+    ids = np.asarray(env_ids)
+    if ids.ndim != 1 or not (ids.size == 0 or np.issubdtype(ids.dtype, np.integer)):
+        raise ValueError(f"env_ids must be a 1-D array of integer env indices, got shape {ids.shape} {ids.dtype}")
+    ids = ids.astype(np.intp, copy=False)
+    if ids.size and (ids.min() < 0 or ids.max() >= num_envs):
+        raise ValueError(f"env_ids must lie in [0, {num_envs}), got min {ids.min()} max {ids.max()}")
+    if np.unique(ids).size != ids.size:
+        raise ValueError("env_ids must not repeat an env (which row would win is ambiguous)")
+    return ids
+
+
+def _check_array(name: str, value: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape``; ValueError otherwise."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} holds NaN or inf values")
+    return arr
+
+
+_SETCONST_INPUTS = frozenset(mujoco.MjModel._setconst_inputs)
+"""Model fields mj_setConst reads: after writing one, the derived constants must be recomputed."""
+
+
+def write_model_fields(
+    models: list[mujoco.MjModel], env_ids: np.ndarray, fields: dict[str, np.ndarray], scratch: mujoco.MjData
+) -> None:
+    """The per-model form of :meth:`BatchedPhysics.set_model_fields`: ``models[env_ids[k]].<name>[...] =
+    fields[name][k]``, then ``mj_setConst`` (on ``scratch``, a data of the same model) where a field it reads changed.
+    Loops over the envs (resets only)."""
+    setconst = bool(_SETCONST_INPUTS.intersection(fields))
+    for k, i in enumerate(np.asarray(env_ids, dtype=np.intp)):
+        m = models[i]
+        for name, values in fields.items():
+            getattr(m, name)[...] = values[k]
+        if setconst:
+            mujoco.mj_setConst(m, scratch)
 
 
 class _StatePhysics:
@@ -271,6 +329,15 @@ class _StatePhysics:
             mujoco.mj_forward(m, d)
             self._sensordata[i] = d.sensordata
 
+    def set_model_fields(self, env_ids: np.ndarray, fields: dict[str, np.ndarray]) -> None:
+        """See :meth:`BatchedPhysics.set_model_fields` (writes into ``models[i]``, see :func:`write_model_fields`)."""
+        self._check_open()
+        write_model_fields(self.models, self._check_env_ids(env_ids), fields, self._scratch)
+
+    def get_model(self, env: int) -> mujoco.MjModel:
+        """``models[env]`` itself (not a copy)."""
+        return self.models[int(env)]
+
     def step(self, ctrl: np.ndarray, nstep: int) -> None:
         """See :meth:`BatchedPhysics.step`."""
         self._check_open()
@@ -298,24 +365,9 @@ class _StatePhysics:
             raise RuntimeError(f"{type(self).__name__} is closed; make a new one")
 
     def _check_env_ids(self, env_ids: np.ndarray) -> np.ndarray:
-        ids = np.asarray(env_ids)
-        if ids.ndim != 1 or not (ids.size == 0 or np.issubdtype(ids.dtype, np.integer)):
-            raise ValueError(f"env_ids must be a 1-D array of integer env indices, got shape {ids.shape} {ids.dtype}")
-        ids = ids.astype(np.intp, copy=False)
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
-            raise ValueError(f"env_ids must lie in [0, {self.num_envs}), got min {ids.min()} max {ids.max()}")
-        if np.unique(ids).size != ids.size:
-            raise ValueError("env_ids must not repeat an env (which row would win is ambiguous)")
-        return ids
+        return _check_env_ids(env_ids, self.num_envs)
 
-    @staticmethod
-    def _check_array(name: str, value: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-        arr = np.asarray(value, dtype=np.float64)
-        if arr.shape != shape:
-            raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-        if not np.isfinite(arr).all():
-            raise ValueError(f"{name} holds NaN or inf values")
-        return arr
+    _check_array = staticmethod(_check_array)
 
 
 # -- the backends ---------------------------------------------------------------------------------------------------
@@ -431,11 +483,22 @@ class RolloutPhysics(_StatePhysics):
 # -- registry -------------------------------------------------------------------------------------------------------
 
 
-def make_physics(name: str, models: list[mujoco.MjModel], nthread: int | None = None) -> BatchedPhysics:
-    """The backend registered as ``name`` in :data:`PHYSICS_BACKENDS`, built on ``models``.
+SHARED_MODEL_BACKENDS = frozenset({"batch"})
+"""Backends that hold one model with per-env expanded fields instead of one MjModel per env."""
 
-    ``nthread``: worker threads for the CPU backends (None: all cores); the serial backend ignores it. A GPU
-    backend (``"warp"``, to be added to the registry) would take the same two arguments and ignore nthread.
+
+def make_physics(
+    name: str,
+    models: mujoco.MjModel | list[mujoco.MjModel],
+    nthread: int | None = None,
+    num_envs: int | None = None,
+) -> BatchedPhysics:
+    """The backend registered as ``name`` in :data:`PHYSICS_BACKENDS`.
+
+    ``models``: one model per env, or a single base model with ``num_envs`` (the env's way: the backends in
+    :data:`SHARED_MODEL_BACKENDS` then expand per-env fields on one model, the others get
+    ``clone_models(base, num_envs)``). ``nthread``: worker threads for the CPU backends (None: all cores); the
+    serial backend ignores it.
 
     Raises:
         ValueError: unknown name (the message lists the registered ones).
@@ -445,6 +508,12 @@ def make_physics(name: str, models: list[mujoco.MjModel], nthread: int | None = 
         raise ValueError(f"unknown physics backend {name!r}; registered: {', '.join(sorted(PHYSICS_BACKENDS))}")
     module_name, _, class_name = target.partition(":")
     cls = getattr(importlib.import_module(module_name), class_name)
+    if isinstance(models, mujoco.MjModel):
+        if num_envs is None:
+            raise ValueError("make_physics with a single base model needs num_envs")
+        if name in SHARED_MODEL_BACKENDS:
+            return cls(models, nthread=nthread, num_envs=num_envs)
+        models = clone_models(models, num_envs)
     return cls(models, nthread=nthread)
 
 

@@ -424,6 +424,10 @@ class ModelRandomizer:
         self._base_bias_kd = base_model.actuator_biasprm[self.actuator_ids, 2].copy()  # = −kd
         self._base_forcerange = base_model.actuator_forcerange[self.actuator_ids].copy()
         self._scratch = mujoco.MjData(base_model)  # mj_setConst needs a data
+        names = ("geom_friction", "geom_priority", "body_mass", "body_inertia", "body_ipos", "actuator_gainprm",
+                 "actuator_biasprm", "actuator_forcerange")  # fmt: skip
+        self._base_fields = {name: getattr(base_model, name).copy() for name in names}
+        """The whole base fields the terms write into: every write starts from these."""
 
         self.params: dict[str, np.ndarray] = {}
         if num_envs is not None:
@@ -443,58 +447,88 @@ class ModelRandomizer:
         }
 
     def apply(self, models: list[mujoco.MjModel], env_ids: np.ndarray, rng: np.random.Generator) -> None:
-        """Redraw the model terms of envs ``env_ids`` (shape (n,)) and write them into ``models[i]``.
+        """Redraw the model terms of envs ``env_ids`` (shape (n,)) and write them into ``models[i]`` (the
+        per-model path; :meth:`apply_to` writes through a physics backend)."""
+        from g1stack.train.env.physics import write_model_fields
 
-        Draws are vectorised over the envs, bodies and joints; the writes loop over ``env_ids`` (reset only).
-        """
         if self.num_envs is None:
             self._allocate(len(models))
         if len(models) != self.num_envs:
             raise ValueError(f"expected {self.num_envs} models (one per env), got {len(models)}")
-        ids = np.asarray(env_ids, dtype=np.intp).reshape(-1)
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
-            raise ValueError(f"env_ids must lie in [0, {self.num_envs}), got min {ids.min()} max {ids.max()}")
-        n, cfg, p = ids.size, self.cfg, self.params
-        on = {t: cfg.is_active(t) for t in ("friction", "body_mass_scale", "torso_com_offset")}
-        on.update({t: cfg.is_active(t) for t in ("kp_scale", "kd_scale", "effort_scale")})
-
-        # Draw in a fixed term order: the same config, env ids and seed give the same parameters.
-        if on["friction"]:
-            assert cfg.friction is not None
-            p["friction"][ids] = cfg.friction.sample(rng, n)
-        if on["body_mass_scale"]:
-            assert cfg.body_mass_scale is not None
-            p["body_mass_scale"][ids] = cfg.body_mass_scale.sample(rng, (n, self.body_ids.size))
-        if on["torso_com_offset"]:
-            assert cfg.torso_com_offset is not None
-            p["torso_com_offset"][ids] = np.stack([r.sample(rng, n) for r in cfg.torso_com_offset], axis=-1)
-        for term in ("kp_scale", "kd_scale", "effort_scale"):
-            if on[term]:
-                p[term][ids] = getattr(cfg, term).sample(rng, (n, self.actuator_ids.size))
-
-        a = self.actuator_ids
+        ids = self.draw(env_ids, rng)
         for i in ids:
             m = models[i]
             if (m.nbody, m.ngeom, m.nu) != (self._nbody, self._ngeom, self._nu):
                 raise ValueError(f"models[{i}] is not a copy of the base model (nbody, ngeom or nu differ)")
-            if on["friction"]:
-                m.geom_friction[self.friction_geom_ids, 0] = p["friction"][i]
-                m.geom_priority[self.friction_geom_ids] = self._friction_priority
-            if on["body_mass_scale"]:
-                scale = p["body_mass_scale"][i]
-                m.body_mass[self.body_ids] = self._base_mass * scale
-                m.body_inertia[self.body_ids] = self._base_inertia * scale[:, None]
-            if on["torso_com_offset"]:
-                m.body_ipos[self.com_body_id] = self._base_ipos + p["torso_com_offset"][i]
-            if on["kp_scale"]:
-                m.actuator_gainprm[a, 0] = self._base_kp * p["kp_scale"][i]  # force = kp·ctrl − kp·q − kd·q̇
-                m.actuator_biasprm[a, 1] = self._base_bias_kp * p["kp_scale"][i]
-            if on["kd_scale"]:
-                m.actuator_biasprm[a, 2] = self._base_bias_kd * p["kd_scale"][i]
-            if on["effort_scale"]:
-                m.actuator_forcerange[a] = self._base_forcerange * p["effort_scale"][i][:, None]
-            if on["body_mass_scale"] or on["torso_com_offset"]:
-                mujoco.mj_setConst(m, self._scratch)
+        write_model_fields(models, ids, self.fields(ids), self._scratch)
+
+    def apply_to(self, physics: Any, env_ids: np.ndarray, rng: np.random.Generator) -> None:
+        """Redraw the model terms of envs ``env_ids`` (shape (n,)) and hand them to ``physics.set_model_fields``
+        (a :class:`~g1stack.train.env.physics.BatchedPhysics`): the batch backend writes them into its expanded
+        fields at once, the others into their per-env models."""
+        if self.num_envs is None:
+            self._allocate(physics.num_envs)
+        if physics.num_envs != self.num_envs:
+            raise ValueError(f"expected a physics of {self.num_envs} envs, got {physics.num_envs}")
+        ids = self.draw(env_ids, rng)
+        physics.set_model_fields(ids, self.fields(ids))
+
+    def draw(self, env_ids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Redraw the parameters of envs ``env_ids`` into :attr:`params`, vectorised over envs, bodies and joints;
+        returns the ids as a (n,) intp array."""
+        if self.num_envs is None:
+            raise ValueError("num_envs is unknown until the first apply: pass num_envs to the constructor")
+        ids = np.asarray(env_ids, dtype=np.intp).reshape(-1)
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
+            raise ValueError(f"env_ids must lie in [0, {self.num_envs}), got min {ids.min()} max {ids.max()}")
+        n, cfg, p = ids.size, self.cfg, self.params
+        # Draw in a fixed term order: the same config, env ids and seed give the same parameters.
+        if cfg.is_active("friction"):
+            assert cfg.friction is not None
+            p["friction"][ids] = cfg.friction.sample(rng, n)
+        if cfg.is_active("body_mass_scale"):
+            assert cfg.body_mass_scale is not None
+            p["body_mass_scale"][ids] = cfg.body_mass_scale.sample(rng, (n, self.body_ids.size))
+        if cfg.is_active("torso_com_offset"):
+            assert cfg.torso_com_offset is not None
+            p["torso_com_offset"][ids] = np.stack([r.sample(rng, n) for r in cfg.torso_com_offset], axis=-1)
+        for term in ("kp_scale", "kd_scale", "effort_scale"):
+            if cfg.is_active(term):
+                p[term][ids] = getattr(cfg, term).sample(rng, (n, self.actuator_ids.size))
+        return ids
+
+    def fields(self, env_ids: np.ndarray) -> dict[str, np.ndarray]:
+        """The whole model fields the active terms set, for envs ``env_ids`` (shape (n,)), from the base values and
+        :attr:`params`: ``{name: (n, *MjModel.<name>.shape)}`` (what ``set_model_fields`` takes). Vectorised; the
+        fields of disabled terms are absent, so they are never written."""
+        ids = np.asarray(env_ids, dtype=np.intp).reshape(-1)
+        n, cfg, p, b = ids.size, self.cfg, self.params, self._base_fields
+        out: dict[str, np.ndarray] = {}
+
+        def rows(name: str) -> np.ndarray:
+            if name not in out:
+                out[name] = np.repeat(b[name][None], n, axis=0)
+            return out[name]
+
+        a = self.actuator_ids
+        if cfg.is_active("friction"):
+            rows("geom_friction")[:, self.friction_geom_ids, 0] = p["friction"][ids, None]
+            rows("geom_priority")[:, self.friction_geom_ids] = self._friction_priority
+        if cfg.is_active("body_mass_scale"):
+            scale = p["body_mass_scale"][ids]
+            rows("body_mass")[:, self.body_ids] = self._base_mass * scale
+            rows("body_inertia")[:, self.body_ids] = self._base_inertia * scale[:, :, None]
+        if cfg.is_active("torso_com_offset"):
+            rows("body_ipos")[:, self.com_body_id] = self._base_ipos + p["torso_com_offset"][ids]
+        if cfg.is_active("kp_scale"):
+            kp = p["kp_scale"][ids]
+            rows("actuator_gainprm")[:, a, 0] = self._base_kp * kp  # force = kp·ctrl − kp·q − kd·q̇
+            rows("actuator_biasprm")[:, a, 1] = self._base_bias_kp * kp
+        if cfg.is_active("kd_scale"):
+            rows("actuator_biasprm")[:, a, 2] = self._base_bias_kd * p["kd_scale"][ids]
+        if cfg.is_active("effort_scale"):
+            rows("actuator_forcerange")[:, a] = self._base_forcerange * p["effort_scale"][ids][:, :, None]
+        return out
 
 
 def _body_id(model: mujoco.MjModel, name: str) -> int:

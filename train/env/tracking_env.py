@@ -4,7 +4,8 @@ One policy step, all envs at once (no loop over envs except at resets)::
 
     raw actions (N, 29) → action latency (per-env delay in policy steps) → ActionSpec.decode → PD targets
     → BatchedPhysics.step (4 × 5 ms, per-env randomised models, physics threads)
-    → robot state from qpos/qvel, tracked bodies / centre of mass / contacts from the sensors
+    → robot state from qpos/qvel, tracked bodies / centre of mass / contacts from the sensors (MuJoCo's, or
+      filled from bound fields of the current state by the batch backend)
     → imitation reward (preset) − regularisers, terminations, truncation at the clip's end + hold
     → auto-reset of finished envs (reference state initialisation, reset noise, new randomisation draw)
     → pushes → ObsBuilder (the contract's term functions, as deploy) → actor obs; critic obs
@@ -35,7 +36,7 @@ from g1stack.contract.rotations import quat_mul, quat_to_matrix
 from g1stack.sim.physics import PhysicsSettings
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.env.observations import COMMAND_TERM, OBS_ANCHOR_BODY, actor_obs_spec, critic_extra_dim
-from g1stack.train.env.physics import clone_models, make_physics
+from g1stack.train.env.physics import make_physics
 from g1stack.train.env.randomization import (
     ModelRandomizer,
     PushSchedule,
@@ -102,9 +103,9 @@ class TrackingEnv:
         base = self.tracking.model
         self.base_model = base
         self.idx = self.tracking.idx
-        self.models = clone_models(base, n)
         threads = cfg.num_threads if cfg.num_threads is not None else (os.cpu_count() or 1)
-        self.physics = make_physics(cfg.physics_backend, self.models, threads)
+        # One MjModel per env for rollout/serial; one model with expanded per-env fields for batch.
+        self.physics = make_physics(cfg.physics_backend, base, threads, num_envs=n)
         self.randomizer = ModelRandomizer(base, cfg.randomization, self.idx)
         self.push_schedule = PushSchedule(cfg.randomization, n)
 
@@ -286,6 +287,12 @@ class TrackingEnv:
             info=info,
         )
 
+    @property
+    def models(self) -> list:
+        """Every env's model as it is now (``physics.get_model``: the models themselves for rollout/serial,
+        copies for batch). For inspection and tests; the step never calls it."""
+        return [self.physics.get_model(i) for i in range(self.num_envs)]
+
     def close(self) -> None:
         self.physics.close()
 
@@ -389,7 +396,7 @@ class TrackingEnv:
             qpos[:, idx.qpos_adr] = np.clip(qpos[:, idx.qpos_adr] + djoint, self._soft_lo, self._soft_hi)
         dr = cfg.randomization
         if dr.enabled:
-            self.randomizer.apply(self.models, ids, self.rng)
+            self.randomizer.apply_to(self.physics, ids, self.rng)
             self.joint_offsets[ids] = sample_joint_offsets(dr, k, self.robot.num_joints, self.rng)
             self.latency[ids] = sample_latency(dr, k, self.rng)
             self.push_schedule.reset(ids, self.rng)

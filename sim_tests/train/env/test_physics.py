@@ -193,14 +193,23 @@ def test_shape_and_argument_errors(base: mujoco.MjModel) -> None:
 
 
 def test_registry(base: mujoco.MjModel) -> None:
-    assert sorted(PHYSICS_BACKENDS) == ["rollout", "serial"]
-    for name, cls in (("rollout", RolloutPhysics), ("serial", SerialPhysics)):
+    from g1stack.train.env.physics_batch import BatchPhysics
+
+    assert sorted(PHYSICS_BACKENDS) == ["batch", "rollout", "serial"]
+    for name, cls in (("rollout", RolloutPhysics), ("serial", SerialPhysics), ("batch", BatchPhysics)):
         physics = make_physics(name, _models(base, 2), nthread=2)
         assert type(physics) is cls and isinstance(physics, BatchedPhysics)
         assert physics.num_envs == 2
         physics.close()
-    with pytest.raises(ValueError, match=r"unknown physics backend 'warp'; registered: rollout, serial"):
-        make_physics("warp", _models(base, 1))
+        # From one base model: rollout/serial clone it per env, batch keeps one model.
+        physics = make_physics(name, base, nthread=2, num_envs=3)
+        assert type(physics) is cls and physics.num_envs == 3
+        np.testing.assert_array_equal(physics.get_model(2).body_mass, base.body_mass)
+        physics.close()
+    with pytest.raises(ValueError, match=r"unknown physics backend 'nope'; registered: batch, rollout, serial"):
+        make_physics("nope", _models(base, 1))
+    with pytest.raises(ValueError, match="needs num_envs"):
+        make_physics("rollout", base)
 
 
 def test_nthread_is_capped_at_num_envs(base: mujoco.MjModel) -> None:
