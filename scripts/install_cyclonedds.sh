@@ -109,8 +109,12 @@ $CYCLONEDDS_VERSION needs 0.10.x (build Cyclone DDS 0.10.2 from source, re-run w
 esac
 
 say "building cyclonedds==$CYCLONEDDS_VERSION with CYCLONEDDS_HOME=$HOME_DIR (about 15 s)"
+# Its own dependencies (rich-click and what that pulls) at the project's locked versions, where the lock is beside us.
+LOCK="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/requirements/lock.txt"
+CONSTRAINTS=()
+[ -f "$LOCK" ] && CONSTRAINTS=(-c "$LOCK")
 CYCLONEDDS_HOME="$HOME_DIR" "$PYTHON" -m pip install --quiet --disable-pip-version-check --no-cache-dir \
-    "cyclonedds==${CYCLONEDDS_VERSION}"
+    "${CONSTRAINTS[@]}" "cyclonedds==${CYCLONEDDS_VERSION}"
 
 current="$(installed_version)"
 [ "$current" = "$CYCLONEDDS_VERSION" ] || die "cyclonedds did not import after the build (got '${current:-nothing}')"
