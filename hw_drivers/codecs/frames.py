@@ -17,7 +17,7 @@ from typing import NamedTuple
 from g1stack.contract.errors import G1StackError
 
 
-class FrameFault(str, Enum):
+class FrameFault(str, Enum):  # noqa: UP042 - StrEnum would change str() of a member, which messages print
     """Why a received frame was refused."""
 
     LENGTH = "length"
