@@ -21,6 +21,7 @@ from contextlib import contextmanager
 from typing import Any, TypeVar
 
 from g1stack.contract.errors import MetadataError, SpecError
+from g1stack.contract.gait_clock import GaitClockSpec
 from g1stack.contract.policy_spec import (
     CONTRACT_VERSION,
     ActionSpec,
@@ -105,8 +106,9 @@ def _motion_to_dict(m: MotionRef) -> dict[str, Any]:
 
 
 def policy_spec_to_dict(spec: PolicySpec) -> dict[str, Any]:
-    """The JSON document of ``spec`` as plain Python values (contract_version first)."""
-    return {
+    """The JSON document of ``spec`` as plain Python values (contract_version first; a v1 spec, read from an older
+    policy, is written back as v1: without ``gait_clock``)."""
+    doc = {
         "contract_version": spec.contract_version,
         "g1stack_version": spec.g1stack_version,
         "control_dt": spec.control_dt,
@@ -119,6 +121,27 @@ def policy_spec_to_dict(spec: PolicySpec) -> dict[str, Any]:
         "onnx_output_name": spec.onnx_output_name,
         "extra": spec.extra,
     }
+    if spec.contract_version >= 2:
+        doc["gait_clock"] = None if spec.gait_clock is None else _gait_clock_to_dict(spec.gait_clock)
+    return doc
+
+
+def _gait_clock_to_dict(g: GaitClockSpec) -> dict[str, Any]:
+    return {
+        "period_s": g.period_s,
+        "start_phase": list(g.start_phase),
+        "stand_phase": list(g.stand_phase),
+        "stand_below": g.stand_below,
+    }
+
+
+def _gait_clock(o: _Obj) -> GaitClockSpec:
+    return GaitClockSpec(
+        period_s=o.number("period_s"),
+        start_phase=o.numbers("start_phase"),
+        stand_phase=o.numbers("stand_phase"),
+        stand_below=o.number("stand_below"),
+    )
 
 
 def _check_finite(value: Any, path: str) -> None:
@@ -331,6 +354,10 @@ def policy_spec_from_dict(doc: Any) -> PolicySpec:
     extra = root.get("extra")
     if not isinstance(extra, dict):
         raise MetadataError("extra", f"expected a JSON object, got {_described(extra)}")
+    gait_clock = None
+    if version >= 2:  # v1 documents have no gait clock
+        gait_doc = root.get("gait_clock")
+        gait_clock = None if gait_doc is None else _section(_Obj(gait_doc, "gait_clock"), _gait_clock)
     with _building(""):
         spec = PolicySpec(
             robot=robot,
@@ -343,6 +370,7 @@ def policy_spec_from_dict(doc: Any) -> PolicySpec:
             onnx_input_name=root.text("onnx_input_name"),
             onnx_output_name=root.text("onnx_output_name"),
             extra=extra,
+            gait_clock=gait_clock,
             contract_version=version,
         )
     root.done()

@@ -65,6 +65,8 @@ class ObsInputs:
     """Commanded (vx m/s, vy m/s, yaw rate rad/s) in the heading frame. Shape: (num_envs, 3)."""
     phase: np.ndarray | None = None
     """Gait or motion phase in [0, 1), dimensionless. Shape: (num_envs,)."""
+    gait_phase: np.ndarray | None = None
+    """Per-foot gait clock angle (left, right), rad in [−π, π) (contract.gait_clock). Shape: (num_envs, 2)."""
     motion_joint_pos: np.ndarray | None = None
     """Reference joint positions at the current motion frame, rad. Shape: (num_envs, num_joints)."""
     motion_joint_vel: np.ndarray | None = None
@@ -94,6 +96,7 @@ INPUT_SHAPES: Mapping[str, tuple[str | int, ...]] = types.MappingProxyType(
         "last_action": ("N", "A"),
         "velocity_command": ("N", 3),
         "phase": ("N",),
+        "gait_phase": ("N", 2),
         "motion_joint_pos": ("N", "J"),
         "motion_joint_vel": ("N", "J"),
         "motion_anchor_pos_w": ("N", 3),
@@ -205,6 +208,22 @@ def _phase(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
     np.multiply(inputs.phase, 2.0 * math.pi, out=out[:, 1])
     np.sin(out[:, 1], out=out[:, 0])
     np.cos(out[:, 1], out=out[:, 1])
+
+
+def _lin_vel_command(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    out[...] = inputs.velocity_command[:, :2]
+
+
+def _yaw_rate_command(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    out[...] = inputs.velocity_command[:, 2:3]
+
+
+def _gait_phase_sin(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.sin(inputs.gait_phase, out=out)
+
+
+def _gait_phase_cos(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    np.cos(inputs.gait_phase, out=out)
 
 
 def _motion_joint_pos(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
@@ -323,6 +342,12 @@ _BUILTIN = (
         "commanded vx, vy, yaw rate",
     ),
     ObsTermDef("phase", _phase, 2, ("phase",), "dimensionless", "sin 2πφ, cos 2πφ"),
+    ObsTermDef(
+        "lin_vel_command", _lin_vel_command, 2, ("velocity_command",), "m/s", "commanded vx, vy (heading frame)"
+    ),
+    ObsTermDef("yaw_rate_command", _yaw_rate_command, 1, ("velocity_command",), "rad/s", "commanded yaw rate"),
+    ObsTermDef("gait_phase_sin", _gait_phase_sin, 2, ("gait_phase",), "dimensionless", "sin of each foot's phase"),
+    ObsTermDef("gait_phase_cos", _gait_phase_cos, 2, ("gait_phase",), "dimensionless", "cos of each foot's phase"),
     ObsTermDef(
         "motion_joint_pos",
         _motion_joint_pos,

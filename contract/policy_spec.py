@@ -27,10 +27,12 @@ from typing import Any
 import numpy as np
 
 from g1stack.contract.errors import SpecError
+from g1stack.contract.gait_clock import GaitClockSpec
 from g1stack.contract.robot_spec import RobotSpec
 
-CONTRACT_VERSION = 1
-"""Version of the contract schema this code writes and the newest it reads."""
+CONTRACT_VERSION = 2
+"""Version of the contract schema this code writes and the newest it reads. v2 added ``gait_clock``; v1 documents
+(no gait clock) are still read."""
 
 HISTORY_LAYOUTS = ("term_major", "frame_major")
 """Known observation history layouts (see ObsSpec.history_layout)."""
@@ -529,6 +531,8 @@ class PolicySpec:
     """Name of the ONNX graph output holding the raw actions, shape ``(batch, action.num_actions)``."""
     extra: dict[str, Any] = field(default_factory=dict)
     """JSON-safe free-form values (command names and ranges, run id, …); deploy never depends on them."""
+    gait_clock: GaitClockSpec | None = None
+    """The per-foot gait clock the ``gait_phase_*`` terms read (contract v2); None when no term reads it."""
     contract_version: int = CONTRACT_VERSION
     """Contract schema version the spec was written with."""
 
@@ -539,6 +543,8 @@ class PolicySpec:
                 raise SpecError(label, f"must be of type {cls.__name__}, got {type(getattr(self, label)).__name__}")
         if self.motion is not None and not isinstance(self.motion, MotionRef):
             raise SpecError("motion", f"must be a MotionRef or None, got {type(self.motion).__name__}")
+        if self.gait_clock is not None and not isinstance(self.gait_clock, GaitClockSpec):
+            raise SpecError("gait_clock", f"must be a GaitClockSpec or None, got {type(self.gait_clock).__name__}")
         version = _int("contract_version", self.contract_version, minimum=1)
         if version > CONTRACT_VERSION:
             raise SpecError(
@@ -558,6 +564,11 @@ class PolicySpec:
         unknown = [n for n in self.action.joint_names if n not in robot_joints]
         if unknown:
             raise SpecError("action.joint_names", f"joints {unknown} are not in robot.joint_names")
+        gait_terms = [t.name for t in self.obs.terms if t.name.startswith("gait_phase")]
+        if gait_terms and self.gait_clock is None:
+            raise SpecError("gait_clock", f"terms {gait_terms} read the gait clock, and none is declared")
+        if self.gait_clock is not None and version < 2:
+            raise SpecError("gait_clock", f"needs contract v2, this spec says v{version}")
 
     @property
     def decimation(self) -> int:

@@ -80,6 +80,7 @@ def random_inputs(num_envs: int, num_joints: int, num_actions: int, seed: int = 
         last_action=rng.normal(0.0, 1.0, (num_envs, num_actions)),
         velocity_command=rng.uniform(-1.0, 1.0, (num_envs, 3)),
         phase=rng.uniform(0.0, 1.0, num_envs),
+        gait_phase=rng.uniform(-np.pi, np.pi, (num_envs, 2)),
         motion_joint_pos=rng.uniform(-1.0, 1.0, (num_envs, num_joints)),
         motion_joint_vel=rng.normal(0.0, 2.0, (num_envs, num_joints)),
         motion_anchor_pos_w=rng.normal(0.0, 1.0, (num_envs, 3)),

@@ -59,7 +59,7 @@ def bits(value: Any) -> Any:
 def test_metadata_keys_and_document_shape(bm_policy: PolicySpec) -> None:
     props = policy_spec_to_metadata(bm_policy)
     assert set(props) == {METADATA_KEY_SPEC, METADATA_KEY_VERSION}
-    assert props[METADATA_KEY_VERSION] == str(CONTRACT_VERSION) == "1"
+    assert props[METADATA_KEY_VERSION] == str(CONTRACT_VERSION) == "2"
     doc = json.loads(props[METADATA_KEY_SPEC])
     assert next(iter(doc)) == "contract_version"
     assert doc["robot"]["joint_names"][3] == "left_knee_joint"
@@ -339,14 +339,14 @@ def test_a_document_that_is_not_an_object() -> None:
 
 
 def test_newer_version_says_upgrade(doc: dict[str, Any], bm_policy: PolicySpec) -> None:
-    newer = {**doc, "contract_version": 2, "a_field_from_the_future": {}}
-    expected = r"policy was written by a newer g1stack \(contract v2, this is v1\); upgrade g1stack"
+    newer = {**doc, "contract_version": CONTRACT_VERSION + 1, "a_field_from_the_future": {}}
+    expected = r"policy was written by a newer g1stack \(contract v3, this is v2\); upgrade g1stack"
     with pytest.raises(MetadataError, match=expected) as info:
         policy_spec_from_dict(newer)
     assert info.value.field == "contract_version"
     # The version key is read before the JSON, so even a document this code cannot parse says "upgrade".
     with pytest.raises(MetadataError, match=expected):
-        policy_spec_from_metadata({METADATA_KEY_VERSION: "2", METADATA_KEY_SPEC: "{not json for v1"})
+        policy_spec_from_metadata({METADATA_KEY_VERSION: "3", METADATA_KEY_SPEC: "{not json for v2"})
 
 
 def test_version_key_problems(bm_policy: PolicySpec) -> None:

@@ -18,7 +18,7 @@ from g1stack.contract import (
     RobotSpec,
     SpecError,
 )
-from g1stack.contract.policy_spec import ObsSlot, decimation_of
+from g1stack.contract.policy_spec import CONTRACT_VERSION, ObsSlot, decimation_of
 
 # -- observation terms -------------------------------------------------------------------------------------------
 
@@ -292,8 +292,8 @@ def test_policy_spec_extra_is_copied_into_canonical_json_form(
 
 
 def test_policy_spec_version_and_types(policy_factory: Callable[..., PolicySpec], g1: RobotSpec) -> None:
-    with pytest.raises(SpecError, match=r"contract v2 is newer than this g1stack's \(v1\)") as info:
-        policy_factory(g1, contract_version=2)
+    with pytest.raises(SpecError, match=r"contract v3 is newer than this g1stack.s \(v2\)") as info:
+        policy_factory(g1, contract_version=CONTRACT_VERSION + 1)
     assert info.value.field == "contract_version"
     with pytest.raises(SpecError, match="must be of type ObsSpec, got str") as info:
         policy_factory(g1, obs="base_ang_vel")
