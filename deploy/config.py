@@ -158,6 +158,10 @@ class LoopConfig:
     gil_switch_interval_s: float | None = 0.001
     """``sys.setswitchinterval`` for the daemon process, s: how long a busy Python thread may hold the GIL while
     the writer waits for it (CPython's default is 0.005 s, two and a half writer periods). None: leave it."""
+    writer_process: bool = False
+    """Run the command writer and the bus I/O in their own process (``deploy/writer_process.py``, shared memory):
+    nothing in the policy process — a GIL-holding call, a big file, busy clients — can delay a send. Off by default:
+    fault injection on a simulated device (the tests) needs the device in this process."""
     gc_freeze: bool = True
     """``gc.freeze()`` once everything is built: collections no longer walk the daemon's long-lived objects."""
 

@@ -63,6 +63,7 @@ from g1stack.deploy.telemetry import (
     WriterLog,
     stats_us,
 )
+from g1stack.deploy.writer_process import WriterProcess, fork_safe, lock_memory
 from g1stack.hw_drivers.base import HardwareBackend, Lifecycle
 from g1stack.hw_drivers.types import HardwareError
 
@@ -177,6 +178,9 @@ class Daemon:
         self.socket_path: Path | None = None
         self.final_dump: Path | None = None
         self.journal: BlackboxJournal | None = None
+        self._writer_process: WriterProcess | None = None
+        self._writer_trips_seen = 0
+        self.memory_note = "memory not locked (realtime.enabled is false)"
         self._old_switch_interval: float | None = None
 
     # -- building ------------------------------------------------------------------------------------------------
@@ -285,16 +289,31 @@ class Daemon:
         obs_dim = self.runtime.spec.obs.dim if self.runtime is not None else 0
         num_actions = self.runtime.spec.action.num_actions if self.runtime is not None else 0
         self.blackbox = Blackbox(rows, len(names), obs_dim, num_actions)
-        self.writer_log = WriterLog(max(16, round(cfg.telemetry.writer_log_s * cfg.loop.writer_rate_hz)))
+        log_rows = max(16, round(cfg.telemetry.writer_log_s * cfg.loop.writer_rate_hz))
         has_imu = backend.state.has_imu
-        states = StateMailbox(names, has_imu=has_imu)
-        commands = CommandMailbox(names)
-        self.writer = CommandWriter(
-            backend, commands, states,
-            damping=self.safety.damping_command(), policy_period_s=self.period_s,
-            missed_deadlines=cfg.loop.missed_deadlines_to_damp, decay_s=cfg.loop.decay_s, log_ring=self.writer_log,
-            policy_alive=self._policy_alive, on_event=self._writer_event,
-        )  # fmt: skip
+        if cfg.realtime.enabled:
+            backend.io_thread_priority = cfg.realtime.writer_priority  # a bus reader thread at the writer's priority
+            self.memory_note = lock_memory()
+            log.info("policy process: %s", self.memory_note)
+        if cfg.loop.writer_process:
+            if not fork_safe(backend):
+                raise DaemonError("loop.writer_process needs a backend that is built but not yet configured")
+            self._writer_process = WriterProcess(
+                backend, damping=self.safety.damping_command(), policy_period_s=self.period_s, loop=cfg.loop,
+                realtime=cfg.realtime, log_rows=log_rows,
+            )  # fmt: skip
+            states, commands = self._writer_process.states, self._writer_process.commands
+            self.writer_log, self.writer = self._writer_process.writer_log, self._writer_process.proxy
+        else:
+            self.writer_log = WriterLog(log_rows)
+            states = StateMailbox(names, has_imu=has_imu)
+            commands = CommandMailbox(names)
+            self.writer = CommandWriter(
+                backend, commands, states,
+                damping=self.safety.damping_command(), policy_period_s=self.period_s,
+                missed_deadlines=cfg.loop.missed_deadlines_to_damp, decay_s=cfg.loop.decay_s,
+                log_ring=self.writer_log, policy_alive=self._policy_alive, on_event=self._writer_event,
+            )  # fmt: skip
         self.tick = PolicyTick(
             runtime=self.runtime, safety=self.safety, machine=self.machine, states=states, commands=commands,
             writer=self.writer, blackbox=self.blackbox,
@@ -321,19 +340,25 @@ class Daemon:
         if cfg.loop.gil_switch_interval_s is not None:
             self._old_switch_interval = sys.getswitchinterval()
             sys.setswitchinterval(cfg.loop.gil_switch_interval_s)
-        if backend.lifecycle is Lifecycle.UNCONFIGURED:
-            backend.configure()
-        if backend.lifecycle is Lifecycle.INACTIVE:
-            backend.activate()
-        log.info(
-            "backend %s active: %d joints, provides %s", backend.backend_name, len(names), sorted(backend.provides)
-        )
-        self.started_at = time.monotonic()
-        self.writer_loop = Periodic(
-            "deploy-writer", 1.0 / cfg.loop.writer_rate_hz, self.writer.cycle,
-            rebase_after_periods=cfg.loop.rebase_after_periods, realtime=cfg.realtime,
-            priority=cfg.realtime.writer_priority, on_error=self._writer_failed,
-        ).start()  # fmt: skip
+        if self._writer_process is not None:
+            # The child configures and activates the backend and runs the writer (deploy/writer_process.py).
+            self.started_at = time.monotonic()
+            self.writer_loop = self._writer_process.start()
+            log.info("command writer in its own process (pid %s)", self._writer_process._process.pid)
+        else:
+            if backend.lifecycle is Lifecycle.UNCONFIGURED:
+                backend.configure()
+            if backend.lifecycle is Lifecycle.INACTIVE:
+                backend.activate()
+            log.info(
+                "backend %s active: %d joints, provides %s", backend.backend_name, len(names), sorted(backend.provides)
+            )
+            self.started_at = time.monotonic()
+            self.writer_loop = Periodic(
+                "deploy-writer", 1.0 / cfg.loop.writer_rate_hz, self.writer.cycle,
+                rebase_after_periods=cfg.loop.rebase_after_periods, realtime=cfg.realtime,
+                priority=cfg.realtime.writer_priority, on_error=self._writer_failed,
+            ).start()  # fmt: skip
         if not states.fresh.wait(cfg.loop.first_state_timeout_s):
             raise DaemonError(
                 f"no fresh state from backend {backend.backend_name} within {cfg.loop.first_state_timeout_s} s "
@@ -616,7 +641,9 @@ class Daemon:
                 "write_failures": writer.write_failures if writer else 0,
                 "last_kind": writer.last_kind.name if writer else "NONE",
                 "realtime": writer_loop.realtime_note if writer_loop else "",
+                "process": self._writer_process is not None,
             },
+            memory=self.memory_note,
             safety={
                 "events": len(events),
                 "recent": [e.as_dict() for e in events[-5:]],
@@ -624,10 +651,14 @@ class Daemon:
             },
             backend={
                 "name": backend.backend_name if backend else "",
-                "lifecycle": backend.lifecycle.value if backend else "",
+                "lifecycle": (writer.lifecycle if self._writer_process is not None else backend.lifecycle.value)
+                if backend
+                else "",
                 "healthy": bool(state.healthy) if state is not None else False,
                 "state_age_ms": (now - state.timestamp) * 1e3 if state is not None else None,
-                "health": backend.health.as_dict() if backend else {},
+                "health": (writer.health() if self._writer_process is not None else backend.health.as_dict())
+                if backend
+                else {},
             },
             control_socket=str(self.socket_path) if self.socket_path else None,
             telemetry={
@@ -719,7 +750,17 @@ class Daemon:
 
     def _watch_writer(self) -> None:
         """A writer wedged past ``loop.writer_wedged_exit_s`` will not recover in time: stop with an error (the
-        shutdown sends damping from this thread: the backend's read/write take no lock the writer holds)."""
+        shutdown sends damping from this thread: the backend's read/write take no lock the writer holds). A writer
+        process reports its watchdog trips here (it has no callback into this process)."""
+        if self._writer_process is not None and self.writer is not None:
+            trips = self.writer.watchdog_trips
+            if trips > self._writer_trips_seen:
+                self._writer_trips_seen = trips
+                self._event("watchdog", {"reason": self.writer.watchdog_reason})
+            if not self.writer_loop.is_alive() and not self.stopping:
+                self.exit_error = DaemonError("the command writer process ended")
+                self.stop("the command writer process ended")
+                return
         age = self.writer_heartbeat_age()
         limit = self.config.loop.writer_wedged_exit_s
         if self.writer_loop is not None and self.writer_loop.is_alive() and limit < age < math.inf:

@@ -146,11 +146,17 @@ class PackedState:
     (u8 n) and wireless_remote (u8 40). Initial values are ``RobotState.allocate``'s.
     """
 
-    def __init__(self, joint_names: tuple[str, ...], *, has_imu: bool) -> None:
+    def __init__(self, joint_names: tuple[str, ...], *, has_imu: bool, buffer: np.ndarray | None = None) -> None:
         n = len(joint_names)
         m = 5 * n + 10
-        self.buffer = np.zeros(8 * m + 5 * n + 40, dtype=np.uint8)
-        """Every array of the state. Shape: (8·(5n + 10) + 5n + 40,), uint8."""
+        size = self.nbytes(n)
+        if buffer is None:
+            buffer = np.zeros(size, dtype=np.uint8)
+        elif buffer.dtype != np.uint8 or buffer.shape != (size,):
+            raise ValueError(f"a PackedState buffer is ({size},) uint8, got {buffer.shape} {buffer.dtype}")
+        self.buffer = buffer
+        """Every array of the state (its own, or a view of shared memory: ``writer_process``). Shape:
+        (8·(5n + 10) + 5n + 40,), uint8."""
         f = self.buffer[: 8 * m].view(np.float64)
         self.f64 = f
         """The float64 fields (layout above). Shape: (5n + 10,)."""
@@ -179,6 +185,11 @@ class PackedState:
         s.temperature.fill(np.nan)
         s.joint_stamp.fill(-np.inf)
         self._fields = self._current()
+
+    @staticmethod
+    def nbytes(num_joints: int) -> int:
+        """Size of the buffer for ``num_joints`` joints, bytes (a multiple of 8 plus 5n + 40)."""
+        return 8 * (5 * num_joints + 10) + 5 * num_joints + 40
 
     def _current(self) -> tuple[np.ndarray, ...]:
         s = self.state

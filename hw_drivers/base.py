@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import abc
 import enum
+import logging
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -97,6 +99,12 @@ class HardwareBackend(abc.ABC):
         self.state = RobotState.allocate(self.joint_names, has_imu=has_imu)
         self.health = BusHealth()
         self.lifecycle = Lifecycle.UNCONFIGURED
+        self.io_thread_priority: int | None = None
+        """SCHED_FIFO priority (1–99) for a backend's own bus-reader thread, set by its owner before ``configure``
+        (the deploy daemon: the writer's priority, so the reader the writer waits on is never below it); None:
+        normal priority. See ``apply_io_thread_priority``."""
+        self.io_thread_note = ""
+        """What ``apply_io_thread_priority`` got (empty for backends without a reader thread)."""
         self._lock = threading.RLock()  # lifecycle transitions vs. read/write from another thread
         n = len(self.joint_names)
         self._cmd = JointCommand.zeros(self.joint_names)  # the clamped command handed to _write
@@ -206,6 +214,20 @@ class HardwareBackend(abc.ABC):
 
     def __exit__(self, *exc_info: object) -> None:
         self.close()
+
+    def apply_io_thread_priority(self, label: str) -> None:
+        """Call first thing in a backend's own reader thread: SCHED_FIFO ``io_thread_priority`` where permitted
+        (the note in ``io_thread_note``: a refusal is reported, never raised)."""
+        priority = self.io_thread_priority
+        if priority is None:
+            self.io_thread_note = f"{label}: normal priority"
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            self.io_thread_note = f"{label}: SCHED_FIFO priority {priority}"
+        except (PermissionError, OSError, AttributeError) as exc:
+            self.io_thread_note = f"{label}: SCHED_FIFO priority {priority} NOT permitted ({exc}): normal priority"
+        logging.getLogger(__name__).info("%s", self.io_thread_note)
 
     # -- I/O ---------------------------------------------------------------------------------------------------
 

@@ -240,6 +240,7 @@ class UnitreeDdsBackend(HardwareBackend):
     # -- receiving (reader thread) --------------------------------------------------------------------------------
 
     def _receive_loop(self) -> None:
+        self.apply_io_thread_priority("unitree-dds-lowstate")  # the writer waits on this thread's states
         reader = self._reader
         assert reader is not None
         transcoder = lowstate_transcoder()

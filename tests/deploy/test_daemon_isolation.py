@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import shutil
 import socket
+import subprocess
+import sys
 import tempfile
+import textwrap
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -29,6 +32,7 @@ from g1stack.deploy.control_api import MAX_CLIENTS, request
 from g1stack.deploy.daemon import Daemon, DaemonError
 from g1stack.deploy.safety import TRIGGERS, Trigger
 from g1stack.deploy.state_machine import Mode
+from g1stack.deploy.telemetry import CommandKind
 from g1stack.hw_drivers.types import RobotState
 
 from .test_loop import FakeBackend
@@ -149,3 +153,118 @@ def test_eight_idle_clients_then_estop_within_a_second(folder: Path) -> None:
         for s in idle:
             s.close()
         daemon.shutdown(reason="test end")
+
+
+# -- the writer in its own process (loop.writer_process) ---------------------------------------------------------
+
+
+def gil_burst(seconds: float) -> Callable[[], float]:
+    """A call that holds this process's interpreter lock for about ``seconds`` in one C call (sorted() of a
+    shuffled list of ints never releases it), prepared ahead; calling it returns the time it held."""
+    import random
+
+    n = 200_000
+    data = list(range(n))
+    random.Random(0).shuffle(data)
+    t0 = time.perf_counter()
+    sorted(data)
+    per = time.perf_counter() - t0
+    size = max(n, int(n * seconds / max(per, 1e-6)))
+    data = list(range(size))
+    random.Random(1).shuffle(data)
+
+    def burst() -> float:
+        t0 = time.perf_counter()
+        sorted(data)
+        return time.perf_counter() - t0
+
+    return burst
+
+
+def test_the_writer_process_keeps_sending_while_the_policy_process_holds_its_gil(folder: Path) -> None:
+    daemon = make_daemon(folder, FakeBackend(), writer_process=True).start()
+    try:
+        wait_for(lambda: daemon.mode is Mode.RUN, 5.0, "RUN")
+        status = daemon.status()
+        assert status["writer"]["process"] and status["writer"]["alive"]
+        assert status["backend"]["lifecycle"] == "active"  # the child's backend
+        assert "own process" in status["writer"]["realtime"]
+        burst = gil_burst(0.3)
+        before_cycles, before_ring = daemon.writer_loop.ticks, daemon.writer_log.count
+        held = burst()  # nothing else in this process runs meanwhile: the thread version sends nothing
+        cycles = daemon.writer_loop.ticks - before_cycles
+        assert held > 0.2
+        # 500 Hz: ~held·500 cycles expected; a third of it is plenty on a loaded machine (the thread writer: ~0).
+        assert cycles > held * 500 / 3, (cycles, held)
+        rows = daemon.writer_log.rows_since(before_ring - 1)[0]  # from the last send before the burst
+        gap = float(np.max(np.diff(rows["w_t"] + rows["w_late"])))
+        assert gap < 0.25 * held, (gap, held)  # (the benchmark measures it: `g1stack bench deploy --isolation`)
+        # The policy stalled for 300 ms (> K = 3 periods): the writer's watchdog damped on its own, as it should.
+        wait_for(lambda: daemon.mode is Mode.DAMP, 2.0, "DAMP after the watchdog")
+        assert daemon.writer.watchdog_trips >= 1
+        daemon._watch_writer()  # (the daemon's wait loop does this every 0.1 s: the child's trips become events)
+        assert any(e["kind"] == "watchdog" for e in daemon.events)
+        assert daemon.request("stand")["ok"]
+    finally:
+        daemon.shutdown(reason="test end")
+    assert daemon.writer.last_kind is CommandKind.SHUTDOWN
+    assert not daemon.writer_loop.is_alive()
+
+
+def test_thread_writer_sends_nothing_while_the_gil_is_held(folder: Path) -> None:
+    """The control for the test above: the same burst with the writer as a thread of this process."""
+    daemon = make_daemon(folder, FakeBackend()).start()
+    try:
+        wait_for(lambda: daemon.mode is Mode.RUN, 5.0, "RUN")
+        burst = gil_burst(0.3)
+        before = daemon.writer_log.count
+        held = burst()
+        time.sleep(0.05)
+        rows = daemon.writer_log.rows_since(before - 1)[0]  # from the last send before the burst
+        gap = float(np.max(np.diff(rows["w_t"] + rows["w_late"])))
+        assert held > 0.2 and gap > 0.5 * held, (gap, held)  # the sends stopped while the lock was held
+    finally:
+        daemon.shutdown(reason="test end")
+
+
+ORPHAN_SCRIPT = textwrap.dedent(
+    """
+    import sys, time
+    sys.path.insert(0, {root!r})
+    from pathlib import Path
+    from tests.deploy.test_daemon_isolation import make_daemon
+    from tests.deploy.test_loop import FakeBackend
+    daemon = make_daemon(Path({folder!r}), FakeBackend(), writer_process=True).start()
+    print(daemon._writer_process._process.pid, flush=True)
+    while True:
+        time.sleep(1)
+    """
+)
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False
+
+
+def test_a_writer_process_whose_policy_process_was_killed_damps_then_exits(folder: Path) -> None:
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen([sys.executable, "-c", ORPHAN_SCRIPT.format(root=str(root), folder=str(folder))],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=root)  # fmt: skip
+    try:
+        line = proc.stdout.readline().strip()
+        assert line.isdigit(), proc.stderr.read().decode()
+        child = int(line)
+        time.sleep(0.5)
+        assert _running(child)
+        proc.kill()
+        proc.wait(10)
+        time.sleep(1.0)
+        assert _running(child)  # still damping (ORPHAN_DAMPING_S = 2 s) ...
+        wait_for(lambda: not _running(child), 6.0, "the orphaned writer to close the backend and exit")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
