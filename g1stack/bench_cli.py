@@ -58,6 +58,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     dep.add_argument("--trials", type=int, default=3, help="injections per fault kind (default 3)")
     dep.add_argument("--no-daemon", action="store_true", help="only part 1 (no simulator)")
     dep.add_argument("--realtime", action="store_true", help="SCHED_FIFO for the daemon's threads where permitted")
+    dep.add_argument(
+        "--isolation",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="4. the writer's longest gap and watchdog trips at 500 Hz, as a thread and as its own process, each\n"
+        "without and with a GIL-holding thread (50 ms bursts) and two status pollers, SECONDS each (issue: 60)",
+    )
+    dep.add_argument("--only-isolation", action="store_true", help="with --isolation: skip parts 1-3")
     dep.add_argument("--json", action="store_true", help="print JSON (default: the same, indented)")
     dep.set_defaults(handler=_deploy)
 
@@ -67,8 +76,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=HelpFormatter,
         description=(
             "1. env throughput: full TrackingEnv policy steps (physics, randomisation, observations, rewards,\n"
-            "   resets; small random actions) vs bare mujoco.rollout stepping of the same model, N and threads,\n"
-            "   interleaved A, B, A, B…: median and p99 per-step time of each, ratio of medians (goal >= 0.85);\n"
+            "   resets; small random actions, then the shipped policy) vs bare mujoco.rollout stepping of the\n"
+            "   same models (ratio_of_medians) and vs the physics-only G1 on mujoco.batch, standing with warm\n"
+            "   starts kept (ratio_to_physics_only, goal >= 0.6 and >= 9k steps/s on 2 idle cores) and replaying\n"
+            "   the env's states; interleaved blocks; median and p99 per-step time; the env step's time shares;\n"
+            "   --scaling N...: the env's rate and MB per env at each env count;\n"
             "2. --run DIR: from DIR/eval.jsonl, the env steps and seconds until success_rate >= 0.9 and\n"
             "   body_pos_error_m <= 0.05 (null, with the best figures so far, if never reached);\n"
             "3. --compare RUN_A RUN_B: the sim2sim and evaluation JSON figures of two runs side by side\n"
@@ -90,6 +102,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="ONNX",
         help="also time the env driven by this tracking policy (long episodes, few resets: late training); default: "
         f"the shipped {SHIPPED_POLICY}; 'none' to skip",
+    )
+    tr.add_argument("--physics", default="batch", help="the env's physics backend: batch (default), rollout, serial")
+    tr.add_argument(
+        "--scaling",
+        nargs="+",
+        type=int,
+        metavar="N",
+        help="also report the env's rate and MB per env at each of these env counts (e.g. 16 64 256 1024)",
     )
     tr.add_argument("--json", action="store_true", help="print JSON on one line (default: the same, indented)")
     tr.set_defaults(handler=_train)
@@ -134,10 +154,14 @@ def _deploy(args: argparse.Namespace) -> int:
     from g1stack.contract.errors import G1StackError
     from g1stack.deploy.bench import run
 
-    if args.iterations < 1 or args.seconds <= 0 or args.trials < 1:
-        raise G1StackError("bench deploy: --iterations and --trials must be >= 1 and --seconds > 0")
-    report = run(iterations=args.iterations, writer_seconds=args.seconds, fault_trials=args.trials,
-                 daemon=not args.no_daemon, realtime=args.realtime)  # fmt: skip
+    if args.iterations < 1 or args.seconds <= 0 or args.trials < 1 or args.isolation < 0:
+        raise G1StackError("bench deploy: --iterations and --trials must be >= 1, --seconds > 0, --isolation >= 0")
+    if args.only_isolation and args.isolation <= 0:
+        raise G1StackError("bench deploy: --only-isolation needs --isolation SECONDS")
+    only = args.only_isolation
+    report = run(iterations=0 if only else args.iterations, writer_seconds=args.seconds, fault_trials=args.trials,
+                 daemon=not (args.no_daemon or only), realtime=args.realtime,
+                 isolation_seconds=args.isolation)  # fmt: skip
     print(json.dumps(report, indent=2 if not args.json else None))
     return 0
 
@@ -148,7 +172,15 @@ def _train(args: argparse.Namespace) -> int:
 
     if args.num_envs < 1 or args.seconds <= 0 or (args.threads is not None and args.threads < 1):
         raise G1StackError("bench train: --num-envs and --threads must be >= 1 and --seconds > 0")
-    if args.no_throughput and args.run is None and args.compare is None:
+    from g1stack.train.env.physics import PHYSICS_BACKENDS
+
+    if args.physics not in PHYSICS_BACKENDS:
+        raise G1StackError(
+            f"bench train: --physics {args.physics!r}; registered: {', '.join(sorted(PHYSICS_BACKENDS))}"
+        )
+    if args.scaling is not None and min(args.scaling) < 1:
+        raise G1StackError("bench train: --scaling env counts must be >= 1")
+    if args.no_throughput and args.run is None and args.compare is None and not args.scaling:
         raise G1StackError("bench train: --no-throughput leaves nothing to do without --run or --compare")
     from g1stack.presets import resolve_policy, shipped_policy_path
 
@@ -157,7 +189,7 @@ def _train(args: argparse.Namespace) -> int:
         policy = str(shipped_policy_path())  # always packaged
     report = run(num_envs=args.num_envs, threads=args.threads, seconds=args.seconds, run_dir=args.run,
                  compare=args.compare, throughput=not args.no_throughput,
-                 policy=policy)  # fmt: skip
+                 policy=policy, physics=args.physics, scaling=args.scaling)  # fmt: skip
     print(json.dumps(report, indent=2 if not args.json else None))
     return 0
 

@@ -41,6 +41,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from g1stack.contract.timing_stats import median_p99
@@ -68,6 +69,80 @@ def _stats_ms(ns: np.ndarray) -> dict[str, float]:
 # -- 1. env throughput ----------------------------------------------------------------------------------------------
 
 
+SHARES = ("physics", "state", "observation", "reward", "reset", "glue")
+"""Where an env step's time goes: the physics call; reading the state into the TrackingStates; observations (actor
+and critic); rewards and terminations; resets and pushes (randomisation draws, start states, set_state); the rest
+(actions, latency, decode, bookkeeping, info): the Python glue."""
+_SECTIONS: dict[str, tuple[str, ...]] = {
+    "state": ("_read_state",),
+    "observation": ("_observe", "_fill_inputs", "_critic"),
+    "reward": ("_reward",),
+    "reset": ("_reset_envs", "_apply_pushes"),
+}
+GOAL_POLICY_STEPS_PER_S = 9000.0
+"""The issue's goal for the env on a 2-core machine, idle, 64–128 envs, trained-policy regime (policy steps/s)."""
+GOAL_RATIO_TO_PHYSICS_ONLY = 0.6
+"""The issue's goal: env policy steps/s over the physics-only G1's standing rate (warm starts kept)."""
+
+
+class _SectionClock:
+    """Times named sections of one env step by wrapping the env's methods (outermost call only, so nested sections
+    are not counted twice). ``ns[name]`` accumulates nanoseconds until :meth:`take`."""
+
+    def __init__(self, env: Any) -> None:
+        import g1stack.train.env.tracking_env as tracking_env
+
+        self.ns = dict.fromkeys(SHARES, 0)
+        self._depth = 0
+        self._module = tracking_env
+        self._terminations = tracking_env.check_terminations
+        for section, names in _SECTIONS.items():
+            for name in names:
+                setattr(env, name, self._wrap(section, getattr(env, name)))
+        tracking_env.check_terminations = self._wrap("reward", self._terminations)
+
+    def _wrap(self, section: str, fn: Any) -> Any:
+        clock = time.perf_counter_ns
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            if self._depth:
+                return fn(*args, **kwargs)
+            self._depth += 1
+            t = clock()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.ns[section] += clock() - t
+                self._depth -= 1
+
+        return timed
+
+    def add(self, section: str, ns: int) -> None:
+        self.ns[section] += ns
+
+    def close(self) -> None:
+        self._module.check_terminations = self._terminations
+
+
+def _physics_only_batch(robot_dt: float, num_envs: int, nthread: int) -> Any:
+    """The physics-only G1 (no sensors, no visual geoms) on the batch backend, every env standing in the default
+    keyframe with its ctrl: the engine's rate for this robot, warm starts kept."""
+    from g1stack.sim.g1_model import build_g1_spec
+    from g1stack.sim.physics import PhysicsSettings
+    from g1stack.train.env.physics import physics_only_model
+    from g1stack.train.env.physics_batch import BatchPhysics
+
+    spec = build_g1_spec(physics=PhysicsSettings(timestep=robot_dt))
+    for sensor in list(spec.sensors):
+        spec.delete(sensor)
+    model = physics_only_model(spec)
+    physics = BatchPhysics(model, nthread=nthread, num_envs=num_envs)
+    ids = np.arange(num_envs)
+    ctrl = np.tile(model.key_ctrl[0], (num_envs, 1))
+    physics.set_state(ids, np.tile(model.key_qpos[0], (num_envs, 1)), np.tile(model.key_qvel[0], (num_envs, 1)), ctrl)
+    return physics, ctrl
+
+
 def measure_env_throughput(
     num_envs: int = 64,
     threads: int | None = None,
@@ -76,12 +151,21 @@ def measure_env_throughput(
     motion: str = "arm_wave",
     seed: int = 0,
     policy: str | os.PathLike[str] | None = None,
+    physics: str = "batch",
 ) -> dict[str, Any]:
-    """Full TrackingEnv steps vs bare RolloutPhysics steps of the same model, interleaved (see the module text).
+    """Full TrackingEnv steps vs bare physics, interleaved (see the module text).
 
-    ``seconds``: timed steps of both sides together, s (plus a few seconds to build the env).
+    ``seconds``: timed steps of all sides together, s (plus a few seconds to build the env).
     ``policy``: an exported ONNX policy that picks the actions (its own motion) instead of noise — the regime of
     late training, where episodes run long and resets are rare; its inference is not timed.
+    ``physics``: the env's backend (a name in ``PHYSICS_BACKENDS``).
+
+    Sides, each timed per step, in blocks of ``BLOCK_STEPS`` (env, bare, same-state physics-only, standing
+    physics-only, …): ``env``; ``bare_physics`` (RolloutPhysics on the env's models with their sensors, replaying
+    the env's full-physics states and ctrls, cold warm start: the old denominator); ``bare_physics_only`` (the
+    physics-only G1 on the batch backend, standing, warm starts kept: the goal's denominator);
+    ``bare_physics_only_same_states`` (the physics-only G1 on the batch backend replaying the env's integration
+    states — warm starts included — and ctrls; only when the env runs on the batch backend, else null).
     """
     from g1stack.train.env.config import TrackingEnvConfig
     from g1stack.train.env.physics import RolloutPhysics
@@ -109,12 +193,24 @@ def measure_env_throughput(
         def act(obs: np.ndarray) -> np.ndarray:
             return session.run([spec.onnx_output_name], {spec.onnx_input_name: obs})[0]
 
-    cfg = TrackingEnvConfig(motions=(motion,), num_envs=num_envs, num_threads=nthread, seed=seed)
+    cfg = TrackingEnvConfig(motions=(motion,), num_envs=num_envs, num_threads=nthread, seed=seed,
+                            physics_backend=physics)  # fmt: skip
     env = TrackingEnv(cfg)
-    # The bare side steps the env's own (randomised) models, from the very states and with the very ctrls the
-    # env's physics call got, recorded as the env ran: the same dynamics (falls and contacts included), so the
-    # ratio measures only what the env adds around the physics. (Stepping never writes into a model.)
-    bare = RolloutPhysics(list(env.models), nthread=nthread)
+    # The bare side steps the env's own (randomised) models with their sensors, from the very states and with the
+    # very ctrls the env's physics call got, recorded as the env ran (stepping never writes into a model).
+    sensors_off = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    bare_models = []
+    for i in range(num_envs):
+        m = env.physics.get_model(i)
+        if m.opt.disableflags & sensors_off:  # the batch backend's copy: its sensors are filled from fields
+            m.opt.disableflags &= ~sensors_off
+        bare_models.append(m)
+    bare = RolloutPhysics(bare_models, nthread=nthread)
+    standing, standing_ctrl = _physics_only_batch(cfg.physics_dt, num_envs, nthread)
+    replay = None
+    if hasattr(env.physics, "integration_state"):
+        replay, _ = _physics_only_batch(cfg.physics_dt, num_envs, nthread)
+    sections = _SectionClock(env)
     try:
         rng = np.random.default_rng(seed)
         # A pool of noise actions drawn up front: the draw is not part of the env's cost.
@@ -127,66 +223,111 @@ def measure_env_throughput(
         decimation = cfg.decimation
         clock = time.perf_counter_ns
         inner_step = env.physics.step
-        physics_ns = [0]
-        recorded: list[tuple[np.ndarray, np.ndarray]] = []
+        record_ns = [0]
+        recorded: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]] = []
 
         def recording_step(ctrl_: np.ndarray, nstep: int) -> None:
-            recorded.append((env.physics.state, ctrl_.copy()))  # ~50 kB copied: µs against a ms-long step
             t = clock()
+            rows = env.physics.integration_state if replay is not None else None
+            recorded.append((env.physics.state, rows, ctrl_.copy()))  # not the env's cost: subtracted below
+            t1 = clock()
             inner_step(ctrl_, nstep)
-            physics_ns[0] += clock() - t
+            sections.add("physics", clock() - t1)
+            record_ns[0] += t1 - t
 
         env.physics.step = recording_step  # type: ignore[method-assign]
+
+        def replay_block() -> tuple[list[int], list[int]]:
+            bare_out, same_out = [], []
+            for state, _rows, ctrl in recorded:
+                bare.restore_state(state)
+                t0 = clock()
+                bare.step(ctrl, decimation)
+                bare_out.append(clock() - t0)
+            if replay is not None:
+                for _, rows, ctrl in recorded:
+                    replay.restore_rows(rows)
+                    t0 = clock()
+                    replay.step(ctrl, decimation)
+                    same_out.append(clock() - t0)
+            recorded.clear()
+            return bare_out, same_out
+
+        def standing_block(k: int) -> list[int]:
+            out = []
+            for _ in range(k):
+                t0 = clock()
+                standing.step(standing_ctrl, decimation)
+                out.append(clock() - t0)
+            return out
+
         for i in range(WARMUP_STEPS):
             obs = env.step(next_action(i)).obs
-        for state, ctrl in recorded:
-            bare.restore_state(state)
-            bare.step(ctrl, decimation)
-        recorded.clear()
-        physics_ns[0] = 0
+        replay_block()
+        standing_block(WARMUP_STEPS)
+        sections.ns = dict.fromkeys(SHARES, 0)
 
         budget_ns = seconds * 1e9
         env_ns: list[int] = []
         bare_ns: list[int] = []
-        env_total = bare_total = 0
+        same_ns: list[int] = []
+        stand_ns: list[int] = []
+        total = 0
         resets = 0
         k = 0
-        # Equal step counts on both sides, interleaved to the end: the noise of the machine hits both alike.
-        while env_total + bare_total < budget_ns:
+        # Equal step counts on every side, interleaved to the end: the noise of the machine hits all alike.
+        while total < budget_ns:
             for _ in range(BLOCK_STEPS):
                 action = next_action(k)  # not timed: the policy's inference is not the env's cost
+                record_ns[0] = 0
                 t0 = clock()
                 result = env.step(action)
-                dt = clock() - t0
+                dt = clock() - t0 - record_ns[0]
                 obs = result.obs
                 env_ns.append(dt)
-                env_total += dt
                 resets += int(np.count_nonzero(result.terminated | result.truncated))
                 k += 1
-            for state, ctrl in recorded:
-                bare.restore_state(state)
-                t0 = clock()
-                bare.step(ctrl, decimation)
-                dt = clock() - t0
-                bare_ns.append(dt)
-                bare_total += dt
-            recorded.clear()
-        env_arr, bare_arr = np.asarray(env_ns), np.asarray(bare_ns)
+            b, sm = replay_block()
+            bare_ns += b
+            same_ns += sm
+            stand_ns += standing_block(BLOCK_STEPS)
+            total = sum(env_ns) + sum(bare_ns) + sum(same_ns) + sum(stand_ns)
+        env_arr = np.asarray(env_ns)
+        shares_ns = dict(sections.ns)
     finally:
+        sections.close()
         bare.close()
+        standing.close()
+        if replay is not None:
+            replay.close()
         env.close()
-    env_stats, bare_stats = _stats_ms(env_arr), _stats_ms(bare_arr)
-    env_stats.update(steps=int(env_arr.size), policy_steps_per_s=num_envs / (env_stats["median_ms"] / 1e3),
-                     resets=resets, physics_share=physics_ns[0] / max(int(env_arr.sum()), 1),
-                     physics_mean_ms=physics_ns[0] / max(env_arr.size, 1) / 1e6)  # fmt: skip
-    bare_stats.update(steps=int(bare_arr.size), policy_steps_per_s=num_envs / (bare_stats["median_ms"] / 1e3))
+
+    def side(ns: list[int] | np.ndarray) -> dict[str, Any]:
+        arr = np.asarray(ns)
+        stats = _stats_ms(arr)
+        stats.update(steps=int(arr.size), policy_steps_per_s=num_envs / (stats["median_ms"] / 1e3))
+        return stats
+
+    env_stats = side(env_arr)
+    env_total = max(int(env_arr.sum()), 1)
+    env_stats.update(resets=resets, physics_share=shares_ns["physics"] / env_total,
+                     physics_mean_ms=shares_ns["physics"] / max(env_arr.size, 1) / 1e6)  # fmt: skip
+    shares = {name: shares_ns[name] / env_total for name in SHARES if name != "glue"}
+    shares["glue"] = max(0.0, 1.0 - sum(shares.values()))
+    bare_stats, stand_stats = side(bare_ns), side(stand_ns)
+    same_stats = side(same_ns) if same_ns else None
     ratio = bare_stats["median_ms"] / env_stats["median_ms"]
+    to_physics_only = env_stats["policy_steps_per_s"] / stand_stats["policy_steps_per_s"]
+    meets = bool(
+        env_stats["policy_steps_per_s"] >= GOAL_POLICY_STEPS_PER_S and to_physics_only >= GOAL_RATIO_TO_PHYSICS_ONLY
+    )
     return {
         "num_envs": num_envs,
         "threads": int(min(nthread, num_envs)),
         "decimation": decimation,
         "seconds": seconds,
         "block_steps": BLOCK_STEPS,
+        "physics_backend": physics,
         "actions": "noise" if policy is None else f"policy {Path(policy).name} (motion {motion})",
         "action_noise": ACTION_NOISE if policy is None else None,
         "env": env_stats,
@@ -194,7 +335,98 @@ def measure_env_throughput(
         "ratio_of_medians": ratio,
         "goal_ratio": GOAL_RATIO,
         "meets_goal": bool(ratio >= GOAL_RATIO),
-    }
+        "bare_physics_only": {**stand_stats, "regime": "physics-only G1, no sensors, standing, warm starts kept"},
+        "bare_physics_only_same_states": None if same_stats is None else {
+            **same_stats, "regime": "physics-only G1, no sensors, the env's states (warm starts included) and ctrls"},
+        "ratio_to_physics_only": to_physics_only,
+        "ratio_to_physics_only_same_states": None if same_stats is None else (
+            env_stats["policy_steps_per_s"] / same_stats["policy_steps_per_s"]),
+        "time_shares": shares,
+        "goal": {"policy_steps_per_s": GOAL_POLICY_STEPS_PER_S, "ratio_to_physics_only": GOAL_RATIO_TO_PHYSICS_ONLY,
+                 "meets": meets, "note": "the goal is for an idle 2-core machine; figures on a loaded one are lower"},
+    }  # fmt: skip
+
+
+def _rss_mb() -> float:
+    """Resident memory of this process, MB (Linux /proc; 0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def measure_scaling(
+    env_counts: Sequence[int] = (16, 64, 256, 1024),
+    threads: int | None = None,
+    seconds: float = 3.0,
+    *,
+    policy: str | os.PathLike[str] | None = None,
+    physics: str = "batch",
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Env policy steps/s (median per-step time) and memory per env at each env count: does the Python cost per
+    step grow faster than the physics? Each count builds a fresh env (the shipped policy's motion and actions when
+    ``policy`` is given, else small noise actions), steps it for ``seconds`` after 5 untimed steps, and reports
+    ``policy_steps_per_s``, ``median_ms``, ``p99_ms``, ``physics_share`` and ``mb_per_env``: the growth of the
+    process's resident memory from before building the env to after stepping it, over the env count (models,
+    MjData, buffers; the first build also pays for imports, so its figure is an upper bound)."""
+    from g1stack.train.env.config import TrackingEnvConfig
+    from g1stack.train.env.tracking_env import TrackingEnv
+
+    nthread = threads if threads is not None else (os.cpu_count() or 1)
+    act = None
+    motion = "arm_wave"
+    if policy is not None:
+        import onnxruntime as ort
+
+        from g1stack.deploy.policy_runtime import read_policy_spec
+
+        spec = read_policy_spec(policy)
+        if spec.motion is None:
+            raise ValueError(f"{policy}: not a tracking policy (no MotionRef)")
+        motion = str(Path(policy).parent / f"{spec.motion.id}.npz")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        session = ort.InferenceSession(str(policy), options, providers=["CPUExecutionProvider"])
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            return session.run([spec.onnx_output_name], {spec.onnx_input_name: obs})[0]
+
+    rows = []
+    for n in env_counts:
+        before = _rss_mb()
+        env = TrackingEnv(TrackingEnvConfig(motions=(motion,), num_envs=int(n), num_threads=nthread, seed=seed,
+                                            physics_backend=physics))  # fmt: skip
+        try:
+            noise = np.random.default_rng(seed).normal(0.0, ACTION_NOISE, size=(4, n, env.num_actions))
+            obs, _ = env.reset(seed=seed)
+            inner, physics_ns = env.physics.step, [0]
+
+            def timed_physics(ctrl: np.ndarray, nstep: int, inner: Any = inner, acc: list = physics_ns) -> None:
+                t = time.perf_counter_ns()
+                inner(ctrl, nstep)
+                acc[0] += time.perf_counter_ns() - t
+
+            env.physics.step = timed_physics  # type: ignore[method-assign]
+            for k in range(WARMUP_STEPS):
+                obs = env.step(noise[k % 4] if act is None else act(obs)).obs
+            physics_ns[0] = 0
+            step_ns: list[int] = []
+            while sum(step_ns) < seconds * 1e9 or len(step_ns) < 5:
+                action = noise[len(step_ns) % 4] if act is None else act(obs)
+                t0 = time.perf_counter_ns()
+                obs = env.step(action).obs
+                step_ns.append(time.perf_counter_ns() - t0)
+            mb = (_rss_mb() - before) / n
+        finally:
+            env.close()
+        stats = _stats_ms(np.asarray(step_ns))
+        rows.append({"num_envs": int(n), **stats, "steps": len(step_ns),
+                     "policy_steps_per_s": n / (stats["median_ms"] / 1e3),
+                     "physics_share": physics_ns[0] / max(sum(step_ns), 1), "mb_per_env": mb})  # fmt: skip
+    return {"physics_backend": physics, "threads": nthread, "seconds_per_count": seconds,
+            "actions": "noise" if policy is None else f"policy {Path(policy).name}", "rows": rows}  # fmt: skip
 
 
 # -- 2. learning ----------------------------------------------------------------------------------------------------
@@ -349,6 +581,8 @@ def run(
     compare: Sequence[str | os.PathLike[str]] | None = None,
     throughput: bool = True,
     policy: str | os.PathLike[str] | None = None,
+    physics: str = "batch",
+    scaling: Sequence[int] | None = None,
 ) -> dict[str, Any]:
     """The whole benchmark as a JSON-ready dict (``g1stack bench train --json``); the file sections are read
     before the seconds-long throughput measurement, so a missing file fails at once."""
@@ -365,7 +599,11 @@ def run(
             raise ValueError(f"compare needs two run folders, got {len(compare)}")
         report["sim2sim"] = compare_runs(compare[0], compare[1])
     if throughput:
-        report["env_throughput"] = measure_env_throughput(num_envs, threads, seconds)
+        report["env_throughput"] = measure_env_throughput(num_envs, threads, seconds, physics=physics)
         if policy is not None:
-            report["env_throughput_trained_policy"] = measure_env_throughput(num_envs, threads, seconds, policy=policy)
+            report["env_throughput_trained_policy"] = measure_env_throughput(
+                num_envs, threads, seconds, policy=policy, physics=physics
+            )
+    if scaling:
+        report["scaling"] = measure_scaling(scaling, threads, policy=policy, physics=physics)
     return report

@@ -41,6 +41,22 @@ def test_throughput_json_has_the_documented_keys_and_a_sane_ratio(
     assert t["ratio_of_medians"] == pytest.approx(t["bare_physics"]["median_ms"] / t["env"]["median_ms"])
     assert t["goal_ratio"] == 0.85
     assert t["meets_goal"] == (t["ratio_of_medians"] >= 0.85)
+    # The honest denominators (issue 13): the physics-only G1 standing, and replaying the env's own states.
+    assert t["physics_backend"] == "batch"
+    for side in ("bare_physics_only", "bare_physics_only_same_states"):
+        s = t[side]
+        assert s["steps"] == t["env"]["steps"] and 0.0 < s["median_ms"] <= s["p99_ms"]
+        assert s["policy_steps_per_s"] == pytest.approx(4 / (s["median_ms"] / 1e3))
+    assert t["ratio_to_physics_only"] == pytest.approx(
+        t["env"]["policy_steps_per_s"] / t["bare_physics_only"]["policy_steps_per_s"]
+    )
+    assert 0.0 < t["ratio_to_physics_only"] < 1.5
+    shares = t["time_shares"]
+    assert set(shares) == {"physics", "state", "observation", "reward", "reset", "glue"}
+    assert all(v >= 0.0 for v in shares.values()) and sum(shares.values()) == pytest.approx(1.0)
+    assert shares["physics"] == pytest.approx(t["env"]["physics_share"])
+    assert shares["observation"] > 0.0 and shares["reward"] > 0.0
+    assert t["goal"]["meets"] == (t["env"]["policy_steps_per_s"] >= 9000 and t["ratio_to_physics_only"] >= 0.6)
 
 
 # -- learning: time to the criterion ---------------------------------------------------------------------------------
@@ -142,6 +158,25 @@ def test_bench_train_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert "--seconds > 0" in capsys.readouterr().err
     assert main(["bench", "train", "--no-throughput", "--run", str(tmp_path)]) == 2
     assert "no evaluation log" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_rollout_env_and_scaling_rows(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "train", "--num-envs", "2", "--threads", "1", "--seconds", "0.2", "--policy", "none",
+            "--physics", "rollout", "--scaling", "2", "4", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    t = report["env_throughput"]
+    assert t["physics_backend"] == "rollout"
+    assert t["bare_physics_only_same_states"] is None  # rollout keeps no warm start to replay
+    assert t["bare_physics_only"]["steps"] == t["env"]["steps"]
+    rows = report["scaling"]["rows"]
+    assert [r["num_envs"] for r in rows] == [2, 4]
+    for r in rows:
+        assert r["policy_steps_per_s"] == pytest.approx(r["num_envs"] / (r["median_ms"] / 1e3))
+        assert 0.0 < r["physics_share"] <= 1.0 and r["mb_per_env"] >= 0.0
+    assert main(["bench", "train", "--physics", "nope"]) == 2
+    assert "registered: batch, rollout, serial" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -71,18 +71,29 @@ class BoundSensors:
         """Columns this class fills; the others are NaN. Shape: (nsensordata,)."""
 
         def columns(items: list[tuple[int, int]], dim: int) -> tuple[np.ndarray, np.ndarray]:
+            """Columns of one sensor kind, (k, dim), and its objects, (k,)."""
             adr = np.array([a for a, _ in items], dtype=np.intp).reshape(-1, 1) + np.arange(dim)
             self.supported[adr.ravel()] = True
             return adr, np.array([o for _, o in items], dtype=np.intp)
 
-        self._pos = columns(kinds["pos"], 3)
-        self._quat = columns(kinds["quat"], 4)
-        self._linvel = columns(kinds["linvel"], 3)
-        self._angvel = columns(kinds["angvel"], 3)
-        self._com = columns(kinds["com"], 3)
+        def block(items: list[tuple[int, int]], dim: int) -> tuple[slice | np.ndarray, np.ndarray]:
+            """As ``columns``, but a kind laid out as one contiguous run (the tracking model's kind-major order)
+            becomes a slice, written as one block instead of scattered (``_put``)."""
+            adr, obj = columns(items, dim)
+            flat = adr.ravel()
+            if flat.size and np.array_equal(flat, np.arange(flat[0], flat[0] + flat.size)):
+                return slice(int(flat[0]), int(flat[0]) + flat.size), obj
+            return adr, obj
+
+        self._pos = block(kinds["pos"], 3)
+        self._quat = block(kinds["quat"], 4)
+        self._linvel = block(kinds["linvel"], 3)
+        self._angvel = block(kinds["angvel"], 3)
+        self._com = block(kinds["com"], 3)
         self._linvel_root = np.asarray(model.body_rootid, dtype=np.intp)[self._linvel[1]]
         contact_cols, contact_bodies = columns(kinds["contact"], 1)
         self._contact_cols = contact_cols[:, 0]
+        self._unsupported = np.flatnonzero(~self.supported)
         self._setup_contacts(model, contact_bodies)
 
     # -- contacts -------------------------------------------------------------------------------------------------
@@ -129,6 +140,14 @@ class BoundSensors:
         self._geoms = np.array(geom, dtype=np.intp)
         self._planes = np.array(plane, dtype=np.intp)
         self._pair_sensor = np.array(sensor, dtype=np.intp)
+        # World geoms never move: each pair's plane normal (its z axis) and offset along it are constants.
+        plane_mat = np.zeros((self._planes.size, 9))
+        for k, p in enumerate(self._planes):
+            mujoco.mju_quat2Mat(plane_mat[k], model.geom_quat[p])
+        self._normal = plane_mat[:, 2::3].copy()  # (pairs, 3)
+        self._offset = np.einsum("pk,pk->p", model.geom_pos[self._planes], self._normal)
+        self._xpos_cols = (self._geoms[:, None] * 3 + np.arange(3)).ravel()  # into geom_xpos (n, ngeom·3)
+        self._axis_cols = (self._geoms[:, None] * 9 + np.array([2, 5, 8])).ravel()  # z column of geom_xmat
         self._radius = model.geom_size[self._geoms, 0].copy()
         self._halflen = np.where(model.geom_type[self._geoms] == _CAPSULE, model.geom_size[self._geoms, 1], 0.0)
         self._margin = np.maximum(model.geom_margin[self._geoms], model.geom_margin[self._planes])
@@ -149,30 +168,48 @@ class BoundSensors:
         """
         xpos, xquat, cvel = fields["xpos"][rows], fields["xquat"][rows], fields["cvel"][rows]
         com = fields["subtree_com"][rows]
-        o = out[rows]
-        o[:, ~self.supported] = np.nan
+        view = isinstance(rows, slice)
+        o = out[rows] if view else np.empty((xpos.shape[0], self.nsensordata))  # a view, or a buffer put back
+        o[:, self._unsupported] = np.nan
         adr, obj = self._pos
-        o[:, adr] = xpos[:, obj]
+        _put(o, adr, xpos[:, obj])
         adr, obj = self._quat
-        o[:, adr] = xquat[:, obj]
+        _put(o, adr, xquat[:, obj])
         adr, obj = self._angvel
-        o[:, adr] = cvel[:, obj, :3]
+        _put(o, adr, cvel[:, obj, :3])
         adr, obj = self._linvel
-        omega, v_com = cvel[:, obj, :3], cvel[:, obj, 3:]
-        o[:, adr] = v_com - np.cross(xpos[:, obj] - com[:, self._linvel_root], omega)  # mju_transformSpatial
+        w, v = cvel[:, obj, :3], cvel[:, obj, 3:]
+        r = xpos[:, obj] - com[:, self._linvel_root]
+        lin = np.empty_like(v)
+        # v − r × ω, component by component as mju_cross writes it (mju_transformSpatial); np.cross is slower
+        lin[..., 0] = v[..., 0] - (r[..., 1] * w[..., 2] - r[..., 2] * w[..., 1])
+        lin[..., 1] = v[..., 1] - (r[..., 2] * w[..., 0] - r[..., 0] * w[..., 2])
+        lin[..., 2] = v[..., 2] - (r[..., 0] * w[..., 1] - r[..., 1] * w[..., 0])
+        _put(o, adr, lin)
         adr, obj = self._com
-        o[:, adr] = com[:, obj]
+        _put(o, adr, com[:, obj])
         if self._num_contact_sensors:
             o[:, self._contact_cols] = self._contacts(fields["geom_xpos"][rows], fields["geom_xmat"][rows])
-        out[rows] = o
+        if not view:
+            out[rows] = o
 
     def _contacts(self, geom_xpos: np.ndarray, geom_xmat: np.ndarray) -> np.ndarray:
         """Per env and contact sensor: how many of the body's geoms touch a world plane. Shape: (n, sensors)."""
         if self._geoms.size == 0:
             return np.zeros((geom_xpos.shape[0], self._num_contact_sensors))
-        normal = geom_xmat[:, self._planes][:, :, 2::3]  # the plane's z axis: column 2 of the row-major xmat
-        height = np.einsum("npk,npk->np", geom_xpos[:, self._geoms] - geom_xpos[:, self._planes], normal)
-        axis_height = np.einsum("npk,npk->np", geom_xmat[:, self._geoms][:, :, 2::3], normal)
+        n = geom_xpos.shape[0]
+        pairs = self._geoms.size
+        pos = geom_xpos.reshape(n, -1)[:, self._xpos_cols].reshape(n, pairs, 3)
+        axis = geom_xmat.reshape(n, -1)[:, self._axis_cols].reshape(n, pairs, 3)  # the geom's z axis
+        height = (pos * self._normal).sum(axis=2) - self._offset  # signed distance of the centre to the plane, m
         # A capsule's lower end sphere is the nearer one: |axis·n|·halflength below its centre.
-        dist = height - np.abs(axis_height) * self._halflen - self._radius
+        dist = height - np.abs((axis * self._normal).sum(axis=2)) * self._halflen - self._radius
         return (dist <= self._margin).astype(np.float64) @ self._pair_to_sensor
+
+
+def _put(out: np.ndarray, adr: slice | np.ndarray, values: np.ndarray) -> None:
+    """``out[:, adr] = values`` for values (n, k, dim): a block copy when ``adr`` is a slice, else a scatter."""
+    if isinstance(adr, slice):
+        out[:, adr] = values.reshape(values.shape[0], -1)
+    else:
+        out[:, adr] = values
