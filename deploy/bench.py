@@ -20,6 +20,10 @@
 3. **Fault → damping**: in that daemon, the time from a fault to the writer sending the damping command, for a NaN
    action (from the tick that produced it), a stale state (from the moment the device froze; the stale trigger
    waits ``stale_max_age_ms`` by design), and a disconnected device.
+4. **Isolation** (``--isolation SECONDS``, issue 16): the writer's longest gap between sends, its period error
+   (median, p99, max) and the watchdog trips at 500 Hz, with the writer as a thread and as its own process
+   (``loop.writer_process``), each without and with the load (a thread holding the GIL in 50 ms bursts, two
+   clients polling ``status``), all four in one run. Goal: < 4 ms and 0 trips for the process under load.
 """
 
 from __future__ import annotations
@@ -28,8 +32,10 @@ import dataclasses
 import math
 import os
 import platform
+import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -290,6 +296,188 @@ def measure_daemon(
     return result
 
 
+def _gil_burst(seconds: float) -> Callable[[], float]:
+    """A call holding the interpreter lock for ~``seconds`` in one C call (sorted() of a shuffled int list never
+    releases it; the issue's "one GIL-holding C call"), calibrated here; it returns the time it held."""
+    import random
+
+    size = 200_000
+    for _ in range(4):  # n·log n and the caches: rescale a few times, keeping the median of three calls
+        data = list(range(size))
+        random.Random(size).shuffle(data)
+        took = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            sorted(data)
+            took.append(time.perf_counter() - t0)
+        size = max(10_000, int(size * seconds / max(float(np.median(took)), 1e-6)))
+    data = list(range(size))
+    random.Random(1).shuffle(data)
+
+    def burst() -> float:
+        t0 = time.perf_counter()
+        sorted(data)
+        return time.perf_counter() - t0
+
+    return burst
+
+
+def _null_backend() -> Any:
+    """A backend that reads a fixed healthy G1 state at the default pose and sends nowhere (the isolation
+    benchmark's: only the writer itself in its process)."""
+    from g1stack.contract.g1_constants import g1_robot_spec
+    from g1stack.hw_drivers.base import HardwareBackend
+    from g1stack.hw_drivers.types import JointLimits
+
+    robot = g1_robot_spec("g1_29dof")
+
+    class _Null(HardwareBackend):
+        backend_name = "null"
+        provides = frozenset({"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"})
+
+        def __init__(self) -> None:
+            super().__init__(JointLimits.from_robot_spec(robot), has_imu=True)
+
+        def _read(self, state: Any) -> bool:
+            state.q[:] = robot.default_pos
+            state.joint_fault[:] = 0
+            state.joint_stamp[:] = time.monotonic()
+            return True
+
+        def _write(self, cmd: Any) -> None:
+            pass
+
+    return _Null()
+
+
+class _Load:
+    """The isolation benchmark's load: a thread holding the GIL in ``burst`` calls every 100 ms, and two threads
+    asking the daemon for ``status`` over its control socket every 10 ms."""
+
+    def __init__(self, burst: Callable[[], float], daemon: Any) -> None:
+        import threading
+
+        self.burst, self.daemon = burst, daemon
+        self.held: list[float] = []
+        self.polls = 0
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._hog, daemon=True)]
+        self._threads += [threading.Thread(target=self._poll, daemon=True) for _ in range(2)]
+
+    def start(self) -> None:
+        for t in self._threads:
+            t.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            if t.is_alive():
+                t.join(5.0)
+
+    def _hog(self) -> None:
+        while not self._stop.is_set():
+            self.held.append(self.burst())
+            self._stop.wait(0.05)
+
+    def _poll(self) -> None:
+        from g1stack.deploy.control_api import ControlError, request
+
+        while not self._stop.is_set():
+            try:
+                request("status", socket_path=self.daemon.socket_path, timeout=2.0)
+                self.polls += 1
+            except ControlError:
+                pass
+            self._stop.wait(0.01)
+
+
+def measure_isolation(*, seconds: float, workdir: Path, realtime: bool = False, backend: str = "sim") -> dict[str, Any]:
+    """The writer's longest gap between sends and its period error at 500 Hz, and the watchdog trips, over
+    ``seconds`` in RUN on the sim backend, for the writer as a thread and as its own process (``loop.writer_process``),
+    each without and with the load: a thread of the policy process holding the GIL in 50 ms bursts (one every
+    100 ms) and two control clients polling ``status`` every 10 ms. All four in this one run (same machine load).
+
+    backend: ``sim`` (the MuJoCo G1 in real time: its plant thread runs in the writer's process and competes with
+    it there) or ``null`` (``_null_backend``: a fixed healthy state, nothing else in the writer's process)."""
+    from g1stack.deploy.config import ControlConfig, LoopConfig, default_sim_config
+    from g1stack.deploy.daemon import Daemon
+    from g1stack.deploy.state_machine import Mode
+
+    burst = _gil_burst(0.05)
+    out: dict[str, Any] = {
+        "seconds": seconds,
+        "backend": backend,
+        "load": "GIL held ~50 ms every 100 ms + 2 clients polling status every 10 ms",
+    }
+    for mode in ("thread", "process"):
+        for loaded in (False, True):
+            folder = Path(tempfile.mkdtemp(prefix="g1s-iso-"))  # short: a Unix socket path is < 108 bytes
+            config = default_sim_config(hold="fixed", name="bench-isolation")
+            config = config.replace(
+                control=ControlConfig(socket=str(folder / "d.sock")),
+                loop=LoopConfig(writer_process=mode == "process"),
+            )
+            if realtime:
+                config = config.replace(realtime=dataclasses.replace(config.realtime, enabled=True))
+            daemon = Daemon(config, session_dir=folder / "session", console_log=False,
+                            backend=_null_backend() if backend == "null" else None)  # fmt: skip
+            load = _Load(burst, daemon) if loaded else None
+            try:
+                daemon.start()
+                _wait_mode(daemon, Mode.RUN, 10.0)
+                time.sleep(0.5)
+                wl = daemon.writer_log
+                first, trips0 = wl.count - 1, daemon.writer.watchdog_trips
+                events0, overruns0 = len(daemon.tick.safety_events), daemon.policy_loop.overruns
+                if load is not None:
+                    load.start()
+                # The ring holds writer_log_s (10 s): collect it in chunks as it fills.
+                chunks, end = [], time.monotonic() + seconds
+                while True:
+                    time.sleep(min(2.0, max(0.0, end - time.monotonic())))
+                    rows, nxt = wl.rows_since(first, ("w_t", "w_late"))
+                    if nxt - first > rows["w_t"].size:
+                        lost = nxt - first - rows["w_t"].size
+                        raise RuntimeError(f"isolation benchmark: {lost} writer rows overwritten before read")
+                    chunks.append(rows["w_t"] + rows["w_late"].astype(np.float64))
+                    first = nxt - 1  # overlap one row: the gap across chunks counts once
+                    if time.monotonic() >= end:
+                        break
+                if load is not None:
+                    load.stop()
+                sent = np.concatenate([chunks[0]] + [c[1:] for c in chunks[1:]])
+                gaps = np.diff(sent)
+                period = 1.0 / config.loop.writer_rate_hz
+                result = {
+                    "cycles": int(sent.size),
+                    "longest_gap_ms": float(gaps.max() * 1e3),
+                    "period_error": {
+                        **_stats_us(np.abs(gaps - period) * 1e9),
+                        "max_us": float(np.abs(gaps - period).max() * 1e6),
+                    },
+                    "gaps_over_4ms": int(np.count_nonzero(gaps > 0.004)),
+                    "watchdog_trips": daemon.writer.watchdog_trips - trips0,
+                    "policy_overruns": daemon.policy_loop.overruns - overruns0,
+                    "safety_events": [e.trigger for e in daemon.tick.safety_events[events0:]],
+                    "mode_at_end": daemon.mode.name,
+                    "realtime": daemon.writer_loop.realtime_note,
+                }
+                if load is not None:
+                    result["gil_bursts"] = len(load.held)
+                    result["gil_burst_ms_median"] = float(np.median(load.held) * 1e3) if load.held else None
+                    result["status_polls"] = load.polls
+                out[f"{mode}_{'load' if loaded else 'idle'}"] = result
+            finally:
+                if load is not None:
+                    load.stop()
+                daemon.shutdown(reason="bench end")
+                shutil.rmtree(folder, ignore_errors=True)
+    out["goal"] = "process_load: longest_gap_ms < 4 and watchdog_trips == 0"
+    load = out["process_load"]
+    out["meets_goal"] = bool(load["longest_gap_ms"] < 4.0 and load["watchdog_trips"] == 0)
+    return out
+
+
 def _wait_mode(daemon: Any, mode: Any, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while daemon.mode is not mode:
@@ -325,11 +513,15 @@ def run(
     fault_trials: int = 3,
     daemon: bool = True,
     realtime: bool = False,
+    isolation_seconds: float = 0.0,
+    isolation_backends: tuple[str, ...] = ("null", "sim"),
 ) -> dict[str, Any]:
     """The whole benchmark as a JSON-ready dict (``g1stack bench deploy --json``).
 
     iterations: timed ticks per model; writer_seconds: writer timing window; fault_trials: injections per fault
-    kind; daemon: False skips parts 2 and 3 (no simulator needed); realtime: SCHED_FIFO for the daemon's threads.
+    kind; daemon: False skips parts 2 and 3 (no simulator needed); realtime: SCHED_FIFO for the daemon's threads;
+    isolation_seconds: > 0 adds part 4, ``measure_isolation`` (4 × that long), and only it runs when ``daemon`` is
+    False and ``iterations`` is 0.
     """
     from g1stack.contract.g1_constants import g1_robot_spec
     from g1stack.deploy.standing_policy import build_standing_policy, standing_policy_spec, write_mlp_policy
@@ -349,9 +541,17 @@ def run(
         ticks = report["tick"]
         from g1stack.presets import shipped_policy_path
 
-        ticks["squat"] = measure_tick_cost(shipped_policy_path(), iterations=iterations)
-        ticks["standing"] = measure_tick_cost(standing, iterations=iterations)
-        ticks["mlp"] = measure_tick_cost(mlp, iterations=iterations)
+        if iterations > 0:
+            ticks["squat"] = measure_tick_cost(shipped_policy_path(), iterations=iterations)
+            ticks["standing"] = measure_tick_cost(standing, iterations=iterations)
+            ticks["mlp"] = measure_tick_cost(mlp, iterations=iterations)
+        if isolation_seconds > 0:
+            report["isolation"] = {
+                name: measure_isolation(
+                    seconds=isolation_seconds, workdir=folder / "iso", realtime=realtime, backend=name
+                )
+                for name in isolation_backends
+            }
         if daemon:
             report.update(measure_daemon(writer_seconds=writer_seconds, fault_trials=fault_trials,
                                          workdir=folder / "daemon", realtime=realtime))  # fmt: skip

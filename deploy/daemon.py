@@ -531,8 +531,8 @@ class Daemon:
         if not np.all(np.isfinite(v)):
             return {"ok": False, "error": "velocity must be finite"}
         runtime = self.runtime
-        if runtime is not None and "velocity_command" not in runtime.spec.obs.term_names:
-            return {"ok": False, "error": "the loaded policy has no velocity_command observation term"}
+        if runtime is not None and not runtime.reads_velocity_command:
+            return {"ok": False, "error": "the loaded policy observes no velocity command"}
         limit = np.asarray(self.config.run.max_velocity)
         clipped = np.clip(v, -limit, limit)
         reply = self.request("set_velocity", velocity=clipped)
@@ -746,7 +746,7 @@ class Daemon:
         writer = self.writer
         if writer is None or self.writer_loop is None:
             return 0.0
-        return (time.monotonic() if now is None else now) - writer.heartbeat
+        return max(0.0, (time.monotonic() if now is None else now) - writer.heartbeat)  # (a beat after ``now``: 0)
 
     def _watch_writer(self) -> None:
         """A writer wedged past ``loop.writer_wedged_exit_s`` will not recover in time: stop with an error (the

@@ -40,3 +40,20 @@ def test_compute_is_the_sum_of_disjoint_stages_inside_the_tick(report: dict) -> 
     assert report["compute"]["median_us"] <= report["tick"]["median_us"]
     assert report["bookkeeping"]["median_us"] > 0.0
     assert sum(stages[name]["median_us"] for name in STAGES) == pytest.approx(report["compute"]["median_us"], rel=0.5)
+
+
+def test_the_isolation_benchmark_reports_all_four_runs_side_by_side(tmp_path) -> None:
+    """The shape of `g1stack bench deploy --isolation` (a short run: the figures themselves are the program's)."""
+    from g1stack.deploy.bench import measure_isolation
+
+    out = measure_isolation(seconds=0.6, workdir=tmp_path, backend="null")
+    for key in ("thread_idle", "thread_load", "process_idle", "process_load"):
+        run = out[key]
+        assert run["cycles"] > 100 and run["longest_gap_ms"] > 0.0
+        assert set(run["period_error"]) == {"median_us", "p99_us", "max_us"}
+        assert run["period_error"]["median_us"] <= run["period_error"]["p99_us"] <= run["period_error"]["max_us"]
+    assert out["thread_load"]["gil_bursts"] >= 1 and out["process_load"]["status_polls"] > 0
+    assert "own process" in out["process_idle"]["realtime"] and "own process" not in out["thread_idle"]["realtime"]
+    assert out["meets_goal"] == (
+        out["process_load"]["longest_gap_ms"] < 4.0 and out["process_load"]["watchdog_trips"] == 0
+    )
