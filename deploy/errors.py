@@ -63,3 +63,9 @@ class PolicyTooSlow(G1StackError):
 
     def __reduce__(self) -> tuple[type, tuple[str, float, float, float, int]]:
         return (type(self), (self.path, self.p99_s, self.period_s, self.fraction, self.runs))
+
+
+class PolicyImportError(G1StackError):
+    """A foreign policy cannot be imported as declared: a convention is missing, ambiguous or contradicted.
+
+    The message names the key (e.g. ``action.scale``) and the evidence the source file offers."""

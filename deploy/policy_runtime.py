@@ -63,6 +63,7 @@ import onnxruntime as ort
 
 from g1stack.contract.compat import collect_mismatches
 from g1stack.contract.errors import ContractMismatch, JointMapError, MetadataError
+from g1stack.contract.gait_clock import GaitClock
 from g1stack.contract.joint_map import JointMap
 from g1stack.contract.metadata import METADATA_KEY_SPEC, policy_spec_from_metadata
 from g1stack.contract.obs_builder import ObsBuilder
@@ -88,6 +89,9 @@ STATE_INPUTS: dict[str, str] = {
 
 RUNTIME_INPUTS = frozenset({"last_action", "velocity_command"})
 """ObsInputs fields the runtime itself holds: the previous raw action and the commanded base velocity."""
+
+CLOCK_INPUTS = frozenset({"gait_phase"})
+"""ObsInputs fields the runtime steps from the policy's own clock (PolicySpec.gait_clock) every tick."""
 
 IMU_INPUTS = frozenset({"base_quat_wxyz", "base_ang_vel"})
 """ObsInputs fields that come from the IMU (NaN when a state arrives with ``has_imu`` False)."""
@@ -429,6 +433,8 @@ def _unavailable_reason(
     """Why the runtime cannot fill ObsInputs field ``name`` (None if it can)."""
     if name in RUNTIME_INPUTS:
         return None
+    if name in CLOCK_INPUTS:
+        return None if spec.gait_clock is not None else "which deploy steps only from the policy's gait_clock (none)"
     if name in STATE_INPUTS:
         if name in backend_provides:
             return None
@@ -607,6 +613,10 @@ class PolicyRuntime:
             "motion_anchor_quat_w": self._motion_anchor_quat,
             "robot_anchor_quat_w": self._quat,  # pelvis anchor only (checked at load): the IMU orientation
         }
+        # The gait clock of a walking policy: stepped before each observation, under that tick's command.
+        self._gait = GaitClock(spec.gait_clock, spec.control_dt) if spec.gait_clock is not None else None
+        if self._gait is not None:
+            available["gait_phase"] = self._gait.phase
         self.inputs = ObsInputs(**{name: available[name] for name in sorted(required)})
         """The ObsInputs the latest observation was built from (policy joint order, N = 1)."""
         # Per motion tick k, the whole row the inputs read: joint_pos, joint_vel, anchor position and orientation
@@ -921,6 +931,8 @@ class PolicyRuntime:
         self._last_action.fill(0.0)
         self._velocity_command.fill(0.0)
         self._raw.fill(0.0)
+        if self._gait is not None:
+            self._gait.reset()
         self._fill_inputs(state)
         table = self._motion_quat_table
         if table is not None and self.motion is not None and self.motion.anchor_quat_w is not None:
@@ -947,6 +959,8 @@ class PolicyRuntime:
             self.reset(state)
         if velocity_command is not None:
             self._velocity_row[...] = velocity_command
+        if self._gait is not None:
+            self._gait.step(self._velocity_command)
         fast = self._fast_obs
         if fast is not None:
             # One compiled call: inputs from the state, motion row, every term, clip, scale, float32 (bit for bit
@@ -994,6 +1008,11 @@ class PolicyRuntime:
         timings = self.timings
         timings.obs_s, timings.inference_s, timings.decode_s = t1 - t0, t2 - t1, t3 - t2
         return self.command
+
+    @property
+    def reads_velocity_command(self) -> bool:
+        """Whether any observation term reads the commanded base velocity (``set-command --velocity`` applies)."""
+        return "velocity_command" in self._builder.required_inputs()
 
     def summary(self) -> dict[str, object]:
         """What was loaded, JSON-ready (for the session log)."""

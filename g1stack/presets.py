@@ -25,6 +25,7 @@ PRESET_KINDS: dict[str, str] = {
     "deploy": "deploy profiles (g1stack deploy --profile NAME)",
     "hw": "hardware backend profiles (g1stack hw monitor --profile NAME)",
     "retarget": "retarget maps (g1stack motion retarget --map NAME)",
+    "contracts": "declared contracts of other stacks' policies (g1stack policy import --contract NAME)",
 }
 """Preset folder under configs/ → what its presets are."""
 

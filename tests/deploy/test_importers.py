@@ -1,0 +1,249 @@
+"""Importing another stack's policy (deploy/importers): a holosoma-format export built here, imported with the
+shipped declared contract, runs bit for bit as an independent holosoma-style observation builder says it must; a
+missing, contradicted or misordered convention is refused by name; our own policies round-trip through the YAML."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import yaml
+from onnx import TensorProto, helper, numpy_helper
+
+from g1stack.cli import main
+from g1stack.contract import g1_robot_spec
+from g1stack.contract.declared_contract import declare_from_policy_spec, declared_contract_to_mapping
+from g1stack.contract.metadata import policy_spec_from_metadata
+from g1stack.deploy.errors import PolicyImportError
+from g1stack.deploy.importers.pipeline import import_policy
+from g1stack.deploy.policy_runtime import PolicyRuntime
+from g1stack.deploy.standing_policy import build_standing_policy
+from g1stack.hw_drivers.types import RobotState
+from g1stack.presets import resolve_preset
+
+ROBOT = g1_robot_spec("g1_29dof")
+PROVIDES = frozenset({"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"})
+HOLOSOMA_KP = [40.179238471, 99.098427777, 40.179238471, 99.098427777, 28.501246196, 28.501246196] * 2
+HOLOSOMA_KP += [40.179238471, 28.501246196, 28.501246196] + [14.250623098] * 5 + [16.778327481] * 2
+HOLOSOMA_KP += [14.250623098] * 5 + [16.778327481] * 2
+SCALES = {"actions": 1.0, "base_ang_vel": 0.25, "command_ang_vel": 1.0, "command_lin_vel": 1.0, "cos_phase": 1.0,
+          "dof_pos": 1.0, "dof_vel": 0.05, "projected_gravity": 1.0, "sin_phase": 1.0}  # fmt: skip
+"""holosoma's loco_g1_29dof obs_scales (config_values/observation.py)."""
+
+
+def _holosoma_export(path: Path, *, seed: int = 0, action_scale: bool = False) -> Path:
+    """A holosoma-format locomotion export: actor_obs (1, 100) → a tanh MLP → action (1, 29), with the metadata
+    keys holosoma writes (JSON dof_names, kp, kd, command_ranges)."""
+    rng = np.random.default_rng(seed)
+    w1 = (rng.standard_normal((100, 64)) * 0.3).astype(np.float32)
+    w2 = (rng.standard_normal((64, 29)) * 0.3).astype(np.float32)
+    nodes = [
+        helper.make_node("MatMul", ["actor_obs", "w1"], ["h"]),
+        helper.make_node("Tanh", ["h"], ["t"]),
+        helper.make_node("MatMul", ["t", "w2"], ["action"]),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "holosoma_like_actor",
+        [helper.make_tensor_value_info("actor_obs", TensorProto.FLOAT, [1, 100])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, [1, 29])],
+        initializer=[numpy_helper.from_array(w1, "w1"), numpy_helper.from_array(w2, "w2")],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    meta = {
+        "dof_names": json.dumps(list(ROBOT.joint_names)),
+        "kp": json.dumps(HOLOSOMA_KP),
+        "kd": json.dumps([float(v) for v in ROBOT.kd]),
+        "command_ranges": json.dumps({"lin_vel_x": [-1.0, 1.0], "lin_vel_y": [-1.0, 1.0], "ang_vel_yaw": [-1, 1]}),
+    }
+    if action_scale:
+        meta["action_scale"] = json.dumps(0.5)
+    for key, value in meta.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.save(model, path)
+    return path
+
+
+def _contract() -> dict:
+    return yaml.safe_load(resolve_preset("contracts", "holosoma_g1_29dof_loco").read_text())
+
+
+def _quat_rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """holosoma's quat_rotate_inverse for one (w, x, y, z) quaternion, written out here."""
+    w, qv = q[0], q[1:]
+    return v * (2.0 * w * w - 1.0) - np.cross(qv, v) * w * 2.0 + qv * np.dot(qv, v) * 2.0
+
+
+class HolosomaReference:
+    """An independent holosoma-style observation builder (sorted terms, per-term scale, float32) and action rule."""
+
+    def __init__(self, onnx_path: Path) -> None:
+        self.session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+        self.phase = np.array([0.0, np.pi])
+        self.standing = False
+        self.last = np.zeros(29, dtype=np.float32)
+        self.default = np.array(_contract()["robot"]["default_pos"])
+
+    def step(self, q, dq, quat, gyro, cmd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        self.phase = np.fmod(self.phase + 2 * np.pi / (50 * 1.0) + np.pi, 2 * np.pi) - np.pi
+        if np.linalg.norm(cmd[:2]) < 0.01 and np.linalg.norm(cmd[2:]) < 0.01:
+            self.phase[:] = np.pi
+            self.standing = True
+        elif self.standing:
+            self.phase = np.array([0.0, np.pi])
+            self.standing = False
+        terms = {
+            "actions": self.last,
+            "base_ang_vel": gyro,
+            "command_ang_vel": cmd[2:3],
+            "command_lin_vel": cmd[:2],
+            "cos_phase": np.cos(self.phase),
+            "dof_pos": q - self.default,
+            "dof_vel": dq,
+            "projected_gravity": _quat_rotate_inverse(quat, np.array([0.0, 0.0, -1.0])),
+            "sin_phase": np.sin(self.phase),
+        }
+        obs = np.concatenate([(np.asarray(terms[n]) * SCALES[n]).astype(np.float32).ravel() for n in sorted(terms)])
+        (action,) = self.session.run(["action"], {"actor_obs": obs[None]})
+        action = np.clip(action[0], -100, 100)
+        self.last = action.copy()
+        return obs, action, self.default + 0.25 * action.astype(np.float64)
+
+
+def test_the_file_alone_is_refused_naming_each_missing_convention(tmp_path: Path) -> None:
+    source = _holosoma_export(tmp_path / "loco.onnx")
+    with pytest.raises(PolicyImportError) as info:
+        import_policy(source, stack="holosoma", contract=None, out=None)
+    text = str(info.value)
+    for key in ("control_dt", "robot.default_pos", "action.scale", "action.clip", "observation", "gait_clock"):
+        assert f"  {key} (" in text, key
+    assert "policy_action_scale 0.25" in text  # the evidence for the scale
+    assert "robot.kp" not in text and "robot.joint_names" not in text  # the file gives those
+
+
+def test_the_shipped_contract_imports_it_with_the_graph_unchanged(tmp_path: Path) -> None:
+    source = _holosoma_export(tmp_path / "loco.onnx")
+    result = import_policy(source, stack="holosoma", contract=_contract(), out=tmp_path / "imported.onnx")
+    spec = result.spec
+    assert spec.obs.dim == 100 and spec.action.num_actions == 29 and spec.control_dt == 0.02
+    assert [t.name for t in spec.obs.terms] == ["last_action", "base_ang_vel", "yaw_rate_command", "lin_vel_command",
+                                                "gait_phase_cos", "joint_pos_rel", "joint_vel", "projected_gravity",
+                                                "gait_phase_sin"]  # fmt: skip
+    assert spec.action.scale == (0.25,) * 29 and spec.action.clip == 100.0
+    assert spec.action.offset == spec.robot.default_pos and spec.robot.kp == tuple(HOLOSOMA_KP)
+    assert spec.gait_clock is not None and spec.gait_clock.period_s == 1.0
+    assert spec.onnx_input_name == "actor_obs" and spec.onnx_output_name == "action"
+    written = onnx.load(tmp_path / "imported.onnx")
+    assert written.graph.SerializeToString() == onnx.load(source).graph.SerializeToString()
+    meta = {m.key: m.value for m in written.metadata_props}
+    assert "dof_names" not in meta  # one contract in the file: ours
+    read_back = policy_spec_from_metadata(meta)
+    assert read_back == spec
+    assert read_back.extra["imported_from"] == {"stack": "holosoma", "file": "loco.onnx", "sha256": result.source.sha256}
+
+
+def test_the_imported_policy_acts_bit_for_bit_as_holosoma_would(tmp_path: Path) -> None:
+    source = _holosoma_export(tmp_path / "loco.onnx", seed=4)
+    import_policy(source, stack="holosoma", contract=_contract(), out=tmp_path / "imported.onnx")
+    runtime = PolicyRuntime.load(
+        tmp_path / "imported.onnx", backend_joint_names=ROBOT.joint_names, backend_provides=PROVIDES, robot=ROBOT,
+        control_dt=0.02,
+    )  # fmt: skip
+    reference = HolosomaReference(source)
+    state = RobotState.allocate(ROBOT.joint_names, has_imu=True)
+    rng = np.random.default_rng(5)
+    commands = [np.zeros(3)] * 3 + [np.array([0.5, 0.1, -0.3])] * 4 + [np.zeros(3)] * 2 + [np.array([0.0, 0, 0.4])]
+    for cmd in commands:
+        state.q[:] = ROBOT.default_pos + rng.normal(0.0, 0.2, 29)
+        state.dq[:] = rng.normal(0.0, 2.0, 29)
+        quat = rng.normal(size=4)
+        state.imu_quat[:] = quat / np.linalg.norm(quat)
+        state.imu_gyro[:] = rng.normal(0.0, 1.0, 3)
+        command = runtime.step(state, velocity_command=cmd)
+        obs, action, target = reference.step(state.q, state.dq, state.imu_quat, state.imu_gyro, cmd)
+        np.testing.assert_array_equal(runtime.obs[0], obs)
+        np.testing.assert_array_equal(runtime.raw_action[0], action)
+        np.testing.assert_array_equal(command.q, target)
+
+
+def test_a_contract_that_contradicts_the_file_is_refused(tmp_path: Path) -> None:
+    source = _holosoma_export(tmp_path / "loco.onnx")
+    contract = _contract()
+    contract["robot"]["kp"] = [float(v) for v in ROBOT.kp]  # ours differ from the file's in the 10th digit
+    contract["robot"]["kp"][1] = 50.0
+    with pytest.raises(PolicyImportError, match=r"contradicts the source file: robot\.kp: the file says"):
+        import_policy(source, stack="holosoma", contract=contract, out=None)
+    scaled = _holosoma_export(tmp_path / "scaled.onnx", action_scale=True)  # an export that states 0.5
+    with pytest.raises(PolicyImportError, match=r"action\.scale: the file says 0\.5, the contract 0\.25"):
+        import_policy(scaled, stack="holosoma", contract=_contract(), out=None)
+
+
+def test_holosoma_order_and_widths_are_checked(tmp_path: Path) -> None:
+    source = _holosoma_export(tmp_path / "loco.onnx")
+    contract = _contract()
+    terms = contract["observation"]["terms"]
+    terms[0], terms[1] = terms[1], terms[0]
+    with pytest.raises(PolicyImportError, match="holosoma concatenates terms sorted by name"):
+        import_policy(source, stack="holosoma", contract=contract, out=None)
+    contract = _contract()
+    del contract["observation"]["terms"][1]  # base_ang_vel left out: 97 values
+    with pytest.raises(PolicyImportError, match=r"observation: the declared contract gives 97 values, .* \[1, 100\]"):
+        import_policy(source, stack="holosoma", contract=contract, out=None)
+    contract = _contract()
+    contract["observation"]["terms"][0]["name"] = "previous_action"
+    with pytest.raises(PolicyImportError, match="previous_action"):
+        import_policy(source, stack="holosoma", contract=contract, out=None)
+    contract = _contract()
+    del contract["gait_clock"]["stand_below"]
+    with pytest.raises(PolicyImportError, match=r"gait_clock\.stand_below"):
+        import_policy(source, stack="holosoma", contract=contract, out=None)
+
+
+def test_our_own_policy_round_trips_through_the_yaml(tmp_path: Path) -> None:
+    ours = tmp_path / "standing.onnx"
+    spec = build_standing_policy(ROBOT, ours)
+    declared = declared_contract_to_mapping(declare_from_policy_spec(spec, source="g1stack"))
+    text = yaml.safe_dump(declared, sort_keys=False)
+    result = import_policy(ours, stack="yaml", contract=yaml.safe_load(text), out=tmp_path / "again.onnx")
+    again = result.spec
+    for field in ("robot", "obs", "action", "control_dt", "physics_dt", "onnx_input_name", "onnx_output_name"):
+        assert getattr(again, field) == getattr(spec, field), field
+    runtimes = [
+        PolicyRuntime.load(p, backend_joint_names=ROBOT.joint_names, backend_provides=PROVIDES, robot=ROBOT,
+                           control_dt=0.02)  # fmt: skip
+        for p in (ours, tmp_path / "again.onnx")
+    ]
+    state = RobotState.allocate(ROBOT.joint_names, has_imu=True)
+    rng = np.random.default_rng(6)
+    for _ in range(5):
+        state.q[:] = ROBOT.default_pos + rng.normal(0.0, 0.1, 29)
+        state.dq[:] = rng.normal(0.0, 1.0, 29)
+        a, b = (r.step(state).q.copy() for r in runtimes)
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    source = _holosoma_export(tmp_path / "loco.onnx")
+    assert main(["policy", "import", str(source), "--from", "holosoma"]) == 2
+    assert "-o OUT.onnx" in capsys.readouterr().err
+    assert main(["policy", "import", str(source), "--from", "holosoma", "-o", str(tmp_path / "x.onnx")]) == 2
+    assert "conventions are neither in the file nor declared" in capsys.readouterr().err
+    assert not (tmp_path / "x.onnx").exists()  # nothing written on a refusal
+    out = tmp_path / "walk.onnx"
+    args = ["policy", "import", str(source), "--from", "holosoma", "--contract", "holosoma_g1_29dof_loco", "-o"]
+    assert main([*args, str(out)]) == 0
+    assert "100 observations (9 terms), 29 actions at 50 Hz" in capsys.readouterr().out
+    assert main(["policy", "declare", str(out)]) == 0
+    declared = yaml.safe_load(capsys.readouterr().out)
+    assert declared["format"] == "g1stack.declared_contract/1" and declared["gait_clock"]["period_s"] == 1.0
+    assert main(["policy", "import", str(source), "--from", "tensorflow", "-o", str(out)]) == 2
+    assert "known sources are holosoma, yaml" in capsys.readouterr().err
+    assert main(["policy", "fetch", "--list"]) == 0
+    assert "holosoma_g1_29dof_loco_ppo" in capsys.readouterr().out
+    assert main(["policy", "fetch", "no_such_policy"]) == 2
+    assert "known: holosoma_g1_29dof_loco_ppo" in capsys.readouterr().err
