@@ -144,7 +144,8 @@ def test_the_shipped_contract_imports_it_with_the_graph_unchanged(tmp_path: Path
     assert "dof_names" not in meta  # one contract in the file: ours
     read_back = policy_spec_from_metadata(meta)
     assert read_back == spec
-    assert read_back.extra["imported_from"] == {"stack": "holosoma", "file": "loco.onnx", "sha256": result.source.sha256}
+    provenance = {"stack": "holosoma", "file": "loco.onnx", "sha256": result.source.sha256}
+    assert read_back.extra["imported_from"] == provenance
 
 
 def test_the_imported_policy_acts_bit_for_bit_as_holosoma_would(tmp_path: Path) -> None:
@@ -213,11 +214,8 @@ def test_our_own_policy_round_trips_through_the_yaml(tmp_path: Path) -> None:
     again = result.spec
     for field in ("robot", "obs", "action", "control_dt", "physics_dt", "onnx_input_name", "onnx_output_name"):
         assert getattr(again, field) == getattr(spec, field), field
-    runtimes = [
-        PolicyRuntime.load(p, backend_joint_names=ROBOT.joint_names, backend_provides=PROVIDES, robot=ROBOT,
-                           control_dt=0.02)  # fmt: skip
-        for p in (ours, tmp_path / "again.onnx")
-    ]
+    kwargs = {"backend_joint_names": ROBOT.joint_names, "backend_provides": PROVIDES, "robot": ROBOT}
+    runtimes = [PolicyRuntime.load(p, control_dt=0.02, **kwargs) for p in (ours, tmp_path / "again.onnx")]
     state = RobotState.allocate(ROBOT.joint_names, has_imu=True)
     rng = np.random.default_rng(6)
     for _ in range(5):
