@@ -722,8 +722,10 @@ class PolicyRuntime:
         self.tick = 0
         """Steps since the last reset (the motion time index of the next step)."""
         self._needs_reset = True
-        if self._fast_obs is not None or self._fast_decode:
-            kernels.warm_up()  # compiled (or loaded from numba's cache) now, never inside a tick
+        # Every kernel compiled (or loaded from numba's cache) now, never inside a tick: the safety screen, the
+        # blackbox row and the LowCmd encode run in every tick whatever this policy's observation is (a policy on the
+        # ObsBuilder path once spent 0.9 s of its first STAND tick loading them, and the writer's watchdog damped).
+        kernels.warm_up()
         self._warm_up(warmup)
 
     # -- construction ----------------------------------------------------------------------------------------------

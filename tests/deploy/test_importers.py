@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-import onnxruntime as ort
 import pytest
 import yaml
 from onnx import TensorProto, helper, numpy_helper
@@ -30,9 +29,6 @@ PROVIDES = frozenset({"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"
 HOLOSOMA_KP = [40.179238471, 99.098427777, 40.179238471, 99.098427777, 28.501246196, 28.501246196] * 2
 HOLOSOMA_KP += [40.179238471, 28.501246196, 28.501246196] + [14.250623098] * 5 + [16.778327481] * 2
 HOLOSOMA_KP += [14.250623098] * 5 + [16.778327481] * 2
-SCALES = {"actions": 1.0, "base_ang_vel": 0.25, "command_ang_vel": 1.0, "command_lin_vel": 1.0, "cos_phase": 1.0,
-          "dof_pos": 1.0, "dof_vel": 0.05, "projected_gravity": 1.0, "sin_phase": 1.0}  # fmt: skip
-"""holosoma's loco_g1_29dof obs_scales (config_values/observation.py)."""
 
 
 def _holosoma_export(path: Path, *, seed: int = 0, action_scale: bool = False) -> Path:
@@ -73,48 +69,6 @@ def _contract() -> dict:
     return yaml.safe_load(resolve_preset("contracts", "holosoma_g1_29dof_loco").read_text())
 
 
-def _quat_rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """holosoma's quat_rotate_inverse for one (w, x, y, z) quaternion, written out here."""
-    w, qv = q[0], q[1:]
-    return v * (2.0 * w * w - 1.0) - np.cross(qv, v) * w * 2.0 + qv * np.dot(qv, v) * 2.0
-
-
-class HolosomaReference:
-    """An independent holosoma-style observation builder (sorted terms, per-term scale, float32) and action rule."""
-
-    def __init__(self, onnx_path: Path) -> None:
-        self.session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
-        self.phase = np.array([0.0, np.pi])
-        self.standing = False
-        self.last = np.zeros(29, dtype=np.float32)
-        self.default = np.array(_contract()["robot"]["default_pos"])
-
-    def step(self, q, dq, quat, gyro, cmd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        self.phase = np.fmod(self.phase + 2 * np.pi / (50 * 1.0) + np.pi, 2 * np.pi) - np.pi
-        if np.linalg.norm(cmd[:2]) < 0.01 and np.linalg.norm(cmd[2:]) < 0.01:
-            self.phase[:] = np.pi
-            self.standing = True
-        elif self.standing:
-            self.phase = np.array([0.0, np.pi])
-            self.standing = False
-        terms = {
-            "actions": self.last,
-            "base_ang_vel": gyro,
-            "command_ang_vel": cmd[2:3],
-            "command_lin_vel": cmd[:2],
-            "cos_phase": np.cos(self.phase),
-            "dof_pos": q - self.default,
-            "dof_vel": dq,
-            "projected_gravity": _quat_rotate_inverse(quat, np.array([0.0, 0.0, -1.0])),
-            "sin_phase": np.sin(self.phase),
-        }
-        obs = np.concatenate([(np.asarray(terms[n]) * SCALES[n]).astype(np.float32).ravel() for n in sorted(terms)])
-        (action,) = self.session.run(["action"], {"actor_obs": obs[None]})
-        action = np.clip(action[0], -100, 100)
-        self.last = action.copy()
-        return obs, action, self.default + 0.25 * action.astype(np.float64)
-
-
 def test_the_file_alone_is_refused_naming_each_missing_convention(tmp_path: Path) -> None:
     source = _holosoma_export(tmp_path / "loco.onnx")
     with pytest.raises(PolicyImportError) as info:
@@ -148,14 +102,14 @@ def test_the_shipped_contract_imports_it_with_the_graph_unchanged(tmp_path: Path
     assert read_back.extra["imported_from"] == provenance
 
 
-def test_the_imported_policy_acts_bit_for_bit_as_holosoma_would(tmp_path: Path) -> None:
+def test_the_imported_policy_acts_bit_for_bit_as_holosoma_would(tmp_path: Path, holosoma_reference) -> None:
     source = _holosoma_export(tmp_path / "loco.onnx", seed=4)
     import_policy(source, stack="holosoma", contract=_contract(), out=tmp_path / "imported.onnx")
     runtime = PolicyRuntime.load(
         tmp_path / "imported.onnx", backend_joint_names=ROBOT.joint_names, backend_provides=PROVIDES, robot=ROBOT,
         control_dt=0.02,
     )  # fmt: skip
-    reference = HolosomaReference(source)
+    reference = holosoma_reference(source, _contract()["robot"]["default_pos"])
     state = RobotState.allocate(ROBOT.joint_names, has_imu=True)
     rng = np.random.default_rng(5)
     commands = [np.zeros(3)] * 3 + [np.array([0.5, 0.1, -0.3])] * 4 + [np.zeros(3)] * 2 + [np.array([0.0, 0, 0.4])]
@@ -245,3 +199,32 @@ def test_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "holosoma_g1_29dof_loco_ppo" in capsys.readouterr().out
     assert main(["policy", "fetch", "no_such_policy"]) == 2
     assert "known: holosoma_g1_29dof_loco_ppo" in capsys.readouterr().err
+
+
+def test_loading_a_policy_on_the_obsbuilder_path_compiles_every_kernel_before_any_tick(tmp_path: Path) -> None:
+    """The safety screen, blackbox row and LowCmd encode are compiled kernels the tick runs whatever the policy's
+    observation is. A policy whose terms the compiled observation does not know, with an action clip, once skipped
+    the warm-up: its first STAND tick spent 0.9 s loading kernels and the writer's watchdog damped the robot."""
+    import subprocess
+    import sys
+
+    source = _holosoma_export(tmp_path / "loco.onnx")
+    import_policy(source, stack="holosoma", contract=_contract(), out=tmp_path / "imported.onnx")
+    code = (
+        "import sys, numba\n"
+        "from g1stack.contract import g1_robot_spec\n"
+        "from g1stack.deploy import kernels\n"
+        "from g1stack.deploy.policy_runtime import PolicyRuntime\n"
+        "r = g1_robot_spec()\n"
+        "rt = PolicyRuntime.load(sys.argv[1], backend_joint_names=r.joint_names, backend_provides={'joint_pos',\n"
+        "    'joint_vel', 'base_quat_wxyz', 'base_ang_vel'}, robot=r, control_dt=0.02)\n"
+        "assert rt._fast_obs is None and not rt._fast_decode  # the path this test is about\n"
+        "tick = ('observation', 'decode', 'safety_screen', 'safety_screen_filter', 'safety_filter', 'blackbox_row',\n"
+        "        'lowcmd_encode')  # what a tick calls from Python (the others are callees compiled into these)\n"
+        "print(sorted(n for n in tick if not getattr(kernels, n).signatures), len(tick))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path / "imported.onnx")], capture_output=True,
+                          text=True, check=False, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    uncompiled, count = proc.stdout.strip().rsplit(" ", 1)
+    assert int(count) == 7 and uncompiled == "[]", proc.stdout
