@@ -532,7 +532,7 @@ class Daemon:
             return {"ok": False, "error": "velocity must be finite"}
         runtime = self.runtime
         if runtime is not None and not runtime.reads_velocity_command:
-            return {"ok": False, "error": "the loaded policy observes no velocity command"}
+            return {"ok": False, "error": "the loaded policy has no term reading velocity_command"}
         limit = np.asarray(self.config.run.max_velocity)
         clipped = np.clip(v, -limit, limit)
         reply = self.request("set_velocity", velocity=clipped)
