@@ -296,30 +296,31 @@ def measure_daemon(
     return result
 
 
-def _gil_burst(seconds: float) -> Callable[[], float]:
-    """A call holding the interpreter lock for ~``seconds`` in one C call (sorted() of a shuffled int list never
-    releases it; the issue's "one GIL-holding C call"), calibrated here; it returns the time it held."""
-    import random
+class _GilBurst:
+    """A call holding the interpreter lock for ~``seconds`` of wall time in one C call (sorted() of a slice of a
+    shuffled int list never releases it: the issue's "one GIL-holding C call"). Each call re-tunes the slice
+    length towards the target from the wall time it took (the machine's load changes it). Returns that time."""
 
-    size = 200_000
-    for _ in range(4):  # n·log n and the caches: rescale a few times, keeping the median of three calls
-        data = list(range(size))
-        random.Random(size).shuffle(data)
-        took = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            sorted(data)
-            took.append(time.perf_counter() - t0)
-        size = max(10_000, int(size * seconds / max(float(np.median(took)), 1e-6)))
-    data = list(range(size))
-    random.Random(1).shuffle(data)
+    def __init__(self, seconds: float) -> None:
+        import random
 
-    def burst() -> float:
+        self.target = float(seconds)
+        probe = list(range(200_000))
+        random.Random(0).shuffle(probe)
         t0 = time.perf_counter()
-        sorted(data)
-        return time.perf_counter() - t0
+        sorted(probe)
+        per_item = (time.perf_counter() - t0) / len(probe)
+        self.k = max(10_000, int(self.target / max(per_item, 1e-9)))
+        self.data = list(range(4 * self.k))
+        random.Random(1).shuffle(self.data)
 
-    return burst
+    def __call__(self) -> float:
+        t0 = time.perf_counter()
+        sorted(self.data[: self.k])
+        took = time.perf_counter() - t0
+        scale = min(2.0, max(0.5, self.target / max(took, 1e-6)))
+        self.k = int(min(len(self.data), max(10_000, self.k * scale)))
+        return took
 
 
 def _null_backend() -> Any:
@@ -403,7 +404,7 @@ def measure_isolation(*, seconds: float, workdir: Path, realtime: bool = False, 
     from g1stack.deploy.daemon import Daemon
     from g1stack.deploy.state_machine import Mode
 
-    burst = _gil_burst(0.05)
+    burst = _GilBurst(0.05)
     out: dict[str, Any] = {
         "seconds": seconds,
         "backend": backend,
