@@ -51,6 +51,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "writes DIR/eval.json with per-joint and per-body errors, plus their bar charts.\n\n"
             "--sim2sim then also runs the policy in the deploy daemon against the MuJoCo backend (real time,\n"
             "headless, the clip + 1 s), optionally on a robot it never saw (--perturb), into DIR/sim2sim/.\n\n"
+            "A policy that tracks no motion but reads a velocity command (a walk, e.g. one imported with\n"
+            "`g1stack policy import`) is evaluated through the deploy daemon on the sim backend instead, under\n"
+            "--schedule: per segment the commanded and measured velocity, the travel, falls, and the smoothness of\n"
+            "its targets.\n\n"
             "--render replays env 0's episode offscreen into DIR/render/ (frames/, contact_sheet.png, run.gif;\n"
             "the reference motion as a translucent green ghost) and, with --sim2sim, the sim2sim run into\n"
             "DIR/sim2sim/render/. run.mp4 only when ffmpeg is installed. Needs EGL or OSMesa without a display.\n\n"
@@ -114,6 +118,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="output folder (default: <run>/eval for a run or an ONNX in <run>/export, else eval_<stem>/ beside "
         "the ONNX). Example: --out out/eval_stand",
     )
+    p.add_argument(
+        "--schedule",
+        metavar="T:VX,VY,WZ;…",
+        help="a policy that tracks no motion but a velocity command (a walk) is evaluated through the daemon on the "
+        "sim backend under this command schedule (start s: vx, vy m/s, yaw rate rad/s; default "
+        "'0:0,0,0;5:0.5,0,0;15:0,0,0': stand 5 s, walk 10 s at 0.5 m/s, stand)",
+    )
     p.add_argument("--json", action="store_true", help="print the whole report as JSON instead of the table")
     p.set_defaults(handler=_eval)
 
@@ -130,6 +141,59 @@ def default_out_dir(onnx_path: Path) -> Path:
     return onnx_path.parent / f"eval_{onnx_path.stem}"
 
 
+def _eval_commanded(args: argparse.Namespace, onnx_path: Path, out: Path, perturbation: dict) -> int:
+    """A velocity-commanded policy: the daemon on the sim backend under the command schedule (deploy.command_eval)."""
+    from g1stack.deploy.command_eval import default_schedule, evaluate_commands, parse_schedule
+    from g1stack.deploy.policy_runtime import read_policy_spec
+    from g1stack.train.eval import EvalError, sim2sim_config
+
+    spec = read_policy_spec(onnx_path)
+    if "velocity_command" not in {r for t in spec.obs.terms for r in _requires(t.name)}:
+        raise EvalError(f"{onnx_path} tracks no reference motion and reads no velocity command: nothing to evaluate")
+    schedule = parse_schedule(args.schedule) if args.schedule else default_schedule()
+    config = sim2sim_config(onnx_path, perturbation)
+    report = evaluate_commands(config, report_dir=out / SIM2SIM_DIR, schedule=schedule, duration_s=args.duration)
+    report["perturbation"] = perturbation
+    path = out / EVAL_JSON
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(report, indent=2, default=str) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    if args.json:
+        print(json.dumps(report, indent=2, default=str))
+    else:
+        print(format_commanded(report))
+        print(f"report: {path}")
+    return 0 if report.get("ok") else 1
+
+
+def _requires(term: str) -> tuple[str, ...]:
+    from g1stack.contract.obs_terms import get_term
+
+    return get_term(term).requires
+
+
+def format_commanded(report: dict) -> str:
+    """The command-following report as a table: one row per schedule segment, then falls and smoothness."""
+    figures = report.get("command_following", {})
+    lines = ["segment  command (vx, vy, wz)     measured (fwd, lat, yaw)   travel m"]
+    for seg in figures.get("segments", []):
+        cmd = ", ".join(f"{v:+.2f}" for v in seg["command"])
+        measured = ", ".join(f"{v:+.2f}" for v in seg["measured"]) if "measured" in seg else "n/a"
+        travel = f"{seg['travel_m']:.2f}" if "travel_m" in seg else "n/a"
+        lines.append(f"{seg['start_s']:5.1f} s  ({cmd})   ({measured})   {travel}")
+    smooth = figures.get("smoothness") or {}
+    if smooth.get("mean_rad_per_tick") is not None:
+        lines.append(
+            f"targets: mean |Δq*| {smooth['mean_rad_per_tick']:.4f} rad/tick, p99 {smooth['p99_rad_per_tick']:.3f}, "
+            f"max {smooth['max_rad']:.3f} rad, {100 * smooth['share_above_5_hz']:.0f} % of the rate energy above 5 Hz"
+        )
+    lines.append(
+        f"fell: {report.get('fell')}, max tilt {report.get('max_tilt_deg')}°, safety events "
+        f"{report.get('safety_event_count')}, ok: {report.get('ok')}"
+    )
+    return "\n".join(lines)
+
+
 def _eval(args: argparse.Namespace) -> int:
     from g1stack.train.eval import EvalError, evaluate_onnx, parse_perturbation, perturbation_options, resolve_policy
 
@@ -140,8 +204,8 @@ def _eval(args: argparse.Namespace) -> int:
         raise EvalError(f"--episodes must be >= 1, got {args.episodes}")
     if args.threads is not None and args.threads < 1:
         raise EvalError(f"--threads must be >= 1, got {args.threads}")
-    if (args.perturb or args.duration is not None) and not args.sim2sim:
-        raise EvalError("--perturb and --duration apply to the sim2sim run: add --sim2sim")
+    if (args.perturb or args.duration is not None) and not (args.sim2sim or args.schedule):
+        raise EvalError("--perturb and --duration apply to the sim2sim run (add --sim2sim) or to a --schedule")
     if args.render:
         from g1stack.sim.render import choose_gl_backend
 
@@ -149,8 +213,15 @@ def _eval(args: argparse.Namespace) -> int:
     perturbation = parse_perturbation(args.perturb) if args.perturb else {}
     perturbation_options(perturbation)  # checked before minutes of evaluation, not after
     onnx_path, _ = resolve_policy(args.policy)
+    from g1stack.deploy.policy_runtime import read_policy_spec
+
+    commanded = read_policy_spec(onnx_path).motion is None  # a walk: evaluated through the daemon (--schedule)
+    if args.schedule and not commanded:
+        raise EvalError("--schedule applies to policies that track no motion (a velocity-commanded walk)")
     out = Path(args.out) if args.out else default_out_dir(onnx_path)
     out.mkdir(parents=True, exist_ok=True)
+    if commanded:
+        return _eval_commanded(args, onnx_path, out, perturbation)
 
     report = evaluate_onnx(
         args.policy,

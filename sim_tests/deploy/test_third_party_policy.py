@@ -86,3 +86,19 @@ def test_it_stands_20_s_and_walks_at_half_a_metre_per_second_through_the_daemon(
     # with no yaw command (0.5–1.0 m sideways over the 10 s through the real-time daemon, ~0.05 m lock-step).
     assert 3.0 < float(np.hypot(*travel)) < 5.5 and travel[0] > 2.8, travel
     assert abs(travel[1]) < 1.5 and tilt[stood_at:].max() < 15.0 and height[stood_at:].min() > 0.65
+
+
+def test_g1stack_eval_evaluates_the_walk_under_a_command_schedule(imported: Path, tmp_path: Path, capsys) -> None:
+    import json
+
+    from g1stack.cli import main
+
+    code = main(["eval", str(imported), "--schedule", "0:0,0,0;3:0.5,0,0", "--duration", "9", "--out", str(tmp_path)])
+    assert code == 0, capsys.readouterr()
+    assert "segment  command" in capsys.readouterr().out
+    report = json.loads((tmp_path / "eval.json").read_text())
+    standing, walking = report["command_following"]["segments"]
+    assert report["fell"] is False and report["safety_event_count"] == 0
+    assert abs(standing["measured"][0]) < 0.05 and 0.25 < walking["measured"][0] < 0.6  # m/s forward
+    smooth = report["command_following"]["smoothness"]
+    assert smooth["mean_rad_per_tick"] < 0.02 and smooth["max_rad"] < 0.5  # 0.008 and 0.15 measured
