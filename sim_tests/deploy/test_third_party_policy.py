@@ -82,7 +82,7 @@ def test_it_stands_20_s_and_walks_at_half_a_metre_per_second_through_the_daemon(
     assert tilt[standing].max() < 8.0 and height[standing].min() > 0.7  # deg, m
     assert np.hypot(*(pos[stood_at - 1, :2] - pos[25, :2])) < 0.1  # m: it stood still
     travel = pos[-1, :2] - pos[stood_at, :2]
-    # m in 10 s at 0.5 m/s: 3.4–3.8 m measured here, holosoma's own figure ≈ 3.7 m. Its heading drifts a little
+    # m in 10 s at 0.5 m/s: 3.4–3.8 m measured here (an independent harness: 3.66 m). Its heading drifts a little
     # with no yaw command (0.5–1.0 m sideways over the 10 s through the real-time daemon, ~0.05 m lock-step).
     assert 3.0 < float(np.hypot(*travel)) < 5.5 and travel[0] > 2.8, travel
     assert abs(travel[1]) < 1.5 and tilt[stood_at:].max() < 15.0 and height[stood_at:].min() > 0.65
