@@ -17,7 +17,7 @@ from g1stack.contract import g1_robot_spec
 from g1stack.deploy.config import ControlConfig, PolicyConfig, StartupConfig, default_sim_config
 from g1stack.deploy.daemon import Daemon
 from g1stack.deploy.importers.pipeline import import_policy
-from g1stack.deploy.importers.third_party import fetch_policy
+from g1stack.deploy.importers.third_party import fetch_pinned
 from g1stack.deploy.policy_runtime import PolicyRuntime
 from g1stack.deploy.sim2sim import PelvisMonitor, _plant_of
 from g1stack.hw_drivers.types import RobotState
@@ -29,7 +29,7 @@ ROBOT = g1_robot_spec("g1_29dof")
 
 @pytest.fixture(scope="module")
 def imported() -> Path:
-    source = fetch_policy("holosoma_g1_29dof_loco_ppo")
+    source = fetch_pinned("holosoma_g1_29dof_loco_ppo")
     contract = yaml.safe_load(resolve_preset("contracts", "holosoma_g1_29dof_loco").read_text())
     out = Path(tempfile.mkdtemp(prefix="g1s-holosoma-")) / "holosoma_walk.onnx"
     result = import_policy(source, stack="holosoma", contract=contract, out=out)
@@ -41,7 +41,7 @@ def test_the_real_file_acts_as_holosoma_would(imported: Path, holosoma_reference
     provides = {"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"}
     runtime = PolicyRuntime.load(imported, backend_joint_names=ROBOT.joint_names, backend_provides=provides,
                                  robot=ROBOT, control_dt=0.02)  # fmt: skip
-    reference = holosoma_reference(fetch_policy("holosoma_g1_29dof_loco_ppo"), ROBOT.default_pos)
+    reference = holosoma_reference(fetch_pinned("holosoma_g1_29dof_loco_ppo"), ROBOT.default_pos)
     state = RobotState.allocate(ROBOT.joint_names, has_imu=True)
     rng = np.random.default_rng(11)
     for k in range(40):
@@ -102,3 +102,22 @@ def test_g1stack_eval_evaluates_the_walk_under_a_command_schedule(imported: Path
     assert abs(standing["measured"][0]) < 0.05 and 0.25 < walking["measured"][0] < 0.6  # m/s forward
     smooth = report["command_following"]["smoothness"]
     assert smooth["mean_rad_per_tick"] < 0.02 and smooth["max_rad"] < 0.5  # 0.008 and 0.15 measured
+
+
+def test_holosomas_own_g1_motion_imports_validates_and_trains(tmp_path: Path, capsys) -> None:
+    """holosoma's box-carrying clip, recorded on holosoma's G1 description (51 bodies, a world body, contour, sphere
+    and intermediate links): imported from its joints, it validates against our G1 and trains."""
+    from g1stack.cli import main
+
+    source = fetch_pinned("holosoma_g1_largebox")
+    out = tmp_path / "box.npz"
+    assert main(["motion", "import", str(source), "--other-model", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "dropped 20 bodies our G1 model lacks: pelvis_contour_link," in text
+    assert "30 shared bodies against our FK of the file's joints, worst: torso_link 1.0 cm" in text
+    assert main(["motion", "validate", str(out)]) == 0
+    assert f"{out}: valid" in capsys.readouterr().out
+    run = tmp_path / "run"
+    args = ["train", "--config", "smoke", "--motion", str(out), "--run", str(run), "--no-tensorboard", "--no-progress"]
+    assert main(args) == 0
+    assert (run / "export" / "policy.onnx").is_file()

@@ -17,6 +17,7 @@ from g1stack.train.motion.importers import (
     import_bm_npz,
     import_g1_csv,
     import_motion,
+    import_other_model_npz,
     read_g1_csv,
     write_g1_csv,
 )
@@ -224,3 +225,52 @@ def test_breadth_first_order_is_what_the_isaac_preset_uses(
         assert tuple(data["body_names"]) == breadth_first_body_names(kin.model)
         pelvis = list(data["body_names"]).index("pelvis")
         assert pelvis == 0  # both stacks put the root first; the rest is where they differ
+
+
+# -- a motion from another G1 description -----------------------------------------------------------------------------
+
+
+def _other_model_file(clip: MotionClip, kin: MotionKinematics, path: Path, torso_offset_m: float) -> Path:
+    """A BM-format file as another G1 description writes it: a ``world`` body first, two links our model lacks,
+    and its torso ``torso_offset_m`` (along x) from where our kinematics puts it."""
+    bm = export_bm_npz(clip, path.with_name("ours.npz"), kin)
+    with np.load(bm) as data:
+        arrays = dict(data)
+    names = list(arrays["body_names"])
+    extra = ["world", *names, "pelvis_contour_link", "left_rubber_hand_link"]
+    take = [names.index("pelvis"), *range(len(names)), names.index("pelvis"), names.index("left_wrist_yaw_link")]
+    for key in ("body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w"):
+        arrays[key] = arrays[key][:, take].copy()
+    arrays["body_pos_w"][:, 0] = 0.0  # the world at the origin
+    arrays["body_pos_w"][:, extra.index("torso_link"), 0] += torso_offset_m
+    arrays["body_names"] = np.array(extra)
+    write_npz(path, arrays)
+    return path
+
+
+def test_another_models_file_is_imported_from_its_joints(clip: MotionClip, kin: MotionKinematics, tmp_path) -> None:
+    path = _other_model_file(clip, kin, tmp_path / "theirs.npz", torso_offset_m=0.012)
+    with pytest.raises(MotionImportError, match=r"does not have: \['pelvis_contour_link', 'left_rubber_hand_link'\]"):
+        import_bm_npz(path, kin)  # the strict importer still refuses them
+    imported, report = import_other_model_npz(path, kin)
+    assert report.dropped_bodies == ("pelvis_contour_link", "left_rubber_hand_link")
+    assert report.shared_bodies[0] == "torso_link"
+    assert report.pos_err_m[0] == pytest.approx(0.012, abs=1e-9) and report.pos_err_m[1] < 1e-9
+    assert imported.body_names == kin.body_names
+    # the joints are the truth: the bodies are our FK (the offset torso is not carried over)
+    assert_same_clip(imported, clip)
+    assert kin.check(imported).ok
+
+
+def test_another_models_file_whose_shared_bodies_disagree_is_refused(
+    clip: MotionClip, kin: MotionKinematics, tmp_path: Path
+) -> None:
+    path = _other_model_file(clip, kin, tmp_path / "theirs.npz", torso_offset_m=0.05)
+    with pytest.raises(MotionImportError, match=r"body 'torso_link' is 5.0 cm from forward kinematics") as info:
+        import_other_model_npz(path, kin)
+    assert info.value.field == "body_pos_w"
+    imported, _ = import_other_model_npz(path, kin, pos_tol=0.06)  # a looser tolerance, said out loud
+    assert imported.num_frames == clip.num_frames
+    unnamed = export_bm_npz(clip, tmp_path / "unnamed.npz", kin, with_names=False)
+    with pytest.raises(MotionImportError, match="must name its bodies and joints"):
+        import_other_model_npz(unnamed, kin)

@@ -114,7 +114,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "  g1stack motion import dance1_subject2.csv --format csv -o dance.npz\n"
             "  g1stack motion import dance1_subject2.csv --format csv --fps-out 50 -o dance50.npz\n"
             "  g1stack motion import bm_motion.npz --format npz --body-names isaac --joint-names isaac -o m.npz\n"
-            "  g1stack motion import mjlab_motion.npz --format npz --body-names mujoco --joint-names mujoco -o m.npz"
+            "  g1stack motion import mjlab_motion.npz --format npz --body-names mujoco --joint-names mujoco -o m.npz\n"
+            "  g1stack motion import sub3_largebox_003_mj.npz --other-model -o box.npz     # holosoma's G1 model"
         ),
     )
     imp.add_argument("src", metavar="SRC", help="file to import")
@@ -126,6 +127,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     imp.add_argument("--joint-names", help="NPZ joint order when the file has none: isaac, mujoco or NAME,NAME,…")
     imp.add_argument("--drop-unknown-bodies", action="store_true", help="drop NPZ bodies the G1 model lacks")
     imp.add_argument("--no-fk-check", action="store_true", help="import NPZ bodies even if FK disagrees")
+    imp.add_argument(
+        "--other-model",
+        action="store_true",
+        help="an NPZ recorded on another G1 description (holosoma's, …): its root and joints are the truth; bodies our "
+        "model lacks are dropped and named; shared bodies are compared with our FK (refused beyond --pos-tol) and "
+        "written from it",
+    )
+    imp.add_argument(
+        "--pos-tol", type=_positive_float, help="--other-model: shared-body position tolerance, m (default 0.02)"
+    )
+    imp.add_argument(
+        "--rot-tol", type=_positive_float, help="--other-model: shared-body orientation tolerance, rad (default 0.05)"
+    )
     imp.add_argument("--source", help="source text to record (default: file name, hash and format)")
     _model_arguments(imp, variants)
     imp.set_defaults(handler=_import)
@@ -394,8 +408,17 @@ def _import(args: argparse.Namespace) -> int:
     if not src.is_file():
         print(f"g1stack: error: {src}: no such file", file=sys.stderr)
         return 2
+    if args.other_model and (fmt != "npz" or args.drop_unknown_bodies or args.no_fk_check or args.body_names):
+        print("g1stack: error: --other-model is for --format npz files that name their bodies and joints; it drops "
+              "unknown bodies and checks FK itself", file=sys.stderr)  # fmt: skip
+        return 2
+    if (args.pos_tol or args.rot_tol) and not args.other_model:
+        print("g1stack: error: --pos-tol and --rot-tol apply to --other-model", file=sys.stderr)
+        return 2
     kin = _kinematics(args)
     progress = _ProgressLine(f"importing {src.name}")
+    if args.other_model:
+        return _import_other_model(src, kin, args, progress)
     options: dict[str, object] = {"fps_out": args.fps_out, "source": args.source, "progress": progress}
     if fmt == "csv":
         options["fps"] = G1_CSV_FPS if args.fps is None else args.fps
@@ -408,6 +431,32 @@ def _import(args: argparse.Namespace) -> int:
     out = save_motion(clip, args.output)
     print(f"{out}: {clip.num_frames} frames at {clip.fps:g} fps ({clip.duration_s:.2f} s), {clip.num_joints} joints, "
           f"{clip.num_bodies} bodies; sha256 {clip.sha256}")  # fmt: skip
+    for issue in validate_against_robot(clip, kin.robot):
+        print(f"  {issue}")
+    return 0
+
+
+def _import_other_model(src: Path, kin, args: argparse.Namespace, progress) -> int:
+    from g1stack.contract.motion import save_motion, validate_against_robot
+    from g1stack.train.motion.importers import OTHER_MODEL_POS_TOL, import_other_model_npz
+
+    tolerances = {"pos_tol": args.pos_tol or OTHER_MODEL_POS_TOL}
+    if args.rot_tol:
+        tolerances["rot_tol"] = args.rot_tol
+    clip, report = import_other_model_npz(
+        src, kin, fps_out=args.fps_out, source=args.source, progress=progress, **tolerances
+    )
+    out = save_motion(clip, args.output)
+    print(f"{out}: {clip.num_frames} frames at {clip.fps:g} fps ({clip.duration_s:.2f} s), {clip.num_joints} joints, "
+          f"{clip.num_bodies} bodies from forward kinematics; sha256 {clip.sha256}")  # fmt: skip
+    if report.dropped_bodies:
+        print(f"  warning: dropped {len(report.dropped_bodies)} bodies our G1 model lacks: "
+              f"{', '.join(report.dropped_bodies)}")  # fmt: skip
+    worst = ", ".join(
+        f"{name} {pos * 100:.1f} cm / {math.degrees(rot):.1f}°"
+        for name, pos, rot in list(zip(report.shared_bodies, report.pos_err_m, report.rot_err_rad, strict=True))[:3]
+    )
+    print(f"  {len(report.shared_bodies)} shared bodies against our FK of the file's joints, worst: {worst}")
     for issue in validate_against_robot(clip, kin.robot):
         print(f"  {issue}")
     return 0

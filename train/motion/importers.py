@@ -24,6 +24,7 @@ import itertools
 import math
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -457,6 +458,81 @@ def export_bm_npz(
 
 
 # -- dispatch -----------------------------------------------------------------------------------------------------
+
+
+OTHER_MODEL_POS_TOL = 0.02
+"""m: how far a body both G1 descriptions share may sit from our FK of the file's joints (holosoma's G1 puts the
+torso ~1 cm from ours: its waist links differ)."""
+
+
+@dataclass(frozen=True)
+class OtherModelReport:
+    """What ``import_other_model_npz`` dropped and how far the shared bodies were from our forward kinematics."""
+
+    dropped_bodies: tuple[str, ...]
+    """Bodies of the file's model that ours lacks (``world`` not counted)."""
+    shared_bodies: tuple[str, ...]
+    """Bodies both models have, sorted by position error, worst first."""
+    pos_err_m: tuple[float, ...]
+    """Largest position error over the frames of each shared body, m (shared_bodies order)."""
+    rot_err_rad: tuple[float, ...]
+    """Largest orientation error of each shared body, rad."""
+
+
+def import_other_model_npz(
+    path: str | os.PathLike[str],
+    kin: MotionKinematics,
+    *,
+    pos_tol: float = OTHER_MODEL_POS_TOL,
+    rot_tol: float = DEFAULT_ROT_TOL,
+    fps_out: float | None = None,
+    source: str | None = None,
+    progress: Progress | None = None,
+) -> tuple[MotionClip, OtherModelReport]:
+    """A G1 motion recorded on another G1 description (holosoma's, with its contour, sphere and intermediate links
+    and a ``world`` body): the root and joint trajectory is the truth.
+
+    The file must name its bodies and joints. Bodies our model lacks are dropped (the report names them); the
+    bodies both models share are compared with our FK of the file's root and joints, and the import is refused
+    naming the first body beyond ``pos_tol`` m / ``rot_tol`` rad; the clip's bodies are then our FK, all of them.
+    """
+    path = Path(path)
+    data = read_npz(path)
+    missing = [k for k in _BM_KEYS if k not in data]
+    if missing:
+        raise MotionImportError(missing[0], f"{path.name} has no {missing} (keys: {sorted(data)})")
+    bodies = _names_key(data, ("body_names",), path)
+    joints = _names_key(data, ("joint_names", "dof_names"), path)
+    if bodies is None or joints is None:
+        raise MotionImportError(
+            "body_names" if bodies is None else "joint_names",
+            f"{path.name}: a motion from another G1 description must name its bodies and joints (body_names, "
+            "joint_names): their order is the other model's",
+        )
+    if source is None:
+        fps = float(np.asarray(data["fps"]).reshape(-1)[0])
+        source = f"NPZ {path.name} (another G1 description; sha256 {sha256_file(path)}, {fps:g} fps)"
+    clip = _bm_clip(data, path, bodies, joints, kin=kin, allow_unknown_bodies=True, source=source)
+    known = set(kin.body_names)
+    dropped = tuple(n for n in bodies if n not in known and n != "world")
+    report = kin.check(clip, pos_tol=pos_tol, rot_tol=rot_tol, progress=progress)
+    errors = [i for i in report.issues if i.severity == "error"]
+    if errors:
+        raise MotionImportError(
+            errors[0].field,
+            f"{path.name}: the bodies both G1 descriptions share disagree with forward kinematics of the file's root "
+            f"and joints ({len(errors)} problem(s)): {'; '.join(i.message for i in errors[:3])}",
+        )
+    order = np.argsort(-report.pos_err, kind="stable")
+    summary = OtherModelReport(
+        dropped_bodies=dropped,
+        shared_bodies=tuple(report.body_names[i] for i in order),
+        pos_err_m=tuple(float(report.pos_err[i]) for i in order),
+        rot_err_rad=tuple(float(report.rot_err[i]) for i in order),
+    )
+    truth = kin.fill_bodies(clip.replace(body_names=(), body_pos_w=None, body_quat_w=None, body_lin_vel_w=None,
+                                         body_ang_vel_w=None))  # fmt: skip
+    return _finish(truth, kin, fps_out, progress), summary
 
 
 def import_motion(path: str | os.PathLike[str], fmt: str, kin: MotionKinematics, **options: object) -> MotionClip:
