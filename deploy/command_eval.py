@@ -30,7 +30,6 @@ from g1stack.deploy.daemon import Daemon
 from g1stack.deploy.errors import DeployConfigError
 from g1stack.deploy.sim2sim import PELVIS_FILE, run_sim2sim
 from g1stack.deploy.state_machine import Mode
-from g1stack.deploy.telemetry import load_log
 
 STAND_S = 5.0
 WALK_S = 10.0
@@ -41,8 +40,6 @@ DEFAULT_SCHEDULE: tuple[tuple[float, tuple[float, float, float]], ...] = (
 )
 """Stand 5 s, walk at 0.5 m/s for 10 s, stand again (start time s, (vx, vy, yaw rate))."""
 DEFAULT_DURATION_S = STAND_S + WALK_S + 3.0
-HIGH_HZ = 5.0
-"""Above this frequency the target-rate energy counts as chatter, Hz."""
 
 
 @dataclass(frozen=True)
@@ -115,23 +112,6 @@ def segment_figures(t: np.ndarray, pos: np.ndarray, quat: np.ndarray, segments: 
     return out
 
 
-def smoothness(cmd_q: np.ndarray, control_dt: float) -> dict[str, float | None]:
-    """|Δq*| per tick of the commanded targets (T, J), rad: mean, p99, max, and the share of Δq* energy above
-    HIGH_HZ."""
-    if cmd_q.shape[0] < 3:
-        return {"mean_rad_per_tick": None, "p99_rad_per_tick": None, "max_rad": None, "share_above_5_hz": None}
-    d = np.diff(cmd_q, axis=0)
-    spectrum = np.abs(np.fft.rfft(d - d.mean(axis=0), axis=0)) ** 2
-    freq = np.fft.rfftfreq(d.shape[0], control_dt)
-    total = float(spectrum.sum())
-    return {
-        "mean_rad_per_tick": float(np.abs(d).mean()),
-        "p99_rad_per_tick": float(np.percentile(np.abs(d), 99)),
-        "max_rad": float(np.abs(d).max()),
-        "share_above_5_hz": float(spectrum[freq > HIGH_HZ].sum() / total) if total > 0 else 0.0,
-    }
-
-
 def evaluate_commands(
     config: DeployConfig,
     *,
@@ -178,10 +158,7 @@ def evaluate_commands(
         samples = np.load(pelvis)
         t = samples["t"] + started - clock["t0"]  # pelvis times are s since the daemon started
         figures["segments"] = segment_figures(t, samples["pos"], samples["quat"], segments, duration)
-        if daemon.final_dump is not None:
-            arrays, meta = load_log(daemon.final_dump)
-            run = arrays["mode"] == Mode.RUN
-            figures["smoothness"] = smoothness(arrays["cmd_q"][run], float(meta["control_dt"]))
+    figures["smoothness"] = report.get("tracking", {}).get("smoothness")
     report["command_following"] = figures
     report["ok"] = bool(report.get("ok")) and not refused
     (out / "report.json").write_text(json.dumps(report, indent=2, default=str))

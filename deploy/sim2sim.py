@@ -224,6 +224,9 @@ def build_report(daemon: Daemon, monitor: PelvisMonitor | None, *, wall_s: float
             "max_rad": _max_abs(motion_error),
         }
 
+    from g1stack.deploy.target_smoothness import smoothness
+
+    tracking["smoothness"] = smoothness(arrays["cmd_q"][run], float(meta["control_dt"]))
     tick = daemon.tick
     start = float(meta.get("start_time", 0.0))
     events = [{**e.as_dict(), "t_s": e.time - start} for e in tick.safety_events] if tick else []

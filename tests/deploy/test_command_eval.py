@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from g1stack.deploy.command_eval import Segment, default_schedule, parse_schedule, segment_figures, smoothness
+from g1stack.deploy.command_eval import Segment, default_schedule, parse_schedule, segment_figures
 from g1stack.deploy.errors import DeployConfigError
+from g1stack.deploy.target_smoothness import smoothness
 
 
 def test_schedules() -> None:
