@@ -713,7 +713,8 @@ class Daemon:
             if writer
             else None,
             "stop_reason": self.stop_reason,
-            "health": backend.health.as_dict(),
+            # With the writer in its own process, the backend (and its counters) live there.
+            "health": writer.health() if self._writer_process is not None else backend.health.as_dict(),
         }
         return meta
 

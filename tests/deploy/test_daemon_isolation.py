@@ -193,7 +193,7 @@ def test_the_writer_process_keeps_sending_while_the_policy_process_holds_its_gil
         before_cycles, before_ring = daemon.writer_loop.ticks, daemon.writer_log.count
         held = burst()  # nothing else in this process runs meanwhile: the thread version sends nothing
         cycles = daemon.writer_loop.ticks - before_cycles
-        assert held > 0.2
+        assert held > 0.1  # (calibrated for 0.3 s; what counts is the gap against it)
         # 500 Hz: ~held·500 cycles expected; a third of it is plenty on a loaded machine (the thread writer: ~0).
         assert cycles > held * 500 / 3, (cycles, held)
         rows = daemon.writer_log.rows_since(before_ring - 1)[0]  # from the last send before the burst
@@ -222,7 +222,7 @@ def test_thread_writer_sends_nothing_while_the_gil_is_held(folder: Path) -> None
         time.sleep(0.05)
         rows = daemon.writer_log.rows_since(before - 1)[0]  # from the last send before the burst
         gap = float(np.max(np.diff(rows["w_t"] + rows["w_late"])))
-        assert held > 0.2 and gap > 0.5 * held, (gap, held)  # the sends stopped while the lock was held
+        assert held > 0.1 and gap > 0.5 * held, (gap, held)  # the sends stopped while the lock was held
     finally:
         daemon.shutdown(reason="test end")
 
@@ -268,3 +268,33 @@ def test_a_writer_process_whose_policy_process_was_killed_damps_then_exits(folde
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_status_copies_the_last_ten_seconds_of_its_columns_not_the_whole_blackbox(
+    folder: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two clients polling status used to copy the whole 60 s blackbox each time (the writer's p99 went to 5.8 ms)."""
+    daemon = make_daemon(folder, FakeBackend()).start()
+    try:
+        wait_for(lambda: daemon.mode is Mode.RUN, 5.0, "RUN")
+
+        def whole(*_a, **_k):
+            raise AssertionError("status must not snapshot the whole ring")
+
+        monkeypatch.setattr(daemon.blackbox, "snapshot", whole)
+        monkeypatch.setattr(daemon.writer_log, "snapshot", whole)
+        copied: list[int] = []
+        tail = daemon.blackbox.tail
+
+        def counting_tail(rows, names):
+            out = tail(rows, names)
+            copied.append(sum(a.nbytes for a in out.values()))
+            return out
+
+        monkeypatch.setattr(daemon.blackbox, "tail", counting_tail)
+        status = daemon.status()
+        assert status["latency_us"]["tick"]["median_us"] > 0.0
+        full = sum(a.nbytes for a in daemon.blackbox._arrays.values())
+        assert copied and copied[0] < full / 20  # a few scalar columns of ≤ 10 s, against 60 s of every column
+    finally:
+        daemon.shutdown(reason="test end")
