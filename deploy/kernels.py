@@ -558,6 +558,30 @@ def lowcmd_encode(
     return True
 
 
+# -- loop monitors ---------------------------------------------------------------------------------------------------
+
+
+@njit(**_JIT)
+def frozen_streaks(
+    target: np.ndarray, q: np.ndarray, prev_q: np.ndarray, driven: np.ndarray, min_error: np.ndarray,
+    streak: np.ndarray,
+) -> int:  # fmt: skip
+    """``monitors.LoopMonitors._frozen_reference`` in one call: per joint, ``streak += 1`` where the joint is driven
+    (kp > 0), ``|target − q| ≥ min_error`` and ``q == prev_q`` exactly, else ``streak = 0`` (NaN: 0, as numpy's
+    comparisons); then ``prev_q ← q``. Returns the longest streak. Shapes: (n,) each; streak int64."""
+    best = 0
+    for i in range(q.shape[0]):
+        qi = q[i]
+        if driven[i] and abs(target[i] - qi) >= min_error[i] and qi == prev_q[i]:
+            streak[i] += 1
+        else:
+            streak[i] = 0
+        if streak[i] > best:
+            best = streak[i]
+        prev_q[i] = qi
+    return best
+
+
 # -- warm-up -------------------------------------------------------------------------------------------------------
 
 
@@ -590,6 +614,7 @@ def warm_up() -> None:
                  z(2, 7 * n + 7), np.zeros(8 * (5 * n + 10) + 5 * n + 40, dtype=np.uint8), z(5, n),
                  z(2, f, dtype=np.float32), z(1, f, dtype=np.float32), z(2, a, dtype=np.float32),
                  z(1, a, dtype=np.float32))  # fmt: skip
+    frozen_streaks(z(n), z(n), z(n), z(n, dtype=np.bool_), z(n), z(n, dtype=np.int64))
     raw = bytearray(1004)
     words, floats = np.frombuffer(raw, np.uint32), np.frombuffer(raw, np.float32)
     lowcmd_encode(z(n), z(n), z(n), z(n), z(n), idx, 1, 0, words, floats, CRC32_TABLE)

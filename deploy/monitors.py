@@ -16,7 +16,8 @@ trigger             fires when
 Independent of the policy: they read the measured state, the command the tick published (after the safety filter)
 and the loop's own timing. The verdict has the SafetyLayer's form (``SafetyVerdict``); the tick reports it like any
 other trigger (event, blackbox ``verdict`` code, DAMP or ESTOP in the same tick). Allocation-free per tick: every
-array is allocated here; a tick costs ~10 numpy calls on (n,) arrays.
+array is allocated here; the frozen-encoder step is one compiled call (``kernels.frozen_streaks``, its numpy
+reference beside it; ~10 µs of ufunc calls before).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import math
 
 import numpy as np
 
+from g1stack.deploy import kernels
 from g1stack.deploy.safety import _INDEX, SafetyConfig, SafetyVerdict, Trigger
 from g1stack.hw_drivers.types import JointCommand, RobotState
 
@@ -60,6 +62,8 @@ class LoopMonitors:
         self._same = np.zeros(n, dtype=bool)
         self._min_error = np.full(n, config.frozen_encoder_min_error)
         self._writer_ms = config.writer_max_gap_ms
+        self.compiled = kernels.AVAILABLE
+        """Run the frozen-encoder step compiled (False: numpy; the tests compare the two)."""
 
     def reset(self) -> None:
         """Forget the frozen-encoder streaks and the last command (arming); the overrun history is kept (it is
@@ -112,7 +116,9 @@ class LoopMonitors:
         seq = state.seq
         if seq != self._last_seq:  # a fresh state (a repeated one is the stale trigger's)
             self._last_seq = seq
-            if c.frozen_encoder_enabled and self._frozen(state.q):
+            if not c.frozen_encoder_enabled:
+                np.copyto(self._prev_q, state.q)
+            elif self._frozen(state.q):  # (remembers q as the previous reading)
                 i = int(np.argmax(self.frozen_ticks))
                 ticks = int(self.frozen_ticks[i])
                 self._fire(
@@ -123,13 +129,24 @@ class LoopMonitors:
                     value=ticks,
                     threshold=c.frozen_encoder_ticks,
                 )
-            np.copyto(self._prev_q, state.q)
         return v
 
     def _frozen(self, q: np.ndarray) -> bool:
-        """Advance the per-joint streaks with this fresh ``q``; True when one reached the limit."""
+        """Advance the per-joint streaks with this fresh ``q`` (and remember it); True when one reached the limit.
+        One compiled call (``kernels.frozen_streaks``) for a float64 state, else the numpy reference."""
         if not self._have_cmd:
+            np.copyto(self._prev_q, q)
             return False
+        if self.compiled and q.dtype == np.float64 and q.flags.c_contiguous:
+            best = kernels.frozen_streaks(self._target, q, self._prev_q, self._driven, self._min_error,
+                                          self.frozen_ticks)  # fmt: skip
+            return best >= self.config.frozen_encoder_ticks
+        hit = self._frozen_reference(q)
+        np.copyto(self._prev_q, q)
+        return hit
+
+    def _frozen_reference(self, q: np.ndarray) -> bool:
+        """The frozen-encoder step in numpy (the readable version, and the compiled one's reference)."""
         err, m, same, streak = self._err, self._m, self._same, self.frozen_ticks
         np.subtract(self._target, q, out=err)
         np.abs(err, out=err)

@@ -156,3 +156,36 @@ def test_a_still_robot_at_its_targets_never_trips_the_loop_triggers(standing: Pa
     h.to_run()
     h.step(200)  # 4 s at the default pose: every reading identical, but nothing is commanded to move
     assert h.machine.mode is Mode.RUN and not h.tick.safety_events
+
+
+def test_the_compiled_frozen_encoder_step_equals_its_numpy_reference() -> None:
+    """Random sequences of commands and readings (repeats, ulp changes, NaN, joints below the error): the compiled
+    step and the numpy one give the same streaks, the same trips and the same remembered reading, tick by tick."""
+    from g1stack.deploy import kernels
+
+    if not kernels.AVAILABLE:
+        pytest.skip("numba is not installed: only the reference runs")
+    rng = np.random.default_rng(7)
+    fast, ref = monitors(frozen_encoder_ticks=4), monitors(frozen_encoder_ticks=4)
+    ref.compiled = False
+    state = RobotState.allocate(NAMES, has_imu=True)
+    state.q[:] = rng.uniform(-1, 1, len(NAMES))
+    cmd = JointCommand.zeros(NAMES)
+    trips = 0
+    for _ in range(2000):
+        if rng.random() < 0.1:
+            cmd.q[:] = state.q + rng.choice([0.0, 0.049, 0.05, 0.3, np.nan], len(NAMES))
+            cmd.kp[:] = rng.choice([0.0, 40.0], len(NAMES))
+            fast.note_command(cmd)
+            ref.note_command(cmd)
+        move = rng.random(len(NAMES)) < 0.3
+        state.q[move] = np.nextafter(state.q[move], 2.0)
+        if rng.random() < 0.02:
+            state.q[rng.integers(len(NAMES))] = np.nan
+        state.seq += 1
+        a, b = fast.check(state, now=0.0), ref.check(state, now=0.0)
+        assert np.array_equal(fast.frozen_ticks, ref.frozen_ticks)
+        assert np.array_equal(fast._prev_q, ref._prev_q, equal_nan=True)
+        assert (a.ok, a.trigger, a.reason) == (b.ok, b.trigger, b.reason)
+        trips += not a.ok
+    assert trips > 10  # the sequences do trip (the comparison is not vacuous)
