@@ -132,6 +132,7 @@ def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int 
     # calls run back to back (the bare calls in a warm cache, as a bare benchmark would run them).
     blocks = max(1, min(10, iterations // 100))
     edges = np.linspace(0, iterations, blocks + 1).astype(int)
+    jitter = (state.q.copy(), np.nextafter(state.q, np.inf))
     for _ in range(warmup):
         session.run(fetch, feed)
         runtime._session_run()
@@ -141,6 +142,9 @@ def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int 
             state.seq += 1
             now = time.monotonic()
             state.timestamp = now
+            # A live encoder: one ulp of jitter each tick (a constant state while the policy commands motion is
+            # exactly what the frozen-encoder trigger catches), outside the timed region like the publication.
+            np.copyto(state.q, jitter[i & 1])
             states.publish(state, now)  # the writer's job, outside the timed region
             t0 = clock()
             tick(now, 0.0)
