@@ -4,6 +4,7 @@
 #                     daemon tracking the squat in sim2sim, and a render of that run (out/)
 #   make test         set up, then lint and run the whole test suite (what CI runs)
 #   make test-fast / lint / format / clean
+#   make test-long    the deploy safety properties at >= 10 000 examples each
 #   make lock         re-resolve requirements/lock.txt from the pyproject ranges (needs PyPI)
 #   make test-latest  a separate .venv-latest with the newest versions the ranges admit, then the fast tests
 #
@@ -29,7 +30,7 @@ NO_DDS := $(VENV)/.g1stack-no-dds
 POLICY := g1_squat_deepmimic
 LATEST := .venv-latest
 
-.PHONY: install assets demo test test-fast lint format clean lock test-latest
+.PHONY: install assets demo test test-fast test-long lint format clean lock test-latest
 
 install: $(STAMP) assets
 
@@ -70,6 +71,11 @@ test: install lint
 
 test-fast: install
 	$(BIN)/pytest -m "not slow and not hardware"
+
+# The deploy safety properties at >= 10 000 examples each (hypothesis profile "long"), with the counts reported.
+test-long: install
+	G1STACK_HYPOTHESIS_PROFILE=long $(BIN)/pytest -p no:cacheprovider tests/deploy/test_safety.py \
+		--hypothesis-show-statistics
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
