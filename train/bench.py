@@ -37,7 +37,7 @@ import math
 import os
 import platform
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -143,6 +143,26 @@ def _physics_only_batch(robot_dt: float, num_envs: int, nthread: int) -> Any:
     return physics, ctrl
 
 
+def _policy_actor(policy: str | os.PathLike[str]) -> tuple[str, Callable[[np.ndarray], np.ndarray]]:
+    """(its motion file, obs → raw actions on one onnxruntime thread) of an exported tracking policy; ValueError
+    for a policy that tracks no motion."""
+    import onnxruntime as ort
+
+    from g1stack.deploy.policy_runtime import read_policy_spec
+
+    spec = read_policy_spec(policy)
+    if spec.motion is None:
+        raise ValueError(f"{policy}: not a tracking policy (no MotionRef); give a policy with a motion")
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    session = ort.InferenceSession(str(policy), options, providers=["CPUExecutionProvider"])
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return session.run([spec.onnx_output_name], {spec.onnx_input_name: obs})[0]
+
+    return str(Path(policy).parent / f"{spec.motion.id}.npz"), act
+
+
 def measure_env_throughput(
     num_envs: int = 64,
     threads: int | None = None,
@@ -178,20 +198,7 @@ def measure_env_throughput(
     nthread = threads if threads is not None else (os.cpu_count() or 1)
     act = None
     if policy is not None:
-        import onnxruntime as ort
-
-        from g1stack.deploy.policy_runtime import read_policy_spec
-
-        spec = read_policy_spec(policy)
-        if spec.motion is None:
-            raise ValueError(f"{policy}: not a tracking policy (no MotionRef); give a policy with a motion")
-        motion = str(Path(policy).parent / f"{spec.motion.id}.npz")
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = 1
-        session = ort.InferenceSession(str(policy), options, providers=["CPUExecutionProvider"])
-
-        def act(obs: np.ndarray) -> np.ndarray:
-            return session.run([spec.onnx_output_name], {spec.onnx_input_name: obs})[0]
+        motion, act = _policy_actor(policy)
 
     cfg = TrackingEnvConfig(motions=(motion,), num_envs=num_envs, num_threads=nthread, seed=seed,
                             physics_backend=physics)  # fmt: skip
@@ -378,20 +385,7 @@ def measure_scaling(
     act = None
     motion = "arm_wave"
     if policy is not None:
-        import onnxruntime as ort
-
-        from g1stack.deploy.policy_runtime import read_policy_spec
-
-        spec = read_policy_spec(policy)
-        if spec.motion is None:
-            raise ValueError(f"{policy}: not a tracking policy (no MotionRef)")
-        motion = str(Path(policy).parent / f"{spec.motion.id}.npz")
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = 1
-        session = ort.InferenceSession(str(policy), options, providers=["CPUExecutionProvider"])
-
-        def act(obs: np.ndarray) -> np.ndarray:
-            return session.run([spec.onnx_output_name], {spec.onnx_input_name: obs})[0]
+        motion, act = _policy_actor(policy)
 
     rows = []
     for n in env_counts:
