@@ -517,6 +517,37 @@ def resample_times(num_frames: int, fps: float, new_fps: float) -> np.ndarray:
     return np.minimum(position, num_frames - 1)
 
 
+@dataclass(frozen=True)
+class FrameBlend:
+    """Where each output frame falls between two source frames: the one rule training and deploy both resample
+    by (``frame_blend``), so a reference motion is the same, bit for bit, on both sides at any clip rate."""
+
+    i0: np.ndarray
+    """Source frame before each output frame. Shape: (K,), int64."""
+    i1: np.ndarray
+    """Source frame after it (the last frame past the end). Shape: (K,), int64."""
+    w: np.ndarray
+    """Weight of ``i1``, in [0, 1) (0 exactly on a source frame). Shape: (K,)."""
+
+    def lerp(self, values: np.ndarray) -> np.ndarray:
+        """Linear interpolation of ``values`` (T, …) at the output frames. Shape: (K, …)."""
+        w = self.w.reshape(-1, *([1] * (values.ndim - 1)))
+        return values[self.i0] * (1.0 - w) + values[self.i1] * w
+
+    def slerp(self, quats: np.ndarray) -> np.ndarray:
+        """Spherical interpolation of (w, x, y, z) quaternions (T, …, 4) at the output frames. Shape: (K, …, 4)."""
+        return quat_slerp(quats[self.i0], quats[self.i1], self.w.reshape(-1, *([1] * (quats.ndim - 2))))
+
+
+def frame_blend(num_frames: int, fps: float, new_fps: float) -> FrameBlend:
+    """The frames and weights that resample a ``num_frames`` clip at ``fps`` to ``new_fps`` (see resample_times).
+
+    Deploy passes ``new_fps = 1 / control_dt``, exactly as training does, so the two compute the same floats."""
+    position = resample_times(num_frames, fps, new_fps)
+    i0 = np.floor(position).astype(np.int64)
+    return FrameBlend(i0=i0, i1=np.minimum(i0 + 1, num_frames - 1), w=position - i0)
+
+
 def resample(
     clip: MotionClip, fps: float, *, velocities: Literal["finite_difference", "interpolate"] = "finite_difference"
 ) -> MotionClip:
@@ -527,17 +558,8 @@ def resample(
     The output spans the same time: frame k at k / fps, the last at or before the source's last frame.
     """
     fps = float(fps)
-    position = resample_times(clip.num_frames, clip.fps, fps)
-    i0 = np.floor(position).astype(np.int64)
-    i1 = np.minimum(i0 + 1, clip.num_frames - 1)
-    w = position - i0
-
-    def lerp(a: np.ndarray) -> np.ndarray:
-        ww = w.reshape(-1, *([1] * (a.ndim - 1)))
-        return a[i0] * (1.0 - ww) + a[i1] * ww
-
-    def slerp(q: np.ndarray) -> np.ndarray:
-        return quat_slerp(q[i0], q[i1], w.reshape(-1, *([1] * (q.ndim - 2))))
+    blend = frame_blend(clip.num_frames, clip.fps, fps)
+    lerp, slerp = blend.lerp, blend.slerp
 
     assert clip.body_pos_w is not None and clip.body_quat_w is not None
     assert clip.body_lin_vel_w is not None and clip.body_ang_vel_w is not None

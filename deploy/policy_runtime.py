@@ -66,6 +66,7 @@ from g1stack.contract.errors import ContractMismatch, JointMapError, MetadataErr
 from g1stack.contract.gait_clock import GaitClock
 from g1stack.contract.joint_map import JointMap
 from g1stack.contract.metadata import METADATA_KEY_SPEC, policy_spec_from_metadata
+from g1stack.contract.motion import frame_blend
 from g1stack.contract.obs_builder import ObsBuilder
 from g1stack.contract.obs_terms import MOTION_INPUTS, OBS_TERMS, ObsInputs
 from g1stack.contract.policy_spec import MotionRef, PolicySpec
@@ -192,13 +193,6 @@ def _npz_array(data: Any, key: str, path: Path) -> np.ndarray:
         raise _motion_problem(key, f"{path.name}: cannot read {key!r} without pickles ({exc})") from None
 
 
-def _resample(values: np.ndarray, frames: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Linear interpolation of ``values`` (T, …) at fractional frames ``frames + weights``."""
-    nxt = np.minimum(frames + 1, values.shape[0] - 1)
-    w = weights.reshape(-1, *([1] * (values.ndim - 1)))
-    return values[frames] * (1.0 - w) + values[nxt] * w
-
-
 def load_motion(
     path: str | Path,
     ref: MotionRef,
@@ -271,15 +265,10 @@ def load_motion(
         if np.any(np.abs(norms - 1.0) > 1e-3):
             raise _motion_problem("anchor_quat_w", f"{path.name}: anchor_quat_w is not unit (norms {norms.min():g}…)")
 
-    # Rows at t_k = k·control_dt, k = 0 … K−1, the last at or before the clip's end.
-    ratio = ref.fps * control_dt  # frames per tick
-    num_ticks = math.floor((t - 1) / ratio + 1e-9) + 1
-    position = np.arange(num_ticks) * ratio
-    frames = np.floor(position + 1e-9).astype(np.int64)
-    weights = position - frames
-    weights[np.abs(weights) < 1e-9] = 0.0  # exact frames stay bit-exact when fps·dt is an integer
-    np.clip(weights, 0.0, 1.0, out=weights)
-    frames = np.minimum(frames, t - 1)
+    # Rows at t_k = k·control_dt, k = 0 … K−1, the last at or before the clip's end: the frames and weights
+    # training resampled the clip with (contract.motion.frame_blend, at 1 / control_dt exactly as training asks),
+    # so the reference is the same bits on both sides at any clip rate (sim_tests: the 30 fps parity test).
+    blend = frame_blend(t, ref.fps, 1.0 / control_dt)
 
     def policy_order(a: np.ndarray) -> np.ndarray:
         return to_policy.apply(a.astype(np.float64))
@@ -290,23 +279,15 @@ def load_motion(
         return a
 
     anchor_pos = arrays.get("anchor_pos_w")
-    anchor_quat = None
-    if quat is not None:
-        q = quat.astype(np.float64) / np.linalg.norm(quat, axis=1, keepdims=True)
-        nxt = q[np.minimum(frames + 1, t - 1)]
-        flip = np.sum(q[frames] * nxt, axis=1) < 0.0  # same hemisphere before blending
-        nxt[flip] *= -1.0
-        anchor_quat = q[frames] * (1.0 - weights[:, None]) + nxt * weights[:, None]
-        anchor_quat /= np.linalg.norm(anchor_quat, axis=1, keepdims=True)
     return MotionReference(
         ref=ref,
         path=path,
         sha256=digest,
         control_dt=control_dt,
-        joint_pos=frozen(_resample(policy_order(arrays["joint_pos"]), frames, weights)),
-        joint_vel=frozen(_resample(policy_order(arrays["joint_vel"]), frames, weights)),
-        anchor_pos_w=None if anchor_pos is None else frozen(_resample(anchor_pos.astype(np.float64), frames, weights)),
-        anchor_quat_w=None if anchor_quat is None else frozen(anchor_quat),
+        joint_pos=frozen(blend.lerp(policy_order(arrays["joint_pos"]))),
+        joint_vel=frozen(blend.lerp(policy_order(arrays["joint_vel"]))),
+        anchor_pos_w=None if anchor_pos is None else frozen(blend.lerp(anchor_pos.astype(np.float64))),
+        anchor_quat_w=None if quat is None else frozen(blend.slerp(quat.astype(np.float64))),
     )
 
 
