@@ -256,10 +256,16 @@ def check_policy_matches(
         rtol=rtol,
         atol=atol,
     )
-    if not found:
+    raise_first(found)
+
+
+def raise_first(problems: Sequence[ContractMismatch]) -> None:
+    """Raise the first mismatch, its message counting and naming the others (``… (and 2 more: a, b)``); nothing
+    when there are none. The one way every check in g1stack reports a list of contract mismatches."""
+    if not problems:
         return
-    first = found[0]
+    first = problems[0]
     message = first.message
-    if len(found) > 1:
-        message += f" (and {len(found) - 1} more: {', '.join(m.field for m in found[1:])})"
+    if len(problems) > 1:
+        message += f" (and {len(problems) - 1} more: {', '.join(p.field for p in problems[1:])})"
     raise ContractMismatch(first.field, message)

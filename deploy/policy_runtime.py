@@ -61,7 +61,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import onnxruntime as ort
 
-from g1stack.contract.compat import collect_mismatches
+from g1stack.contract.compat import collect_mismatches, raise_first
 from g1stack.contract.errors import ContractMismatch, JointMapError, MetadataError
 from g1stack.contract.gait_clock import GaitClock
 from g1stack.contract.joint_map import JointMap
@@ -443,16 +443,6 @@ def _unavailable_reason(
     return f"which deploy cannot produce: no backend state or estimator fills it yet{listed}"
 
 
-def _raise_first(problems: list[ContractMismatch]) -> None:
-    if not problems:
-        return
-    first = problems[0]
-    message = first.message
-    if len(problems) > 1:
-        message += f" (and {len(problems) - 1} more: {', '.join(p.field for p in problems[1:])})"
-    raise ContractMismatch(first.field, message)
-
-
 def _fast_obs_program(spec: PolicySpec, j: int, a: int) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The compiled observation's program for ``spec``, or None where it does not apply (the ObsBuilder runs then).
 
@@ -788,7 +778,7 @@ class PolicyRuntime:
                         ContractMismatch(f"obs.terms[{i}]", f"observation term {term.name!r} needs {name}: {reason}")
                     )
                     break
-        _raise_first(problems)
+        raise_first(problems)
         return cls(
             spec=spec,
             session=session,

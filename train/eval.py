@@ -465,7 +465,7 @@ def resolve_policy(path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
 def check_env_matches_policy(env: TrackingEnv, spec: PolicySpec) -> None:
     """Raise a ContractMismatch naming the first field where the eval env and the policy's contract differ: the
     robot, the periods, the observation (``obs.terms[i].scale`` …) and the action (``action.kp`` …)."""
-    from g1stack.contract.compat import robot_mismatches
+    from g1stack.contract.compat import raise_first, robot_mismatches
 
     problems = robot_mismatches(spec, env.robot)
     for label in ("control_dt", "physics_dt"):
@@ -482,12 +482,7 @@ def check_env_matches_policy(env: TrackingEnv, spec: PolicySpec) -> None:
         problems.append(
             ContractMismatch("obs", f"the eval env's observation has {env.obs_dim} values, the policy's {spec.obs.dim}")
         )
-    if problems:
-        first = problems[0]
-        more = (
-            f" (and {len(problems) - 1} more: {', '.join(p.field for p in problems[1:])})" if len(problems) > 1 else ""
-        )
-        raise ContractMismatch(first.field, first.message + more)
+    raise_first(problems)
 
 
 def _first_difference(path: str, ours: Any, theirs: Any, what: str = "") -> ContractMismatch | None:
