@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import math
 import os
 import typing
 from collections.abc import Mapping
@@ -185,8 +184,6 @@ def import_policy(
         spec = declared.policy_spec(robot, g1stack_version=__version__, extra=provenance)
     except ValueError as exc:
         raise PolicyImportError(str(exc)) from None
-    if not all(math.isfinite(v) for v in spec.action.scale):
-        raise PolicyImportError("action.scale: not finite")
     _check_graph(source, spec)
     path = write_imported(source, spec, out) if out is not None else None
     return ImportResult(spec=spec, declared=declared, source=source, path=path)
