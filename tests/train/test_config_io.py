@@ -324,3 +324,11 @@ def test_a_bad_extends_is_refused_naming_the_file(files: dict[str, str], message
         (tmp_path / name).write_text(text)
     with pytest.raises(ConfigError, match=message):
         load_config(tmp_path / "a.yaml")
+
+
+def test_an_unknown_physics_backend_is_refused_when_the_config_is_built() -> None:
+    with pytest.raises(ValueError, match=r"physics_backend: unknown backend 'warp'; known: rollout, serial, batch"):
+        TrackingEnvConfig(physics_backend="warp")
+    assert TrackingEnvConfig(physics_backend="batch").physics_backend == "batch"
+    with pytest.raises(ConfigError, match="physics_backend"):
+        load_config(None, [{"env": {"physics_backend": "rolout"}}])

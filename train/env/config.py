@@ -91,6 +91,12 @@ class TrackingEnvConfig:
                 raise ValueError(f"motion_weights: {len(self.motion_weights)} weights for {len(self.motions)} motions")
         if self.num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
+        from g1stack.train.env.physics import PHYSICS_BACKENDS
+
+        if self.physics_backend not in PHYSICS_BACKENDS:
+            raise ValueError(
+                f"physics_backend: unknown backend {self.physics_backend!r}; known: {', '.join(PHYSICS_BACKENDS)}"
+            )
         if self.reward not in REWARD_PRESETS:
             raise ValueError(f"reward: unknown preset {self.reward!r}; known: {', '.join(REWARD_PRESETS)}")
         if self.start_mode not in START_MODES:
