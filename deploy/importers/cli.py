@@ -53,6 +53,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="NAME_OR_YAML",
         help="declared contract: a shipped one by name (configs/contracts/NAME.yaml) or a path",
     )
+    imp.add_argument(
+        "--stack-config",
+        metavar="FILE",
+        help="the stack's own description beside the ONNX, for stacks that keep conventions there "
+        "(unitree_rl_lab: params/deploy.yaml)",
+    )
     imp.add_argument("-o", "--output", metavar="OUT.onnx", help="where to write the imported policy")
     imp.add_argument(
         "--print-contract", action="store_true", help="print the full declared contract as YAML (with -o or alone)"
@@ -105,7 +111,7 @@ def _import(args: argparse.Namespace) -> int:
         contract = _read_yaml(resolve_preset("contracts", args.contract))
         if not isinstance(contract, dict):
             raise PolicyImportError(f"{args.contract}: a declared contract is a mapping")
-    result = import_policy(args.source, stack=args.stack, contract=contract, out=args.output)
+    result = import_policy(args.source, stack=args.stack, contract=contract, out=args.output, sidecar=args.stack_config)
     if args.print_contract:
         sys.stdout.write(yaml.safe_dump(declared_contract_to_mapping(result.declared), sort_keys=False))
     if result.path is not None:

@@ -19,6 +19,7 @@ holosoma never writes down anywhere a deploy stack could read it.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 from g1stack.deploy.errors import PolicyImportError
@@ -54,8 +55,10 @@ def _json(metadata: dict[str, str], key: str) -> Any:
         raise PolicyImportError(f"metadata {key!r}: not JSON ({exc}); is this a holosoma export?") from None
 
 
-def infer(source: SourcePolicy) -> dict[str, Any]:
+def infer(source: SourcePolicy, sidecar: Path | None = None) -> dict[str, Any]:
     """The part of a declared contract the file states (a nested mapping of the keys it gives)."""
+    if sidecar is not None:
+        raise PolicyImportError(f"--stack-config {sidecar}: holosoma keeps its conventions in the ONNX; none is read")
     meta = source.metadata
     if "dof_names" not in meta:
         raise PolicyImportError(

@@ -37,7 +37,10 @@ from g1stack.version import __version__
 SOURCES: dict[str, str] = {
     "holosoma": "g1stack.deploy.importers.holosoma",
 }
-"""``--from`` name → module with ``infer(source) -> mapping``, ``check(declared, source)`` and ``EVIDENCE``."""
+"""``--from`` name → module with ``infer(source, sidecar) -> mapping``, ``check(declared, source)`` and
+``EVIDENCE``. ``sidecar`` is the stack's own description file beside the ONNX (``--stack-config``, e.g.
+unitree_rl_lab's ``deploy.yaml``), or None; a stack that needs one refuses without it, one that reads none refuses
+one given."""
 FROM_CHOICES = (*SOURCES, "yaml")
 """``yaml``: nothing inferred; the declared contract states everything."""
 
@@ -108,14 +111,19 @@ def _evidence(evidence: Mapping[str, str], key: str) -> str:
     return ""
 
 
-def declare(source: SourcePolicy, stack: str, contract: Mapping[str, Any] | None) -> DeclaredContract:
-    """The full declaration of ``source``: what ``stack`` infers from it, completed by ``contract``."""
+def declare(
+    source: SourcePolicy, stack: str, contract: Mapping[str, Any] | None, sidecar: Path | None = None
+) -> DeclaredContract:
+    """The full declaration of ``source``: what ``stack`` infers from it (and from ``sidecar``), completed by
+    ``contract``."""
     if stack not in FROM_CHOICES:
         raise PolicyImportError(f"--from {stack!r}: known sources are {', '.join(FROM_CHOICES)}")
     module = importlib.import_module(SOURCES[stack]) if stack in SOURCES else None
     inferred: dict[str, Any] = {"format": FORMAT}
     if module is not None:
-        inferred |= module.infer(source)
+        inferred |= module.infer(source, sidecar)
+    elif sidecar is not None:
+        raise PolicyImportError(f"--stack-config {sidecar}: --from yaml reads no stack file; the contract says it all")
     user = dict(contract or {})
     clash = _conflicts(inferred, user)
     if clash:
@@ -171,10 +179,11 @@ def import_policy(
     stack: str,
     contract: Mapping[str, Any] | None,
     out: str | os.PathLike[str] | None,
+    sidecar: str | os.PathLike[str] | None = None,
 ) -> ImportResult:
     """Import ``source_path`` as declared (see the module text); ``out`` None checks without writing."""
     source = read_source(source_path)
-    declared = declare(source, stack, contract)
+    declared = declare(source, stack, contract, None if sidecar is None else Path(sidecar))
     try:
         robot = g1_robot_spec(declared.robot.variant)
     except (KeyError, ValueError) as exc:
