@@ -136,7 +136,7 @@ def motion_mismatches(
     """A tracking term without a MotionRef, a reference motion not loaded, or a different clip loaded."""
     out: list[ContractMismatch] = []
     tracking = [t.name for t in policy.obs.terms if t.name in OBS_TERMS and OBS_TERMS[t.name].needs_motion]
-    if tracking and policy.motion is None:
+    if tracking and policy.motion is None and policy.onnx_reference is None:
         out.append(
             ContractMismatch("motion", f"observation terms {tracking} read a reference motion, but the policy has none")
         )
@@ -145,6 +145,8 @@ def motion_mismatches(
         lacking = sorted({r for name in tracking for r in OBS_TERMS[name].requires if r in MOTION_INPUTS} - available)
         if lacking:
             what = "a reference motion" if policy.motion is None else f"reference motion {policy.motion.id!r}"
+            if policy.onnx_reference is not None:
+                what = "the reference motion baked into its graph"
             out.append(
                 ContractMismatch(
                     "motion", f"policy needs {what} ({', '.join(lacking)}) for terms {tracking}, and none is loaded"
@@ -162,14 +164,21 @@ def motion_mismatches(
 
 
 def _io_mismatches(
-    kind: str, want_name: str, want_width: int, field: str, what: str, shapes: Mapping[str, Shape]
+    kind: str,
+    want_name: str,
+    want_width: int,
+    field: str,
+    what: str,
+    shapes: Mapping[str, Shape],
+    fed: frozenset[str] = frozenset(),
 ) -> list[ContractMismatch]:
     out: list[ContractMismatch] = []
     if want_name not in shapes:
         return [ContractMismatch(f"onnx_{kind}_name", f"the ONNX graph has no {kind} {want_name!r}: {sorted(shapes)}")]
-    if kind == "input" and len(shapes) > 1:
-        others = sorted(n for n in shapes if n != want_name)
-        message = f"the ONNX graph has inputs {others} besides {want_name!r}; deploy feeds only the observation"
+    others = sorted(n for n in shapes if n != want_name and n not in fed)
+    if kind == "input" and others:
+        feeds = "the observation" + (f" and {sorted(fed)}" if fed else "")
+        message = f"the ONNX graph has inputs {others} besides {want_name!r}; deploy feeds only {feeds}"
         out.append(ContractMismatch("onnx_input_name", message))
     shape = tuple(shapes[want_name])
     width = shape[-1] if shape else None
@@ -180,6 +189,52 @@ def _io_mismatches(
                 f"ONNX {kind} {want_name!r} has shape {list(shape)}, the contract says (batch, {want_width}) {what}",
             )
         )
+    return out
+
+
+def _reference_io_mismatches(
+    policy: PolicySpec, inputs: Mapping[str, Shape] | None, outputs: Mapping[str, Shape] | None
+) -> list[ContractMismatch]:
+    """The graph interface an OnnxReferenceSpec names: the (1, 1) time-step input and the four reference outputs."""
+    ref = policy.onnx_reference
+    if ref is None:
+        return []
+    out: list[ContractMismatch] = []
+    j, b = policy.robot.num_joints, len(ref.body_names)
+    if inputs is not None:
+        shape = inputs.get(ref.time_step_input)
+        if shape is None:
+            out.append(
+                ContractMismatch(
+                    "onnx_reference.time_step_input",
+                    f"the ONNX graph has no input {ref.time_step_input!r}: {sorted(inputs)}",
+                )
+            )
+        elif len(shape) != 2 or any(isinstance(d, int) and d != 1 for d in shape):
+            out.append(
+                ContractMismatch(
+                    "onnx_reference.time_step_input",
+                    f"ONNX input {ref.time_step_input!r} has shape {list(shape)}, deploy feeds (1, 1)",
+                )
+            )
+    if outputs is not None:
+        for field, name, tail in (
+            ("joint_pos_output", ref.joint_pos_output, (j,)),
+            ("joint_vel_output", ref.joint_vel_output, (j,)),
+            ("body_pos_output", ref.body_pos_output, (b, 3)),
+            ("body_quat_output", ref.body_quat_output, (b, 4)),
+        ):
+            shape = outputs.get(name)
+            if shape is None:
+                message = f"the ONNX graph has no output {name!r}: {sorted(outputs)}"
+                out.append(ContractMismatch(f"onnx_reference.{field}", message))
+                continue
+            got = tuple(shape)[-len(tail) :]
+            if len(shape) != len(tail) + 1 or any(
+                isinstance(g, int) and g != w for g, w in zip(got, tail, strict=True)
+            ):
+                message = f"ONNX output {name!r} has shape {list(shape)}, the contract says {[1, *tail]}"
+                out.append(ContractMismatch(f"onnx_reference.{field}", message))
     return out
 
 
@@ -220,11 +275,13 @@ def collect_mismatches(
     )
     out += motion_mismatches(policy, available_inputs=available, motion_sha256=motion_sha256)
     if onnx_inputs is not None:
-        out += _io_mismatches("input", policy.onnx_input_name, policy.obs.dim, "obs", "observation", onnx_inputs)
+        fed = frozenset() if policy.onnx_reference is None else frozenset({policy.onnx_reference.time_step_input})
+        out += _io_mismatches("input", policy.onnx_input_name, policy.obs.dim, "obs", "observation", onnx_inputs, fed)
     if onnx_outputs is not None:
         out += _io_mismatches(
             "output", policy.onnx_output_name, policy.action.num_actions, "action.joint_names", "actions", onnx_outputs
         )
+    out += _reference_io_mismatches(policy, onnx_inputs, onnx_outputs)
     return out
 
 

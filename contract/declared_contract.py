@@ -28,6 +28,16 @@ missing key is refused naming it. The schema (``format: g1stack.declared_contrac
       terms:                          # in the order the network reads them
         - {name: last_action, source_name: actions, scale: 1.0, clip: null, history_length: 1}
     gait_clock: {period_s: 1.0, start_phase: [0.0, 3.14159…], stand_phase: [3.14159…, 3.14159…], stand_below: 0.01}
+    reference: null                   # or a reference clip baked into the graph (BeyondMimic/mjlab tracking):
+    #   time_step_input: time_step        # the (1, 1) input that indexes the clip
+    #   outputs: {joint_pos: joint_pos, joint_vel: joint_vel, body_pos_w: body_pos_w, body_quat_w: body_quat_w}
+    #   body_names: [pelvis, …]           # the bodies of the body outputs, in order
+    #   anchor_body: torso_link
+    #   num_frames: 500                   # frames in the clip (the graph clamps later steps to the last)
+    #   start_step: 0
+    #   pairing: previous_call            # or same_call (contract.onnx_reference)
+    #   past_end: hold_last
+    #   heading: align_start_yaw          # or none
     commands: {lin_vel_x: [-1.0, 1.0]}   # ranges the policy was trained on (recorded; the safety layer bounds motion)
 
 Term names are g1stack's (``g1stack.contract.obs_terms``); ``source_name`` is the other stack's name for the
@@ -44,6 +54,7 @@ from g1stack.contract.dataclass_io import from_mapping, to_plain
 from g1stack.contract.errors import SpecError
 from g1stack.contract.gait_clock import GaitClockSpec
 from g1stack.contract.obs_terms import get_term
+from g1stack.contract.onnx_reference import OnnxReferenceSpec
 from g1stack.contract.policy_spec import ActionSpec, ObsSpec, ObsTermSpec, PolicySpec, RobotContract
 from g1stack.contract.robot_spec import RobotSpec
 
@@ -142,6 +153,50 @@ class DeclaredGaitClock:
 
 
 @dataclass(frozen=True)
+class DeclaredReferenceOutputs:
+    joint_pos: str
+    joint_vel: str
+    body_pos_w: str
+    body_quat_w: str
+
+
+@dataclass(frozen=True)
+class DeclaredReference:
+    """A reference clip baked into the graph (``contract.onnx_reference`` says what each key means)."""
+
+    time_step_input: str
+    outputs: DeclaredReferenceOutputs
+    body_names: tuple[str, ...]
+    anchor_body: str
+    num_frames: int
+    start_step: int
+    pairing: str
+    past_end: str
+    heading: str
+
+    def spec(self) -> OnnxReferenceSpec:
+        try:
+            return OnnxReferenceSpec(
+                time_step_input=self.time_step_input,
+                joint_pos_output=self.outputs.joint_pos,
+                joint_vel_output=self.outputs.joint_vel,
+                body_pos_output=self.outputs.body_pos_w,
+                body_quat_output=self.outputs.body_quat_w,
+                body_names=self.body_names,
+                anchor_body=self.anchor_body,
+                num_frames=self.num_frames,
+                start_step=self.start_step,
+                pairing=self.pairing,
+                past_end=self.past_end,
+                heading=self.heading,
+            )
+        except SpecError as exc:
+            raise DeclaredContractError(
+                f"{exc.field.replace('onnx_reference', 'reference', 1)}: {exc.message}"
+            ) from None
+
+
+@dataclass(frozen=True)
 class DeclaredContract:
     """The whole declaration (see the module text); build the PolicySpec with :meth:`policy_spec`."""
 
@@ -154,6 +209,7 @@ class DeclaredContract:
     action: DeclaredAction
     observation: DeclaredObservation
     gait_clock: DeclaredGaitClock | None
+    reference: DeclaredReference | None
     commands: dict
 
     def __post_init__(self) -> None:
@@ -174,6 +230,8 @@ class DeclaredContract:
                 get_term(t.name)
             except KeyError as exc:
                 raise DeclaredContractError(f"observation.terms: {exc.args[0]}") from None
+        if self.reference is not None:
+            self.reference.spec()  # checked now, naming the key
 
     def policy_spec(self, robot: RobotSpec, *, g1stack_version: str, extra: dict | None = None) -> PolicySpec:
         """The PolicySpec this declaration describes, checked; ``robot`` is the declared variant's RobotSpec."""
@@ -250,6 +308,7 @@ class DeclaredContract:
             onnx_output_name=self.onnx.output,
             extra=merged,
             gait_clock=clock,
+            onnx_reference=None if self.reference is None else self.reference.spec(),
         )
 
 
@@ -302,5 +361,20 @@ def declare_from_policy_spec(spec: PolicySpec, *, source: str) -> DeclaredContra
         gait_clock=None
         if clock is None
         else DeclaredGaitClock(clock.period_s, clock.start_phase, clock.stand_phase, clock.stand_below),
+        reference=None if spec.onnx_reference is None else _declared_reference(spec.onnx_reference),
         commands=dict(spec.extra.get("declared_contract", {}).get("commands", {})),
+    )
+
+
+def _declared_reference(r: OnnxReferenceSpec) -> DeclaredReference:
+    return DeclaredReference(
+        time_step_input=r.time_step_input,
+        outputs=DeclaredReferenceOutputs(r.joint_pos_output, r.joint_vel_output, r.body_pos_output, r.body_quat_output),
+        body_names=r.body_names,
+        anchor_body=r.anchor_body,
+        num_frames=r.num_frames,
+        start_step=r.start_step,
+        pairing=r.pairing,
+        past_end=r.past_end,
+        heading=r.heading,
     )

@@ -22,6 +22,7 @@ from typing import Any, TypeVar
 
 from g1stack.contract.errors import MetadataError, SpecError
 from g1stack.contract.gait_clock import GaitClockSpec
+from g1stack.contract.onnx_reference import OnnxReferenceSpec
 from g1stack.contract.policy_spec import (
     CONTRACT_VERSION,
     ActionSpec,
@@ -123,7 +124,43 @@ def policy_spec_to_dict(spec: PolicySpec) -> dict[str, Any]:
     }
     if spec.contract_version >= 2:
         doc["gait_clock"] = None if spec.gait_clock is None else _gait_clock_to_dict(spec.gait_clock)
+        reference = spec.onnx_reference
+        doc["onnx_reference"] = None if reference is None else _onnx_reference_to_dict(reference)
     return doc
+
+
+def _onnx_reference_to_dict(r: OnnxReferenceSpec) -> dict[str, Any]:
+    return {
+        "time_step_input": r.time_step_input,
+        "joint_pos_output": r.joint_pos_output,
+        "joint_vel_output": r.joint_vel_output,
+        "body_pos_output": r.body_pos_output,
+        "body_quat_output": r.body_quat_output,
+        "body_names": list(r.body_names),
+        "anchor_body": r.anchor_body,
+        "num_frames": r.num_frames,
+        "start_step": r.start_step,
+        "pairing": r.pairing,
+        "past_end": r.past_end,
+        "heading": r.heading,
+    }
+
+
+def _onnx_reference(o: _Obj) -> OnnxReferenceSpec:
+    return OnnxReferenceSpec(
+        time_step_input=o.text("time_step_input"),
+        joint_pos_output=o.text("joint_pos_output"),
+        joint_vel_output=o.text("joint_vel_output"),
+        body_pos_output=o.text("body_pos_output"),
+        body_quat_output=o.text("body_quat_output"),
+        body_names=o.names("body_names"),
+        anchor_body=o.text("anchor_body"),
+        num_frames=o.integer("num_frames"),
+        start_step=o.integer("start_step"),
+        pairing=o.text("pairing"),
+        past_end=o.text("past_end"),
+        heading=o.text("heading"),
+    )
 
 
 def _gait_clock_to_dict(g: GaitClockSpec) -> dict[str, Any]:
@@ -354,10 +391,14 @@ def policy_spec_from_dict(doc: Any) -> PolicySpec:
     extra = root.get("extra")
     if not isinstance(extra, dict):
         raise MetadataError("extra", f"expected a JSON object, got {_described(extra)}")
-    gait_clock = None
-    if version >= 2:  # v1 documents have no gait clock
+    gait_clock = onnx_reference = None
+    if version >= 2:  # v1 documents have no gait clock and no graph reference
         gait_doc = root.get("gait_clock")
         gait_clock = None if gait_doc is None else _section(_Obj(gait_doc, "gait_clock"), _gait_clock)
+        # Absent in the first v2 documents (written before graph references existed): the same as null.
+        reference_doc = root.get("onnx_reference", None)
+        if reference_doc is not None:
+            onnx_reference = _section(_Obj(reference_doc, "onnx_reference"), _onnx_reference)
     with _building(""):
         spec = PolicySpec(
             robot=robot,
@@ -371,6 +412,7 @@ def policy_spec_from_dict(doc: Any) -> PolicySpec:
             onnx_output_name=root.text("onnx_output_name"),
             extra=extra,
             gait_clock=gait_clock,
+            onnx_reference=onnx_reference,
             contract_version=version,
         )
     root.done()

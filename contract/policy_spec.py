@@ -28,6 +28,7 @@ import numpy as np
 
 from g1stack.contract.errors import SpecError
 from g1stack.contract.gait_clock import GaitClockSpec
+from g1stack.contract.onnx_reference import OnnxReferenceSpec
 from g1stack.contract.robot_spec import RobotSpec
 
 CONTRACT_VERSION = 2
@@ -533,6 +534,9 @@ class PolicySpec:
     """JSON-safe free-form values (command names and ranges, run id, …); deploy never depends on them."""
     gait_clock: GaitClockSpec | None = None
     """The per-foot gait clock the ``gait_phase_*`` terms read (contract v2); None when no term reads it."""
+    onnx_reference: OnnxReferenceSpec | None = None
+    """A reference motion baked into the graph behind a ``time_step`` input (contract v2; BeyondMimic/mjlab tracking
+    exports), instead of a motion file; None otherwise. Never set together with ``motion``."""
     contract_version: int = CONTRACT_VERSION
     """Contract schema version the spec was written with."""
 
@@ -569,6 +573,19 @@ class PolicySpec:
             raise SpecError("gait_clock", f"terms {gait_terms} read the gait clock, and none is declared")
         if self.gait_clock is not None and version < 2:
             raise SpecError("gait_clock", f"needs contract v2, this spec says v{version}")
+        reference = self.onnx_reference
+        if reference is not None:
+            if not isinstance(reference, OnnxReferenceSpec):
+                raise SpecError("onnx_reference", f"must be an OnnxReferenceSpec, got {type(reference).__name__}")
+            if version < 2:
+                raise SpecError("onnx_reference", f"needs contract v2, this spec says v{version}")
+            if self.motion is not None:
+                raise SpecError("onnx_reference", "a policy reads its reference from a motion file or from its graph")
+            names = [self.onnx_input_name, reference.time_step_input]
+            names += [self.onnx_output_name, reference.joint_pos_output, reference.joint_vel_output]
+            names += [reference.body_pos_output, reference.body_quat_output]
+            if len(set(names[:2])) != 2 or len(set(names[2:])) != 5:
+                raise SpecError("onnx_reference", f"graph input and output names must differ, got {names}")
 
     @property
     def decimation(self) -> int:

@@ -73,6 +73,7 @@ from g1stack.contract.policy_spec import MotionRef, PolicySpec
 from g1stack.contract.robot_spec import RobotSpec
 from g1stack.contract.rotations import quat_mul
 from g1stack.contract.timing_stats import median_p99
+from g1stack.contract.torso_kinematics import torso_quat_w_floats
 from g1stack.deploy import kernels
 from g1stack.deploy.errors import PolicyLoadError
 from g1stack.hw_drivers.types import JointCommand, RobotState
@@ -99,6 +100,11 @@ IMU_INPUTS = frozenset({"base_quat_wxyz", "base_ang_vel"})
 
 PELVIS_BODIES = frozenset({"pelvis"})
 """Anchor bodies whose orientation is the base IMU's (the G1's main IMU sits in the pelvis)."""
+WAIST_JOINTS = ("waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint")
+"""The joints between the pelvis and the torso, in the order the torso kinematics takes their angles."""
+TORSO_BODIES = frozenset({"torso_link"})
+"""Anchor bodies whose orientation deploy computes from the pelvis IMU and the waist joints (forward kinematics,
+``contract.torso_kinematics``)."""
 
 MAX_POLICY_BYTES = 64 << 20
 """Largest policy file ``PolicyRuntime.load`` reads by default, bytes (64 MiB: a BeyondMimic-sized MLP is ~1 MiB;
@@ -297,6 +303,106 @@ def _yaw(q: np.ndarray) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+_TIME_STEP_DTYPES = {"tensor(float)": np.float32, "tensor(double)": np.float64, "tensor(int64)": np.int64}
+"""Graph input types a time step can be fed as, and the numpy dtype fed."""
+
+
+def _time_step_dtype(session: ort.InferenceSession, name: str) -> type | None:
+    for value in session.get_inputs():
+        if value.name == name:
+            return _TIME_STEP_DTYPES.get(value.type)
+    return None
+
+
+def graph_reference(session: ort.InferenceSession, spec: PolicySpec, path: Path, sha256: str) -> MotionReference:
+    """The reference clip an ``OnnxReferenceSpec`` policy carries in its graph, read from the graph's outputs.
+
+    One call per time step from ``start_step`` to the last frame (a zero observation: the reference outputs depend
+    on the time step only), so a tick copies one row, as for a clip file; the time step each tick feeds keeps the
+    graph's own outputs equal to the row the next observation reads (tests/deploy/test_graph_reference.py). Raises
+    ContractMismatch ``onnx_reference.*`` for a graph whose outputs do not fit: non-finite values, non-unit
+    quaternions, or a clip longer than ``num_frames`` (step ``num_frames`` returns another frame than the last).
+    """
+    ref = spec.onnx_reference
+    assert ref is not None
+    dtype = _time_step_dtype(session, ref.time_step_input)
+    if dtype is None:
+        raise ContractMismatch(
+            "onnx_reference.time_step_input",
+            f"ONNX input {ref.time_step_input!r} must be float, double or int64 (one time step, shape (1, 1))",
+        )
+    names = [ref.joint_pos_output, ref.joint_vel_output, ref.body_pos_output, ref.body_quat_output]
+    feed = {spec.onnx_input_name: np.zeros((1, spec.obs.dim), dtype=np.float32)}
+    anchor = ref.anchor_index
+
+    def frame(step: int) -> list[np.ndarray]:
+        feed[ref.time_step_input] = np.full((1, 1), step, dtype=dtype)
+        try:
+            outputs = session.run(names, feed)
+        except Exception as exc:  # onnxruntime's own exception types
+            raise ContractMismatch(
+                "onnx_reference", f"the graph fails to return its reference at time step {step} ({exc})"
+            ) from None
+        return [np.asarray(o, dtype=np.float64).reshape(-1) for o in outputs]
+
+    steps = range(ref.start_step, ref.num_frames)
+    j = spec.robot.num_joints
+    joint_pos, joint_vel = np.empty((len(steps), j)), np.empty((len(steps), j))
+    anchor_pos, anchor_quat = np.empty((len(steps), 3)), np.empty((len(steps), 4))
+    for row, step in enumerate(steps):
+        q, dq, pos, quat = frame(step)
+        joint_pos[row], joint_vel[row] = q, dq
+        anchor_pos[row], anchor_quat[row] = pos[3 * anchor : 3 * anchor + 3], quat[4 * anchor : 4 * anchor + 4]
+    past = frame(ref.num_frames)
+    last = [joint_pos[-1], joint_vel[-1]]
+    if not all(np.array_equal(a, b) for a, b in zip(past[:2], last, strict=True)):
+        raise ContractMismatch(
+            "onnx_reference.num_frames",
+            f"time step {ref.num_frames} returns another frame than step {ref.num_frames - 1}: the graph's clip is "
+            f"longer than the {ref.num_frames} frames declared",
+        )
+    for label, values in (("joint_pos_output", joint_pos), ("joint_vel_output", joint_vel)):
+        if not np.all(np.isfinite(values)):
+            raise ContractMismatch(f"onnx_reference.{label}", "the graph's reference holds NaN or infinity")
+    if not (np.all(np.isfinite(anchor_pos)) and np.all(np.isfinite(anchor_quat))):
+        raise ContractMismatch("onnx_reference.body_pos_output", "the anchor's reference pose holds NaN or infinity")
+    norms = np.linalg.norm(anchor_quat, axis=1)
+    if np.any(np.abs(norms - 1.0) > 1e-3):
+        raise ContractMismatch(
+            "onnx_reference.body_quat_output",
+            f"the anchor's reference orientation is not a unit (w, x, y, z) quaternion (norms {norms.min():g}…)",
+        )
+    for a in (joint_pos, joint_vel, anchor_pos, anchor_quat):
+        a.flags.writeable = False
+    stand_in = MotionRef(
+        id="onnx_reference",
+        sha256=sha256,
+        fps=1.0 / spec.control_dt,
+        num_frames=len(steps),
+        anchor_body=ref.anchor_body,
+        source=f"baked into {path.name}",
+    )
+    return MotionReference(
+        ref=stand_in,
+        path=path,
+        sha256=sha256,
+        control_dt=spec.control_dt,
+        joint_pos=joint_pos,
+        joint_vel=joint_vel,
+        anchor_pos_w=anchor_pos,
+        anchor_quat_w=anchor_quat,
+    )
+
+
+def anchor_body_of(spec: PolicySpec) -> str:
+    """The body the policy's anchor terms read ("" when none): from its MotionRef or its graph reference."""
+    if spec.motion is not None:
+        return spec.motion.anchor_body
+    if spec.onnx_reference is not None:
+        return spec.onnx_reference.anchor_body
+    return ""
+
+
 # -- loading -------------------------------------------------------------------------------------------------------
 
 
@@ -423,14 +529,14 @@ def _unavailable_reason(
     if name == "phase":
         return None if motion is not None else "which deploy derives only from a reference motion (time / duration)"
     if name == "robot_anchor_quat_w":
-        anchor = spec.motion.anchor_body if spec.motion is not None else ""
-        if anchor in PELVIS_BODIES:
+        anchor = anchor_body_of(spec)
+        if anchor in PELVIS_BODIES or anchor in TORSO_BODIES:
             if "base_quat_wxyz" in backend_provides:
                 return None
-            return "the pelvis orientation, which this backend does not provide (no IMU)"
+            return f"the {anchor} orientation, which needs the pelvis IMU this backend does not provide"
         return (
-            f"the orientation of anchor body {anchor!r}, which deploy derives only for the pelvis anchor "
-            "(from the IMU); other anchors need forward kinematics the runtime does not have yet"
+            f"the orientation of anchor body {anchor!r}, which deploy derives only for the pelvis (the IMU) and the "
+            f"torso (the IMU and the waist joints) anchors: {sorted(PELVIS_BODIES | TORSO_BODIES)}"
         )
     if name in MOTION_INPUTS:
         if motion is None:
@@ -547,6 +653,10 @@ class PolicyRuntime:
         self._builder = ObsBuilder.from_policy(spec, num_envs=1)  # no rng: deploy never adds noise
         required = self._builder.required_inputs()
         self._needs_imu = bool(required & IMU_INPUTS) or "robot_anchor_quat_w" in required
+        # A torso anchor: its orientation is the IMU's composed with the waist joints (read from the state, in
+        # backend order; a joint the backend lacks is locked at 0 on that variant).
+        self._anchor_from_waist = anchor_body_of(spec) in TORSO_BODIES
+        self._waist_index = [backend_joint_names.index(n) if n in backend_joint_names else -1 for n in WAIST_JOINTS]
 
         # ObsInputs arrays, (1, …): float64 state, float32 last action (the raw network output, widened exactly).
         # The float64 ones are views of one buffer, [q J | dq J | quat 4 | gyro 3 | velocity 3 | motion row W], the
@@ -582,8 +692,15 @@ class PolicyRuntime:
             "motion_joint_vel": self._motion_dq,
             "motion_anchor_pos_w": self._motion_anchor_pos,
             "motion_anchor_quat_w": self._motion_anchor_quat,
-            "robot_anchor_quat_w": self._quat,  # pelvis anchor only (checked at load): the IMU orientation
+            "robot_anchor_quat_w": self._quat,  # a pelvis anchor: the IMU orientation
         }
+        self._robot_anchor_quat = self._quat
+        """The robot anchor's orientation the anchor terms read, (1, 4): the IMU's, or the torso's (own buffer)."""
+        if self._anchor_from_waist:
+            self._robot_anchor_quat = np.zeros((1, 4))
+            self._robot_anchor_quat[0, 0] = 1.0
+            available["robot_anchor_quat_w"] = self._robot_anchor_quat
+        self._anchor_row = self._robot_anchor_quat[0]
         # The gait clock of a walking policy: stepped before each observation, under that tick's command.
         self._gait = GaitClock(spec.gait_clock, spec.control_dt) if spec.gait_clock is not None else None
         if self._gait is not None:
@@ -614,7 +731,7 @@ class PolicyRuntime:
                 phase_fn(phase_in, self._builder.ctx, row[None, 2 * j + 8 :])  # N = 1, as the builder calls it
             self._motion_table = table
         self._no_table = np.zeros((0, width))
-        self._fast_obs = _fast_obs_program(spec, j, a)
+        self._fast_obs = None if self._anchor_from_waist else _fast_obs_program(spec, j, a)
         """(prog, const, flags) of kernels.observation for this policy's terms, None: the ObsBuilder runs."""
 
         # Row views of the (1, …) inputs, made once: indexing [0] every tick costs ~0.15 µs each.
@@ -629,6 +746,27 @@ class PolicyRuntime:
         self._binding = session.io_binding()
         self._binding.bind_ortvalue_input(spec.onnx_input_name, ort.OrtValue.ortvalue_from_numpy(self._obs))
         self._binding.bind_ortvalue_output(spec.onnx_output_name, ort.OrtValue.ortvalue_from_numpy(self._raw))
+        # A graph reference: the time step is fed each tick from a bound (1, 1) buffer, and the reference outputs
+        # land in bound buffers (``graph_outputs``) instead of arrays allocated per call.
+        self._time_step: np.ndarray | None = None
+        self._time_step_base = 0
+        self.graph_outputs: dict[str, np.ndarray] = {}
+        """A graph-reference policy's reference outputs of the latest call, by output name (empty otherwise)."""
+        ref = spec.onnx_reference
+        if ref is not None:
+            self._time_step = np.full((1, 1), ref.start_step, dtype=_time_step_dtype(session, ref.time_step_input))
+            self._time_step_base = ref.time_step_fed(0)
+            self._binding.bind_ortvalue_input(ref.time_step_input, ort.OrtValue.ortvalue_from_numpy(self._time_step))
+            b = len(ref.body_names)
+            for name, shape in (
+                (ref.joint_pos_output, (1, j)),
+                (ref.joint_vel_output, (1, j)),
+                (ref.body_pos_output, (1, b, 3)),
+                (ref.body_quat_output, (1, b, 4)),
+            ):
+                self.graph_outputs[name] = np.zeros(shape, dtype=np.float32)
+                self._binding.bind_ortvalue_output(name, ort.OrtValue.ortvalue_from_numpy(self.graph_outputs[name]))
+        self._align_heading = ref is None or ref.heading == "align_start_yaw"
         # The C++ call behind InferenceSession.run_with_iobinding: its Python wrapper only adds WebGPU graph-capture
         # checks, which do not apply to the CPU provider (~1 µs per tick). The public method where an onnxruntime
         # version lacks these internals.
@@ -754,6 +892,12 @@ class PolicyRuntime:
         problems += _backend_joint_mismatches(spec, robot, names)
 
         motion: MotionReference | None = None
+        graph_problems = [p for p in problems if p.field.startswith(("onnx_", "obs"))]
+        if spec.onnx_reference is not None and not graph_problems:
+            try:
+                motion = graph_reference(session, spec, path, digest)
+            except ContractMismatch as exc:
+                problems.append(exc)
         if spec.motion is not None:
             folder = path.parent if motion_dir is None else Path(motion_dir)
             try:
@@ -768,7 +912,7 @@ class PolicyRuntime:
             if known is None:
                 continue  # reported by collect_mismatches as obs.terms[i].name
             for name in known.requires:
-                if name in MOTION_INPUTS and spec.motion is None:
+                if name in MOTION_INPUTS and spec.motion is None and spec.onnx_reference is None:
                     continue  # reported by collect_mismatches as "motion"
                 if name in MOTION_INPUTS and motion is None:
                     continue  # the motion file's own problem is already listed
@@ -875,6 +1019,10 @@ class PolicyRuntime:
                 # No IMU data: NaN rather than the identity the state holds, so the safety layer sees it.
                 self._quat.fill(np.nan)
                 self._gyro.fill(np.nan)
+            if self._anchor_from_waist:
+                q = state.q
+                waist = [float(q[i]) if i >= 0 else 0.0 for i in self._waist_index]
+                self._anchor_row[...] = torso_quat_w_floats(self._quat_row.tolist(), waist)
         table = self._motion_table
         if table is not None:
             tick, last = self.tick, table.shape[0] - 1
@@ -910,13 +1058,23 @@ class PolicyRuntime:
         table = self._motion_quat_table
         if table is not None and self.motion is not None and self.motion.anchor_quat_w is not None:
             # The IMU's heading is arbitrary; training started every episode with the robot on the reference.
-            # Rotate the whole reference about world z so its first row faces where the robot faces.
+            # Rotate the whole reference about world z so its first row faces where the robot's anchor faces
+            # (heading "none": a graph reference used in its own world frame).
             original = self.motion.anchor_quat_w
-            delta = _yaw(self._quat[0]) - _yaw(original[0]) if np.all(np.isfinite(self._quat)) else 0.0
+            anchor = self._robot_anchor_quat
+            delta = _yaw(anchor[0]) - _yaw(original[0]) if np.all(np.isfinite(anchor)) else 0.0
+            if not self._align_heading:
+                delta = 0.0
             align = np.array([math.cos(0.5 * delta), 0.0, 0.0, math.sin(0.5 * delta)])
             np.copyto(table, quat_mul(align, original))
             np.copyto(self._motion_anchor_quat[0], table[0])
         self._builder.reset(inputs=self.inputs)
+        ref = self.spec.onnx_reference
+        if ref is not None and ref.pairing == "previous_call":
+            # The priming call: its outputs are the reference of the first tick, as the exporters' deploy does.
+            self._time_step[0, 0] = ref.start_step
+            self._session_run()
+            self._raw.fill(0.0)
         self._needs_reset = False
 
     def step(self, state: RobotState, velocity_command: np.ndarray | None = None) -> JointCommand:
@@ -948,6 +1106,8 @@ class PolicyRuntime:
             self._builder.compute(self.inputs)
             self._obs[...] = self._builder_out  # a copy: obs stays what the network last read, even after reset()
         t1 = time.perf_counter()
+        if self._time_step is not None:
+            self._time_step[0, 0] = self._time_step_base + self.tick
         self._session_run()
         t2 = time.perf_counter()
         raw = self._raw

@@ -46,3 +46,4 @@ gait_clock:
   start_phase: [0.0, 3.141592653589793]        # left foot 0, right foot π
   stand_phase: [3.141592653589793, 3.141592653589793]
   stand_below: 0.01           # |(vx, vy)| and |yaw rate| below this: standing
+reference: null               # a walking policy: no reference clip in the graph

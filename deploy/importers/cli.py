@@ -46,7 +46,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     imp.add_argument("source", metavar="SOURCE.onnx", help="the other stack's ONNX file")
     imp.add_argument(
-        "--from", dest="stack", required=True, metavar="STACK", help="holosoma, or yaml (the contract says it all)"
+        "--from",
+        dest="stack",
+        required=True,
+        metavar="STACK",
+        help="holosoma, mjlab, beyondmimic, or yaml "
+        "(the contract says it all)",
     )
     imp.add_argument(
         "--contract",
@@ -112,6 +117,8 @@ def _import(args: argparse.Namespace) -> int:
         if not isinstance(contract, dict):
             raise PolicyImportError(f"{args.contract}: a declared contract is a mapping")
     result = import_policy(args.source, stack=args.stack, contract=contract, out=args.output, sidecar=args.stack_config)
+    for note in result.notes:
+        print(f"note: {note}", file=sys.stderr)
     if args.print_contract:
         sys.stdout.write(yaml.safe_dump(declared_contract_to_mapping(result.declared), sort_keys=False))
     if result.path is not None:

@@ -79,6 +79,13 @@ def infer(source: SourcePolicy, sidecar: Path | None = None) -> dict[str, Any]:
         inferred["commands"] = _json(meta, "command_ranges")
     if len(source.inputs) == 1 and len(source.outputs) == 1:
         inferred["onnx"] = {"input": next(iter(source.inputs)), "output": next(iter(source.outputs))}
+        inferred["reference"] = None  # one input: no clip baked into the graph
+    elif "time_step" in source.inputs:
+        raise PolicyImportError(
+            f"{source.path.name}: a holosoma motion-tracking export (a time_step input, outputs "
+            f"{sorted(source.outputs)}) returns only the anchor's reference pose, as (x, y, z, w); g1stack reads "
+            "graph references with every tracked body (BeyondMimic/mjlab exports), so this one cannot be imported yet"
+        )
     return inferred
 
 

@@ -36,6 +36,8 @@ from g1stack.version import __version__
 
 SOURCES: dict[str, str] = {
     "holosoma": "g1stack.deploy.importers.holosoma",
+    "mjlab": "g1stack.deploy.importers.mjlab",
+    "beyondmimic": "g1stack.deploy.importers.beyondmimic",
 }
 """``--from`` name → module with ``infer(source, sidecar) -> mapping``, ``check(declared, source)`` and
 ``EVIDENCE``. ``sidecar`` is the stack's own description file beside the ONNX (``--stack-config``, e.g.
@@ -52,6 +54,8 @@ class ImportResult:
     source: SourcePolicy
     path: Path | None
     """Where the imported policy was written (None for a dry run)."""
+    notes: tuple[str, ...] = ()
+    """What the stack's importer did beyond copying the file's values (e.g. figures taken at full precision)."""
 
 
 def _conflicts(inferred: Any, declared: Any, path: str = "") -> list[str]:
@@ -156,7 +160,9 @@ def _check_graph(source: SourcePolicy, spec: PolicySpec) -> None:
         raise PolicyImportError(
             f"onnx.output: the graph has no output {want_out!r} (outputs: {sorted(source.outputs)})"
         )
-    extra_inputs = sorted(set(source.inputs) - {want_in})
+    reference = spec.onnx_reference
+    fed = {want_in} | ({reference.time_step_input} if reference is not None else set())
+    extra_inputs = sorted(set(source.inputs) - fed)
     if extra_inputs:
         raise PolicyImportError(f"the graph has inputs deploy would not feed: {extra_inputs}")
     for label, shape, width in (
@@ -168,7 +174,20 @@ def _check_graph(source: SourcePolicy, spec: PolicySpec) -> None:
                 f"{label}: the declared contract gives {width} values, the graph's {label} is {list(shape)} wide"
             )
     session = ort.InferenceSession(source.model.SerializeToString(), providers=["CPUExecutionProvider"])
-    (raw,) = session.run([want_out], {want_in: np.zeros((1, spec.obs.dim), dtype=np.float32)})
+    if reference is not None:
+        from g1stack.contract.errors import ContractMismatch
+        from g1stack.deploy.policy_runtime import graph_reference
+
+        # The whole clip read back as deploy will read it: refuses a wrong frame count or a bad anchor pose now.
+        try:
+            graph_reference(session, spec, source.path, source.sha256)
+        except ContractMismatch as exc:
+            raise PolicyImportError(str(exc)) from None
+    feed = {want_in: np.zeros((1, spec.obs.dim), dtype=np.float32)}
+    if reference is not None:
+        kind = next(i.type for i in session.get_inputs() if i.name == reference.time_step_input)
+        feed[reference.time_step_input] = np.zeros((1, 1), dtype=np.int64 if kind == "tensor(int64)" else np.float32)
+    (raw,) = session.run([want_out], feed)
     if not np.all(np.isfinite(raw)):
         raise PolicyImportError("the graph returns non-finite actions for a zero observation")
 
@@ -188,11 +207,14 @@ def import_policy(
         robot = g1_robot_spec(declared.robot.variant)
     except (KeyError, ValueError) as exc:
         raise PolicyImportError(f"robot.variant: {exc}") from None
-    provenance = {"imported_from": {"stack": declared.source, "file": source.path.name, "sha256": source.sha256}}
+    module = importlib.import_module(SOURCES[stack]) if stack in SOURCES else None
+    notes = tuple(module.notes(source)) if module is not None and hasattr(module, "notes") else ()
+    origin = {"stack": declared.source, "file": source.path.name, "sha256": source.sha256}
+    provenance = {"imported_from": origin | ({"notes": list(notes)} if notes else {})}
     try:
         spec = declared.policy_spec(robot, g1stack_version=__version__, extra=provenance)
     except ValueError as exc:
         raise PolicyImportError(str(exc)) from None
     _check_graph(source, spec)
     path = write_imported(source, spec, out) if out is not None else None
-    return ImportResult(spec=spec, declared=declared, source=source, path=path)
+    return ImportResult(spec=spec, declared=declared, source=source, path=path, notes=notes)

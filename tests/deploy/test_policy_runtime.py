@@ -540,10 +540,10 @@ def test_a_clip_missing_policy_joints_is_refused(tmp_path: Path) -> None:
     assert info.value.field == "motion.joint_names"
 
 
-def test_an_anchor_term_needs_anchor_data_and_a_pelvis_anchor(tmp_path: Path) -> None:
+def test_an_anchor_term_needs_anchor_data_and_a_pelvis_or_torso_anchor(tmp_path: Path) -> None:
     terms = (*TRACKING_TERMS, "motion_anchor_ori_b")
-    path, _ = tracking_policy(tmp_path, terms=terms, anchor_body="torso_link")
-    with pytest.raises(ContractMismatch, match="forward kinematics") as info:
+    path, _ = tracking_policy(tmp_path, terms=terms, anchor_body="left_wrist_yaw_link")
+    with pytest.raises(ContractMismatch, match="only for the pelvis .* and the torso") as info:
         load(path)
     assert info.value.field == "obs.terms[6]"
     other = tmp_path / "other"
@@ -556,6 +556,32 @@ def test_an_anchor_term_needs_anchor_data_and_a_pelvis_anchor(tmp_path: Path) ->
     path, _ = tracking_policy(tmp_path, terms=(*TRACKING_TERMS, "motion_anchor_pos_b"))
     with pytest.raises(ContractMismatch, match="robot_anchor_pos_w"):
         load(path)
+
+
+def test_a_torso_anchor_reads_the_imu_carried_up_the_waist(tmp_path: Path) -> None:
+    from g1stack.contract.torso_kinematics import torso_quat_w_floats
+
+    terms = (*TRACKING_TERMS, "motion_anchor_ori_b")
+    path, _ = tracking_policy(tmp_path, terms=terms, anchor_body="torso_link")
+    runtime = load(path)
+    state = make_state()
+    waist = {"waist_yaw_joint": 0.4, "waist_roll_joint": -0.2, "waist_pitch_joint": 0.3}
+    for name, angle in waist.items():
+        state.q[NAMES.index(name)] = angle
+    tilt = np.array([math.cos(0.15), math.sin(0.15), 0.0, 0.0])  # pelvis rolled by 0.3 rad
+    state.imu_quat[:] = tilt
+    runtime.step(state)
+    want = torso_quat_w_floats(tilt.tolist(), list(waist.values()))
+    assert runtime.inputs.robot_anchor_quat_w[0].tolist() == list(want)
+    assert runtime.inputs.base_quat_wxyz is None or runtime.inputs.base_quat_wxyz[0].tolist() == tilt.tolist()
+    # The reference heading is aligned with the torso's yaw at reset (0.4 rad of waist yaw), not the pelvis's.
+    assert runtime.motion is not None and runtime.motion.anchor_quat_w is not None
+    aligned = runtime.inputs.motion_anchor_quat_w[0]
+    yaw = math.atan2(
+        2 * (aligned[0] * aligned[3] + aligned[1] * aligned[2]), 1 - 2 * (aligned[2] ** 2 + aligned[3] ** 2)
+    )
+    w, x, y, z = want
+    assert yaw == pytest.approx(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)), abs=1e-12)
 
 
 def test_a_corrupt_motion_file_with_the_right_hash_is_a_load_error(tmp_path: Path) -> None:
