@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         dest="stack",
         required=True,
         metavar="STACK",
-        help="holosoma, mjlab, beyondmimic, or yaml "
+        help="holosoma, mjlab, beyondmimic, unitree_rl_lab (with --stack-config params/deploy.yaml), or yaml "
         "(the contract says it all)",
     )
     imp.add_argument(

@@ -38,6 +38,7 @@ SOURCES: dict[str, str] = {
     "holosoma": "g1stack.deploy.importers.holosoma",
     "mjlab": "g1stack.deploy.importers.mjlab",
     "beyondmimic": "g1stack.deploy.importers.beyondmimic",
+    "unitree_rl_lab": "g1stack.deploy.importers.unitree_rl_lab",
 }
 """``--from`` name → module with ``infer(source, sidecar) -> mapping``, ``check(declared, source)`` and
 ``EVIDENCE``. ``sidecar`` is the stack's own description file beside the ONNX (``--stack-config``, e.g.

@@ -18,7 +18,7 @@ from g1stack.contract import g1_robot_spec
 from g1stack.contract.declared_contract import declare_from_policy_spec, declared_contract_to_mapping
 from g1stack.contract.metadata import policy_spec_from_metadata
 from g1stack.deploy.errors import PolicyImportError
-from g1stack.deploy.importers.pipeline import import_policy
+from g1stack.deploy.importers.pipeline import FROM_CHOICES, import_policy
 from g1stack.deploy.policy_runtime import PolicyRuntime
 from g1stack.deploy.standing_policy import build_standing_policy
 from g1stack.hw_drivers.types import RobotState
@@ -194,7 +194,7 @@ def test_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     declared = yaml.safe_load(capsys.readouterr().out)
     assert declared["format"] == "g1stack.declared_contract/1" and declared["gait_clock"]["period_s"] == 1.0
     assert main(["policy", "import", str(source), "--from", "tensorflow", "-o", str(out)]) == 2
-    assert "known sources are holosoma, yaml" in capsys.readouterr().err
+    assert f"known sources are {', '.join(FROM_CHOICES)}" in capsys.readouterr().err
     assert main(["policy", "fetch", "--list"]) == 0
     assert "holosoma_g1_29dof_loco_ppo" in capsys.readouterr().out
     assert main(["policy", "fetch", "no_such_policy"]) == 2
