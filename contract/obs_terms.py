@@ -248,29 +248,33 @@ def _motion_anchor_pos_b(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -
 
 def _motion_anchor_ori_b(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
     # q_rel = q_robot* ⊗ q_ref; the first two columns of R(q_rel), flattened row by row as BeyondMimic/mjlab do
-    # (matrix[..., :2].reshape(N, 6)): [R00, R01, R10, R11, R20, R21].
+    # (matrix[..., :2].reshape(N, 6)): [R00, R01, R10, R11, R20, R21]. R is scaled by s = 2/|q_rel|², as mjlab's
+    # matrix_from_quat does, so a quaternion that is not exactly unit (float32 IMU readings and clips: |q|² − 1 up to
+    # ~1e-7) gives the rotation's matrix, not one scaled off it by that much.
     robot, ref = inputs.robot_anchor_quat_w, inputs.motion_anchor_quat_w
     if _single_f64_quat(robot) and _single_f64_quat(ref):
         # N = 1: the same float64 operations in the same order on Python floats (bit-identical to the batched
         # path below); the numpy version costs ~35 µs per tick in 1-element temporaries.
         w, x, y, z = quat_mul_floats(quat_conjugate_floats(robot.tolist()[0]), ref.tolist()[0])
+        s = 2.0 / (w * w + x * x + y * y + z * z)
         out[0] = (
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
+            1.0 - s * (y * y + z * z),
+            s * (x * y - w * z),
+            s * (x * y + w * z),
+            1.0 - s * (x * x + z * z),
+            s * (x * z - w * y),
+            s * (y * z + w * x),
         )
         return
     q = quat_mul(quat_conjugate(robot), ref)
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    out[:, 0] = 1.0 - 2.0 * (y * y + z * z)
-    out[:, 1] = 2.0 * (x * y - w * z)
-    out[:, 2] = 2.0 * (x * y + w * z)
-    out[:, 3] = 1.0 - 2.0 * (x * x + z * z)
-    out[:, 4] = 2.0 * (x * z - w * y)
-    out[:, 5] = 2.0 * (y * z + w * x)
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    out[:, 0] = 1.0 - s * (y * y + z * z)
+    out[:, 1] = s * (x * y - w * z)
+    out[:, 2] = s * (x * y + w * z)
+    out[:, 3] = 1.0 - s * (x * x + z * z)
+    out[:, 4] = s * (x * z - w * y)
+    out[:, 5] = s * (y * z + w * x)
 
 
 # -- the registry --------------------------------------------------------------------------------------------------

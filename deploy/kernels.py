@@ -142,18 +142,19 @@ def observation(
                 x = aw * bx + ax * bw + ay * bz - az * by
                 y = aw * by - ax * bz + ay * bw + az * bx
                 z = aw * bz + ax * by - ay * bx + az * bw
+                s = 2.0 / (w * w + x * x + y * y + z * z)  # the term's 2/|q|² (obs_terms._motion_anchor_ori_b)
                 if k == 0:
-                    v = 1.0 - 2.0 * (y * y + z * z)
+                    v = 1.0 - s * (y * y + z * z)
                 elif k == 1:
-                    v = 2.0 * (x * y - w * z)
+                    v = s * (x * y - w * z)
                 elif k == 2:
-                    v = 2.0 * (x * y + w * z)
+                    v = s * (x * y + w * z)
                 elif k == 3:
-                    v = 1.0 - 2.0 * (x * x + z * z)
+                    v = 1.0 - s * (x * x + z * z)
                 elif k == 4:
-                    v = 2.0 * (x * z - w * y)
+                    v = s * (x * z - w * y)
                 else:
-                    v = 2.0 * (y * z + w * x)
+                    v = s * (y * z + w * x)
             c = col + k
             if do_clip:
                 v = _clip(v, const[lo_o + c], const[hi_o + c])
