@@ -26,6 +26,9 @@ _FIGURES = (
     ("upper", "upper", "rad"),
 )
 
+POLICY_CONTROL_FIGURES = frozenset({"default_pos", "kp", "kd"})
+"""The figures a policy with ``control_figures: policy`` owns: not compared with the robot variant's."""
+
 Shape = Sequence[int | str | None]
 """An ONNX value shape as onnxruntime reports it: ints, or a str/None for a symbolic dimension."""
 
@@ -78,6 +81,8 @@ def robot_mismatches(
         pol_idx = np.array([rc.joint_names.index(n) for n in common])
         rob_idx = np.array([robot.joint_index(n) for n in common])
         for label, attr, unit in _FIGURES:
+            if rc.control_figures == "policy" and label in POLICY_CONTROL_FIGURES:
+                continue  # the policy's own default pose and gains (RobotContract.control_figures)
             a = np.asarray(getattr(rc, label), dtype=np.float64)[pol_idx]
             b = np.asarray(getattr(robot, attr), dtype=np.float64)[rob_idx]
             bad = np.flatnonzero(~np.isclose(a, b, rtol=rtol, atol=atol))

@@ -18,6 +18,7 @@ missing key is refused naming it. The schema (``format: g1stack.declared_contrac
       default_pos: [...]              # rad, joint_names order
       kp: [...]                       # N·m/rad
       kd: [...]                       # N·m·s/rad
+      control_figures: variant        # whose default_pos/kp/kd: the variant's (checked) or the policy's own
     action:
       joint_names: [...]              # the network's output columns
       scale: 0.25                     # a number, or one per action joint
@@ -113,6 +114,9 @@ class DeclaredRobot:
     """rad, or null when taken from the variant."""
     upper: tuple[float, ...] | None
     """rad, or null when taken from the variant."""
+    control_figures: str
+    """``variant``: default_pos, kp and kd are the variant's (deploy checks them against it); ``policy``: the policy's
+    own, trained with other gains (RobotContract.control_figures)."""
 
 
 @dataclass(frozen=True)
@@ -257,6 +261,7 @@ class DeclaredContract:
             default_pos=_numbers(r.default_pos, "robot.default_pos", j),
             kp=_numbers(r.kp, "robot.kp", j),
             kd=_numbers(r.kd, "robot.kd", j),
+            control_figures=r.control_figures,
             **figures,
         )
         a = self.action
@@ -343,6 +348,7 @@ def declare_from_policy_spec(spec: PolicySpec, *, source: str) -> DeclaredContra
             effort=r.effort,
             lower=r.lower,
             upper=r.upper,
+            control_figures=r.control_figures,
         ),
         action=DeclaredAction(joint_names=a.joint_names, scale=list(a.scale), offset=list(a.offset), clip=a.clip),
         observation=DeclaredObservation(

@@ -69,7 +69,7 @@ def _robot_to_dict(r: RobotContract) -> dict[str, Any]:
         "effort": list(r.effort),
         "lower": list(r.lower),
         "upper": list(r.upper),
-    }
+    } | ({} if r.control_figures == "variant" else {"control_figures": r.control_figures})
 
 
 def _term_to_dict(t: ObsTermSpec) -> dict[str, Any]:
@@ -331,6 +331,7 @@ def _robot(o: _Obj) -> RobotContract:
         effort=o.numbers("effort"),
         lower=o.numbers("lower"),
         upper=o.numbers("upper"),
+        control_figures=o.get("control_figures", "variant"),  # written only when not the variant's
     )
 
 

@@ -34,6 +34,8 @@ from g1stack.contract.robot_spec import RobotSpec
 CONTRACT_VERSION = 2
 """Version of the contract schema this code writes and the newest it reads. v2 added ``gait_clock``; v1 documents
 (no gait clock) are still read."""
+CONTROL_FIGURES = ("variant", "policy")
+"""Who owns a RobotContract's default pose and gains (RobotContract.control_figures)."""
 
 HISTORY_LAYOUTS = ("term_major", "frame_major")
 """Known observation history layouts (see ObsSpec.history_layout)."""
@@ -163,10 +165,17 @@ class RobotContract:
     """Hard lower position limits, rad."""
     upper: tuple[float, ...]
     """Hard upper position limits, rad."""
+    control_figures: str = "variant"
+    """Whose ``default_pos``, ``kp`` and ``kd`` these are: ``"variant"``, the robot variant's (deploy refuses any
+    other); ``"policy"`` (contract v2), the policy's own, trained with other gains than g1stack's (an imported
+    unitree_rl_lab policy): deploy then checks only the variant's physical figures (effort, limits), stands the robot
+    at this default pose, and the safety layer bounds the gains (kp_max, kd_max, torque cap) as for any policy."""
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         set_(self, "variant", _str("variant", self.variant))
+        if self.control_figures not in CONTROL_FIGURES:
+            raise SpecError("control_figures", f"{self.control_figures!r} is not one of {', '.join(CONTROL_FIGURES)}")
         set_(self, "mode_machine", _int("mode_machine", self.mode_machine, minimum=0))
         set_(self, "joint_names", _names("joint_names", self.joint_names))
         n = len(self.joint_names)
@@ -573,6 +582,8 @@ class PolicySpec:
             raise SpecError("gait_clock", f"terms {gait_terms} read the gait clock, and none is declared")
         if self.gait_clock is not None and version < 2:
             raise SpecError("gait_clock", f"needs contract v2, this spec says v{version}")
+        if self.robot.control_figures != "variant" and version < 2:
+            raise SpecError("robot.control_figures", f"needs contract v2, this spec says v{version}")
         reference = self.onnx_reference
         if reference is not None:
             if not isinstance(reference, OnnxReferenceSpec):

@@ -30,6 +30,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +78,18 @@ DEFAULT_CONTROL_DT = 0.02
 
 class DaemonError(G1StackError):
     """The daemon cannot start or keep running (no state from the backend, a thread died, …)."""
+
+
+def stand_pose(robot: RobotSpec, names: Sequence[str], runtime: Any | None) -> np.ndarray:
+    """The STAND target, rad, in ``names`` (backend) order: the robot's default pose, except that a policy owning its
+    control figures (RobotContract.control_figures ``policy``, e.g. an imported unitree_rl_lab policy) is stood at
+    its own default pose, the one its observation measures from and its training started in."""
+    pose = np.array([robot.joint(n).default_pos for n in names])
+    contract = runtime.spec.robot if runtime is not None else None
+    if contract is not None and contract.control_figures == "policy":
+        own = dict(zip(contract.joint_names, contract.default_pos, strict=True))
+        pose = np.array([own.get(n, p) for n, p in zip(names, pose, strict=True)])
+    return pose
 
 
 def _figures(figures: dict[str, float]) -> str:
@@ -278,7 +291,7 @@ class Daemon:
         stand_kp, stand_kd = cfg.stand.gains(self.robot, names)
         self.machine = StateMachine(
             names,
-            default_q=np.array([self.robot.joint(n).default_pos for n in names]),
+            default_q=stand_pose(self.robot, names, self.runtime),
             stand_kp=stand_kp,
             stand_kd=stand_kd,
             damping_kd=self.safety.damping_command().kd,
@@ -472,6 +485,7 @@ class Daemon:
         obs, action = req.args["columns"]
         tick.runtime = runtime
         self.runtime = runtime
+        machine.default_q[...] = stand_pose(self.robot, machine.joint_names, runtime)
         self.blackbox.install(obs, action)
         machine.policy_ready = True
         req.reply(ok=True, state=machine.mode.name, policy=runtime.summary())

@@ -12,6 +12,7 @@ physics_dt: 0.005
 robot:
   variant: g1_29dof
   figures_from_variant: [effort, lower, upper]
+  control_figures: variant     # default pose, kp and kd are the G1's (deploy checks them)
   effort: null
   lower: null
   upper: null

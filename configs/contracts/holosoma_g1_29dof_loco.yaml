@@ -15,6 +15,7 @@ onnx: {input: actor_obs, output: action}
 robot:
   variant: g1_29dof
   figures_from_variant: [effort, lower, upper]
+  control_figures: variant     # default pose, kp and kd are the G1's (deploy checks them)
   # default_dof_angles (rad), in dof_names order: legs, waist, left arm, right arm
   default_pos: [-0.312, 0.0, 0.0, 0.669, -0.363, 0.0,
                 -0.312, 0.0, 0.0, 0.669, -0.363, 0.0,

@@ -12,6 +12,9 @@ physics_dt: 0.005             # s: velocity_env_cfg sim.dt (decimation 4 gives s
 robot:
   variant: g1_29dof           # UNITREE_G1_29DOF_CFG: the 29 SDK motors of joint_sdk_names
   figures_from_variant: [effort, lower, upper]
+  control_figures: policy      # Unitree's gains (kp 40-200) and pose, not g1stack's: deploy stands the robot at
+                              # this default pose, sends these gains (bounded by the safety layer) and checks only
+                              # effort and limits against the variant
   effort: null
   lower: null
   upper: null

@@ -20,7 +20,7 @@ import pytest
 import yaml
 
 from g1stack.cli import main
-from g1stack.contract import G1_JOINT_NAMES_SDK_ORDER, g1_robot_spec
+from g1stack.contract import G1_JOINT_NAMES_SDK_ORDER, ContractMismatch, g1_robot_spec
 from g1stack.contract.metadata import policy_spec_from_metadata
 from g1stack.deploy.errors import PolicyImportError
 from g1stack.deploy.importers.pipeline import import_policy
@@ -285,11 +285,11 @@ def test_the_imported_policy_acts_bit_for_bit_as_unitree_rl_lab_would(tmp_path: 
     source, deploy = _run_dir(tmp_path, cfg, seed=3)
     import_policy(source, stack="unitree_rl_lab", contract=_contract(), out=tmp_path / "imported.onnx",
                   sidecar=deploy)  # fmt: skip
+    # The stock G1: the policy owns its gains and pose (control_figures: policy), only effort and limits are checked.
     runtime = PolicyRuntime.load(
-        tmp_path / "imported.onnx", backend_joint_names=SDK, backend_provides=PROVIDES, robot=UNITREE_ROBOT,
-        control_dt=0.02,
+        tmp_path / "imported.onnx", backend_joint_names=SDK, backend_provides=PROVIDES, robot=ROBOT, control_dt=0.02,
     )  # fmt: skip
-    assert runtime.spec.obs.history_layout == layout
+    assert runtime.spec.obs.history_layout == layout and runtime.spec.robot.control_figures == "policy"
     cfg = yaml.safe_load(deploy.read_text())  # what the deploy reads: the rounded values
     reference = UnitreeRlLabReference(cfg, source)
     cpp = UnitreeRlLabReference(cfg, source, dtype=np.float32)
@@ -317,6 +317,26 @@ def test_the_imported_policy_acts_bit_for_bit_as_unitree_rl_lab_would(tmp_path: 
         np.testing.assert_allclose(obs32, obs, rtol=0, atol=1e-6)
         np.testing.assert_allclose(target32, target, rtol=0, atol=1e-5)
     assert seen_clip  # the joint velocity clip (±10 rad/s, before × 0.05) was exercised
+
+
+def test_the_daemon_stands_a_policy_with_its_own_gains_at_its_own_pose(run: tuple[Path, Path], tmp_path: Path) -> None:
+    from g1stack.deploy.daemon import stand_pose
+
+    source, deploy = run
+    import_policy(source, stack="unitree_rl_lab", contract=_contract(), out=tmp_path / "own.onnx", sidecar=deploy)
+    runtime = PolicyRuntime.load(
+        tmp_path / "own.onnx", backend_joint_names=SDK, backend_provides=PROVIDES, robot=ROBOT, control_dt=0.02
+    )
+    np.testing.assert_array_equal(stand_pose(ROBOT, SDK, runtime), UNITREE_ROBOT.default_pos)
+    np.testing.assert_array_equal(stand_pose(ROBOT, SDK, None), ROBOT.default_pos)
+    # Declared as the variant's figures, the same policy is refused: its pose and gains are not the G1's.
+    declared = _contract()
+    declared["robot"]["control_figures"] = "variant"
+    import_policy(source, stack="unitree_rl_lab", contract=declared, out=tmp_path / "as_g1.onnx", sidecar=deploy)
+    with pytest.raises(ContractMismatch, match=r"robot\.default_pos: joint 'left_hip_pitch_joint': policy -0\.1 rad"):
+        PolicyRuntime.load(
+            tmp_path / "as_g1.onnx", backend_joint_names=SDK, backend_provides=PROVIDES, robot=ROBOT, control_dt=0.02
+        )
 
 
 # -- refusals -------------------------------------------------------------------------------------------------------
