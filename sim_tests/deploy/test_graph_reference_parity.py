@@ -1,6 +1,6 @@
-"""A BeyondMimic/mjlab-style tracking export (torso anchor, the clip behind a time_step input), imported with
-``--from mjlab`` and run by g1stack's deploy runtime, acts bit for bit as an independent mjlab-style observation
-builder says it must. The builder is written here from mjlab 1.6's tracking task (tracking_env_cfg.py actor terms;
+"""mjlab- and BeyondMimic-format tracking exports (torso anchor, the clip behind a time_step input; BeyondMimic's in
+Isaac Lab's joint order), imported with ``--from mjlab`` / ``--from beyondmimic`` and run by g1stack's deploy
+runtime, act bit for bit as an independent mjlab-style observation builder says they must. The builder is written here from mjlab 1.6's tracking task (tracking_env_cfg.py actor terms;
 mdp/observations.py motion_anchor_ori_b: the first two columns of R(q_robot_anchor⁻¹ ⊗ q_ref_anchor), row by row;
 observation_manager.py: clip, then scale, history per term oldest first) and motion_tracking_controller's time step
 rule; it takes the torso orientation from MuJoCo's own forward kinematics and its quaternion products from MuJoCo's
@@ -15,6 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import onnxruntime as ort
+import pytest
 import yaml
 
 from g1stack.contract import g1_robot_spec
@@ -36,6 +37,8 @@ TERMS = [  # mjlab's Wo-State-Estimation actor, with a history, a scale and a cl
     ("joint_vel", 29, 0.05, (-INF, INF), 0),
     ("actions", 29, 1.0, (-INF, INF), 0),
 ]
+BEYONDMIMIC_TERMS = [(name, width, 1.0, (-INF, INF), 0) for name, width, *_ in TERMS]  # its task sets none
+ISAAC_LAB_ORDER = tuple(NAMES[i] for i in np.random.default_rng(2).permutation(29))  # not the SDK's
 FRAMES = 40
 
 
@@ -47,12 +50,22 @@ def _yaw(q: np.ndarray) -> float:
 class MjlabTrackingReference:
     """mjlab's tracking actor observation and action rule for one robot, as its deploy side computes them."""
 
-    def __init__(self, onnx_path: Path, clip: dict[str, np.ndarray], default: np.ndarray, scale: np.ndarray) -> None:
+    def __init__(
+        self,
+        onnx_path: Path,
+        clip: dict[str, np.ndarray],
+        default: np.ndarray,
+        scale: np.ndarray,
+        order: tuple[str, ...],
+        processing: list[tuple[float, float, int]],
+    ) -> None:
         self.session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
         self.model = build_g1_model(ROBOT)
         self.data = mujoco.MjData(self.model)
         self.torso = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "torso_link")
         self.clip, self.default, self.scale = clip, default, scale
+        self.index = np.array([NAMES.index(n) for n in order])  # policy column i reads SDK joint index[i]
+        self.processing = processing  # (scale, clip bound or inf, history) for base_ang_vel, joint_pos, joint_vel
         self.last = np.zeros(29, dtype=np.float32)
         self.history: list[np.ndarray] = []
         self.k = 0
@@ -87,17 +100,18 @@ class MjlabTrackingReference:
             [two_s * (i * j + k * r), 1 - two_s * (i * i + k * k), two_s * (j * k - i * r)],
             [two_s * (i * k - j * r), two_s * (j * k + i * r), 1 - two_s * (i * i + j * j)],
         ])  # fmt: skip
-        joint_pos = s.q - self.default
+        (gyro_scale, gyro_clip, _), (_, _, frames), (vel_scale, _, _) = self.processing
+        joint_pos = s.q[self.index] - self.default
         if not self.history:
-            self.history = [joint_pos] * 3  # the circular buffer starts full of the first frame
+            self.history = [joint_pos] * frames  # the circular buffer starts full of the first frame
         self.history = [*self.history[1:], joint_pos]
         parts = [
             self.clip["joint_pos"][row].astype(np.float64),
             self.clip["joint_vel"][row].astype(np.float64),
             mat[:, :2].reshape(6),
-            np.clip(s.imu_gyro, -1.0, 1.0) * 0.25,
+            np.clip(s.imu_gyro, -gyro_clip, gyro_clip) * gyro_scale,
             *self.history,
-            s.dq * 0.05,
+            s.dq[self.index] * vel_scale,
             self.last.astype(np.float64),
         ]
         obs = np.concatenate(parts).astype(np.float32)[None]
@@ -129,23 +143,33 @@ def _states(rng: np.random.Generator, ticks: int) -> list[RobotState]:
     return out
 
 
-def test_an_mjlab_tracking_export_acts_bit_for_bit_as_mjlab_says(mjlab_export, tmp_path: Path) -> None:
-    rounded = [round(v, 3) for v in ROBOT.action_scale]
+@pytest.mark.parametrize("stack", ["mjlab", "beyondmimic"])
+def test_a_tracking_export_acts_bit_for_bit_as_its_stack_says(mjlab_export, tmp_path: Path, stack: str) -> None:
+    # mjlab: the SDK joint order, per-term scale, clip and history in the metadata; BeyondMimic: Isaac Lab's joint
+    # order, the terms' processing declared by the shipped contract (none).
+    order, terms = (NAMES, TERMS) if stack == "mjlab" else (ISAAC_LAB_ORDER, BEYONDMIMIC_TERMS)
+    index = [NAMES.index(n) for n in order]
+
+    def figure(values) -> list[float]:
+        return [round(float(values[i]), 3) for i in index]
+
     source, clip = mjlab_export(
-        tmp_path / "policy.onnx", obs_terms=TERMS, joint_names=NAMES,
-        default_pos=[round(v, 3) for v in ROBOT.default_pos], kp=[round(v, 3) for v in ROBOT.kp],
-        kd=[round(v, 3) for v in ROBOT.kd], action_scale=rounded, frames=FRAMES,
+        tmp_path / "policy.onnx", obs_terms=terms, joint_names=order, default_pos=figure(ROBOT.default_pos),
+        kp=figure(ROBOT.kp), kd=figure(ROBOT.kd), action_scale=figure(ROBOT.action_scale), frames=FRAMES,
+        stack=stack,
     )  # fmt: skip
-    contract = yaml.safe_load(resolve_preset("contracts", "mjlab_g1_tracking").read_text())
-    result = import_policy(source, stack="mjlab", contract=contract, out=tmp_path / "imported.onnx")
+    name = "mjlab_g1_tracking" if stack == "mjlab" else "beyondmimic_g1_tracking"
+    contract = yaml.safe_load(resolve_preset("contracts", name).read_text())
+    result = import_policy(source, stack=stack, contract=contract, out=tmp_path / "imported.onnx")
     provides = {"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"}
     runtime = PolicyRuntime.load(
         result.path, backend_joint_names=NAMES, backend_provides=provides, robot=ROBOT, control_dt=0.02
     )
     # Training's action scale is 0.25·effort/kp at full precision; the export's 3 decimals are restored to it.
-    scale = 0.25 * np.asarray(ROBOT.effort) / np.asarray(ROBOT.kp)
-    default = np.asarray([round(v, 3) for v in ROBOT.default_pos])
-    reference = MjlabTrackingReference(source, clip, default, scale)
+    scale = (0.25 * np.asarray(ROBOT.effort) / np.asarray(ROBOT.kp))[index]
+    default = np.asarray(figure(ROBOT.default_pos))
+    processing = [(t[2], t[3][1], max(1, t[4])) for t in terms if t[0] in ("base_ang_vel", "joint_pos", "joint_vel")]
+    reference = MjlabTrackingReference(source, clip, default, scale, order, processing)
     states = _states(np.random.default_rng(11), FRAMES + 15)  # past the clip's end: the last frame holds
     runtime.reset(states[0])
     reference.reset(states[0])
@@ -156,11 +180,11 @@ def test_an_mjlab_tracking_export_acts_bit_for_bit_as_mjlab_says(mjlab_export, t
             f"tick {k}: observations differ at {np.flatnonzero(runtime.obs[0] != obs)}"
         )
         assert np.array_equal(runtime.raw_action[0], action), f"tick {k}"
-        np.testing.assert_allclose(cmd.q, default + scale * action.astype(np.float64), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(cmd.q[index], default + scale * action.astype(np.float64), rtol=0, atol=1e-12)
     assert runtime.motion_finished
 
     # Round trip: the imported policy's own declaration, imported back through the YAML path, is the same policy.
-    declared = declared_contract_to_mapping(declare_from_policy_spec(result.spec, source="mjlab"))
+    declared = declared_contract_to_mapping(declare_from_policy_spec(result.spec, source=stack))
     again = import_policy(source, stack="yaml", contract=declared, out=tmp_path / "again.onnx")
     assert again.spec.onnx_reference == result.spec.onnx_reference and again.spec.obs == result.spec.obs
     assert again.spec.action == result.spec.action and again.spec.robot == result.spec.robot
