@@ -823,6 +823,8 @@ def sim2sim_eval(
     if duration_s is None:
         spec = read_policy_spec(config.policy.path)
         clip_s = (spec.motion.num_frames - 1) / spec.motion.fps if spec.motion is not None else 0.0
+        if spec.onnx_reference is not None:  # a clip inside the graph: one frame per policy tick
+            clip_s = spec.onnx_reference.duration_s(spec.control_dt)
         duration_s = config.stand.duration_s + clip_s + 1.0
     if not (math.isfinite(duration_s) and duration_s > 0.0):
         raise EvalError(f"sim2sim duration must be > 0 s, got {duration_s!r}")

@@ -166,6 +166,34 @@ def _eval_commanded(args: argparse.Namespace, onnx_path: Path, out: Path, pertur
     return 0 if report.get("ok") else 1
 
 
+def _eval_graph_reference(args: argparse.Namespace, onnx_path: Path, out: Path, perturbation: dict) -> int:
+    """A tracking policy whose clip is in its graph: the sim2sim run through the daemon only (tilt, falls, joint error
+    to the reference, target smoothness)."""
+    from g1stack.train.eval import sim2sim_eval
+
+    sim = sim2sim_eval(
+        onnx_path, duration_s=args.duration, report_dir=out / SIM2SIM_DIR, perturbation=perturbation, render=args.render
+    )
+    report = {"policy": str(onnx_path), "sim2sim": _sim2sim_summary(sim, out / SIM2SIM_DIR / "report.json")}
+    path = out / EVAL_JSON
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(report, indent=2, default=str) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    if args.json:
+        print(json.dumps(report, indent=2, default=str))
+    else:
+        s = report["sim2sim"]
+        rms, peak = s.get("motion_rms_error_rad"), s.get("motion_max_error_rad")
+        tracking = f"joint error to the reference rms {rms:.3f} rad, max {peak:.3f} rad" if rms is not None else ""
+        tilt = s.get("max_tilt_deg")
+        print(
+            f"sim2sim: {'ok' if s.get('ok') else 'NOT ok'}, fell {s.get('fell')}, max tilt "
+            f"{'n/a' if tilt is None else f'{tilt:.1f}'}°, {s.get('safety_event_count')} safety events; {tracking}"
+        )
+        print(f"report: {path}")
+    return 0 if sim.get("ok") else 1
+
+
 def _requires(term: str) -> tuple[str, ...]:
     from g1stack.contract.obs_terms import get_term
 
@@ -215,13 +243,22 @@ def _eval(args: argparse.Namespace) -> int:
     onnx_path, _ = resolve_policy(args.policy)
     from g1stack.deploy.policy_runtime import read_policy_spec
 
-    commanded = read_policy_spec(onnx_path).motion is None  # a walk: evaluated through the daemon (--schedule)
+    spec = read_policy_spec(onnx_path)
+    in_graph = spec.onnx_reference is not None  # an imported BeyondMimic/mjlab tracker: its clip is in the graph
+    commanded = spec.motion is None and not in_graph  # a walk: evaluated through the daemon (--schedule)
     if args.schedule and not commanded:
         raise EvalError("--schedule applies to policies that track no motion (a velocity-commanded walk)")
+    if in_graph and not args.sim2sim:
+        raise EvalError(
+            f"{onnx_path.name} carries its reference clip inside the graph (an imported tracking policy): the "
+            "training-env evaluation needs a motion file; evaluate it through the deploy daemon with --sim2sim"
+        )
     out = Path(args.out) if args.out else default_out_dir(onnx_path)
     out.mkdir(parents=True, exist_ok=True)
     if commanded:
         return _eval_commanded(args, onnx_path, out, perturbation)
+    if in_graph:
+        return _eval_graph_reference(args, onnx_path, out, perturbation)
 
     report = evaluate_onnx(
         args.policy,

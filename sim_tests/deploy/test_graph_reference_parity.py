@@ -1,11 +1,14 @@
 """mjlab- and BeyondMimic-format tracking exports (torso anchor, the clip behind a time_step input; BeyondMimic's in
 Isaac Lab's joint order), imported with ``--from mjlab`` / ``--from beyondmimic`` and run by g1stack's deploy
-runtime, act bit for bit as an independent mjlab-style observation builder says they must. The builder is written here from mjlab 1.6's tracking task (tracking_env_cfg.py actor terms;
-mdp/observations.py motion_anchor_ori_b: the first two columns of R(q_robot_anchor⁻¹ ⊗ q_ref_anchor), row by row;
-observation_manager.py: clip, then scale, history per term oldest first) and motion_tracking_controller's time step
-rule; it takes the torso orientation from MuJoCo's own forward kinematics and its quaternion products from MuJoCo's
-``mju_*`` functions, so nothing of g1stack's observation code is shared. The round trip of the imported policy
-through ``policy declare`` and ``--from yaml`` is checked here too."""
+runtime, act bit for bit as an independent mjlab-style observation builder says they must.
+
+The builder is written here from mjlab 1.6's tracking task (tracking_env_cfg.py actor terms; mdp/observations.py
+motion_anchor_ori_b: the first two columns of R(q_robot_anchor⁻¹ ⊗ q_ref_anchor), row by row, with
+subtract_frame_transforms and matrix_from_quat; observation_manager.py: clip, then scale, history per term oldest
+first) and motion_tracking_controller's time step rule. It takes the torso orientation from MuJoCo's own forward
+kinematics and its quaternion products from MuJoCo's ``mju_*`` functions, so nothing of g1stack's observation code
+is shared. The round trip through ``policy declare`` and ``--from yaml``, and ``g1stack eval --sim2sim`` on such a
+policy, are checked here too."""
 
 from __future__ import annotations
 
@@ -197,3 +200,25 @@ def test_a_tracking_export_acts_bit_for_bit_as_its_stack_says(mjlab_export, tmp_
         runtime.step(s)
         twin.step(s)
         assert np.array_equal(runtime.raw_action, twin.raw_action)
+
+
+def test_g1stack_eval_runs_a_graph_reference_policy_through_the_daemon(mjlab_export, tmp_path: Path, capsys) -> None:
+    import json
+
+    from g1stack.cli import main
+
+    source, _ = mjlab_export(
+        tmp_path / "policy.onnx", obs_terms=BEYONDMIMIC_TERMS, joint_names=NAMES,
+        default_pos=[round(v, 3) for v in ROBOT.default_pos], kp=[round(v, 3) for v in ROBOT.kp],
+        kd=[round(v, 3) for v in ROBOT.kd], action_scale=[round(v, 3) for v in ROBOT.action_scale], frames=FRAMES,
+    )  # fmt: skip
+    contract = yaml.safe_load(resolve_preset("contracts", "mjlab_g1_tracking").read_text())
+    policy = import_policy(source, stack="mjlab", contract=contract, out=tmp_path / "imported.onnx").path
+    assert main(["eval", "--policy", str(policy), "--out", str(tmp_path / "eval")]) == 2
+    assert "evaluate it through the deploy daemon with --sim2sim" in capsys.readouterr().err
+    # An untrained network: it falls (exit 1), and the report still says how far it got against the graph's clip.
+    status = main(["eval", "--policy", str(policy), "--sim2sim", "--duration", "2", "--out", str(tmp_path / "eval")])
+    report = json.loads((tmp_path / "eval" / "eval.json").read_text())
+    assert status == (0 if report["sim2sim"]["ok"] else 1)
+    assert report["sim2sim"]["motion_rms_error_rad"] > 0.0 and report["sim2sim"]["max_tilt_deg"] >= 0.0
+    assert "joint error to the reference rms" in capsys.readouterr().out
