@@ -19,6 +19,7 @@ from g1stack.version import __version__
 AREAS: dict[str, str] = {
     "assets": "g1stack.assets_cli",
     "robot": "g1stack.sim.cli",
+    "sim": "g1stack.hw_drivers.serve_cli",  # `sim serve --transport dds`: the simulated G1 as a robot on the network
     "motion": "g1stack.train.motion.cli",
     "train": "g1stack.train.cli",  # registers `train` and `export`
     "eval": "g1stack.train.eval_cli",

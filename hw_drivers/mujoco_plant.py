@@ -314,6 +314,7 @@ class MuJoCoPlant:
         self._fresh_sensors = False  # data.sensordata matches the current qpos/qvel
         self._band_anchor = np.zeros(3)
         self._band_force = np.zeros(3)
+        self._band_on = self.config.hold == "band"
         self.reset()
 
     # -- state ---------------------------------------------------------------------------------------------
@@ -347,6 +348,7 @@ class MuJoCoPlant:
             height = band.height if band.height is not None else standing[2] + band.lift
             self._band_anchor[:] = (standing[0], standing[1], height)
             data.xfrc_applied[:] = 0.0
+            self._band_on = hold == "band"  # a released band is attached again
             mujoco.mj_forward(model, data)
             self._fresh_sensors = True
 
@@ -358,6 +360,24 @@ class MuJoCoPlant:
     @property
     def hold(self) -> str:
         return self.config.hold
+
+    @property
+    def band_enabled(self) -> bool:
+        """Whether the elastic band pulls now (``hold="band"`` until :meth:`set_band` releases it)."""
+        return self._band_on
+
+    def set_band(self, enabled: bool) -> None:
+        """Release (False) or re-attach (True) the elastic band of a ``hold="band"`` plant, from the next step on.
+
+        Unitree's simulator toggles its band from the keyboard the same way: hang the robot in the band while the
+        controller starts, then let it stand on its own. HardwareError on a plant held otherwise.
+        """
+        if self.config.hold != "band":
+            raise HardwareError(f"the plant is held {self.config.hold!r}: only hold='band' has a band to release")
+        with self.lock:
+            self._band_on = bool(enabled)
+            if not self._band_on:
+                self.data.xfrc_applied[self._pelvis, :3] = 0.0
 
     @property
     def band_anchor(self) -> np.ndarray:
@@ -414,14 +434,14 @@ class MuJoCoPlant:
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` steps of ``dt`` (the lock is released between steps)."""
         model, data = self.model, self.data
-        band = self.config.band if self.config.hold == "band" else None
+        band = self.config.band
         lin = slice(self._root_v, self._root_v + 3)
         pos = slice(self._root_q, self._root_q + 3)
         for _ in range(n):
             with self.lock:
                 for callback in self._callbacks:
                     callback(float(data.time))
-                if band is not None:
+                if self._band_on:  # read under the lock: set_band may release it between two steps
                     f = self._band_force
                     np.subtract(self._band_anchor, data.qpos[pos], out=f)
                     f *= band.stiffness

@@ -1,16 +1,23 @@
 """A simulated G1 on DDS: a separate process that speaks rt/lowstate and rt/lowcmd like the robot, over loopback.
 
-The peer (``python -m g1stack.hw_drivers.devices.dds_g1 --domain D``) runs a plant — the MuJoCo G1 of
-:mod:`g1stack.hw_drivers.mujoco_plant` (pelvis held fixed), or :class:`~g1stack.hw_drivers.plant.JointSpacePlant`
-without MuJoCo — in real time, and:
+The peer (``g1stack sim serve --transport dds``, or ``python -m g1stack.hw_drivers.devices.dds_g1 --domain D``)
+runs a plant — the MuJoCo G1 of :mod:`g1stack.hw_drivers.mujoco_plant`, built exactly as the sim backend builds it
+(model, 5 ms physics steps, solver settings, band), or :class:`~g1stack.hw_drivers.plant.JointSpacePlant` without
+MuJoCo — in real time (a PlantRunner thread steps the physics at wall-clock speed; LowState_ samples its latest
+state at the robot's 500 Hz), and:
 
 - publishes LowState_ at ``--rate`` Hz (500): tick = ms since the peer started, mode_machine of its variant, the
   pelvis IMU (quaternion, gyro, specific force, rpy), per motor q/dq/tau_est from the plant, the last commanded mode,
-  temperatures, voltage, error bits, the wireless-remote bytes, and the CRC;
+  temperatures, voltage, error bits, the wireless-remote bytes (``remote_input``: a file, console lines or the
+  parent), and the CRC;
 - takes every LowCmd_ from rt/lowcmd, turns it back into the C struct, checks its CRC and mode_machine — a bad CRC
   or another robot's mode_machine is ignored silently, as the robot does, and only counted — and applies each motor
   slot's law to the plant (``plant.set_motor_command``; a disabled slot, mode 0, is a free shaft). Every joint of
   the variant is driven from its slot, as on the robot: slots a backend leaves disabled go limp.
+
+Holding the robot (``--hold``): ``fixed`` pins the pelvis on a stand (the default for tests: bus checks with the feet
+in the air), ``band`` hangs it in Unitree's elastic band (released by ``--release-band-after S``, the console's
+``band off`` or ``DdsG1Device.set_band``), ``none`` leaves it free on the floor: a controller must balance it.
 
 It is a separate process because that is what the robot is: the DDS traffic really crosses a process boundary
 (discovery, matching, loss of a peer), and the peer's real-time loop does not compete with the test for the GIL.
@@ -35,6 +42,7 @@ import os
 import random
 import select
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -50,6 +58,7 @@ from g1stack.contract.robot_spec import RobotSpec
 from g1stack.hw_drivers.base import BackendTiming
 from g1stack.hw_drivers.devices.faults import CommandLog, FaultConfig
 from g1stack.hw_drivers.devices.pair import SimPair
+from g1stack.hw_drivers.devices.remote_input import RemoteFileWatcher, RemoteInput
 from g1stack.hw_drivers.types import HardwareError, JointLimits
 
 MODULE = "g1stack.hw_drivers.devices.dds_g1"
@@ -64,6 +73,9 @@ SIM_MOTOR_VOLTAGE_V = 54.0
 JOINT_SPACE_LINK_INERTIA = 0.05
 """kg·m² added to each motor's armature in the JointSpacePlant fallback (a rough link inertia)."""
 
+HOLDS = ("none", "band", "fixed")
+"""How the peer's robot is held: free on the floor, in Unitree's elastic band, or pinned on a stand (mujoco_plant)."""
+
 SIM_TIMING = BackendTiming(read_timeout_s=0.02, stale_after_s=0.1, damping_kd=2.0)
 """Backend timing of the simulated pair. The robot publishes every 2 ms from its own CPU; the peer publishes from
 a Python process sharing two cores with the test, where a 5–20 ms scheduling hiccup is routine. A 20 ms read
@@ -75,18 +87,28 @@ timeout and 100 ms staleness keep such hiccups from reading as faults while ever
 # ================================================================================================================
 
 
-def _build_plant(kind: str, robot: RobotSpec, seed: int) -> tuple[Any, str]:
-    """The peer's plant driving every joint of ``robot``; ``kind`` auto | mujoco | joint_space."""
+def _build_plant(kind: str, robot: RobotSpec, seed: int, hold: str = "fixed") -> tuple[Any, str]:
+    """The peer's plant driving every joint of ``robot``; ``kind`` auto | mujoco | joint_space.
+
+    The MuJoCo G1 is :func:`~g1stack.hw_drivers.mujoco_plant.make_g1_plant` with its defaults — the model, physics
+    settings (5 ms steps, ``sim.physics.PhysicsSettings``), band and collision rules of the sim backend — and
+    ``hold``. The joint-space fallback has no floating base, so only ``hold="fixed"`` describes it.
+    """
+    if hold not in HOLDS:
+        raise HardwareError(f"dds_g1: unknown hold {hold!r}; known: {', '.join(HOLDS)}")
     if kind in ("auto", "mujoco"):
         try:
             from g1stack.hw_drivers.mujoco_plant import make_g1_plant
         except ImportError:
-            if kind == "mujoco":
+            if kind == "mujoco" or hold != "fixed":
                 raise
         else:
-            return make_g1_plant(robot.joint_names, variant=robot.variant, seed=seed), "mujoco"
+            return make_g1_plant(robot.joint_names, hold=hold, variant=robot.variant, seed=seed), "mujoco"
     if kind not in ("auto", "joint_space"):
         raise HardwareError(f"dds_g1: unknown plant {kind!r}; known: auto, mujoco, joint_space")
+    if hold != "fixed":
+        raise HardwareError(f"dds_g1: hold {hold!r} needs the MuJoCo G1 (--plant mujoco); the joint-space plant "
+                            "has no floating base and is always on its stand (--hold fixed)")  # fmt: skip
     from g1stack.hw_drivers.plant import JointSpacePlant
 
     plant = JointSpacePlant(
@@ -122,6 +144,10 @@ class G1Peer:
         rate_hz: float,
         seed: int,
         lease_s: float | None,
+        hold: str = "fixed",
+        release_band_after_s: float | None = None,
+        remote_file: str | None = None,
+        report: Callable[[str], None] | None = None,
     ) -> None:
         from g1stack.hw_drivers.codecs.unitree_hg import LowCmdCodec, LowState, LowStateCodec
         from g1stack.hw_drivers.dds_participant import (
@@ -136,7 +162,12 @@ class G1Peer:
         self.robot = robot = g1_robot_spec(variant)
         self.mode_machine = robot.mode_machine if mode_machine is None else mode_machine
         self.period = 1.0 / rate_hz
-        self.plant, self.plant_kind = _build_plant(plant, robot, seed)
+        self.hold = hold
+        if release_band_after_s is not None and hold != "band":
+            raise HardwareError(f"dds_g1: release_band_after_s needs hold 'band', not {hold!r}")
+        self.release_band_after_s = release_band_after_s
+        self.report = report or (lambda text: print(f"dds_g1: {text}", file=sys.stderr, flush=True))
+        self.plant, self.plant_kind = _build_plant(plant, robot, seed, hold)
         self._plant_idx = self.plant.joint_index(robot.joint_names)
         self.runner = PlantRunner(self.plant)
         self.faults = FaultConfig(seed=seed)
@@ -149,7 +180,12 @@ class G1Peer:
              "lowcmd_applied", "lowcmd_crc_rejected", "lowcmd_malformed", "lowcmd_mode_machine_rejected",
              "lowcmd_mode_pr_rejected", "lowcmd_ignored_disconnected"), 0)  # fmt: skip
         self.stats["last_lowcmd_mode_machine"] = -1
-        self.remote = np.zeros(40, dtype=np.uint8)
+        self.remote = RemoteInput()
+        self._remote_watcher = (
+            RemoteFileWatcher(remote_file, self.remote, on_error=self.report) if remote_file is not None else None
+        )
+        self._first_enabled_cmd_time: float | None = None
+        """time.monotonic() of the first applied LowCmd_ enabling a motor (the band release counts from it)."""
         self._motor_mode = np.zeros(robot.num_joints, dtype=np.uint8)
         self._stuck: dict[int, tuple[float, float]] = {}
         self._stop = threading.Event()
@@ -178,6 +214,8 @@ class G1Peer:
     def run(self, control: Callable[[G1Peer], None] | None, parent_pid: int | None) -> None:
         """Publish until stopped; ``control`` (if given) runs on its own thread and may call ``stop``."""
         self.runner.start()
+        if self._remote_watcher is not None:
+            self._remote_watcher.start()
         receiver = threading.Thread(target=self._receive_loop, name="dds-g1-lowcmd", daemon=True)
         receiver.start()
         if control is not None:
@@ -188,6 +226,8 @@ class G1Peer:
             self._stop.set()
             self.reader.wake()
             receiver.join(timeout=1.0)
+            if self._remote_watcher is not None:
+                self._remote_watcher.stop()
             self.runner.stop()
             self.session.close()
 
@@ -210,12 +250,37 @@ class G1Peer:
                 if os.getppid() != parent_pid:
                     return  # the parent died: we were re-parented
             self._publish_once()
+            if self.release_band_after_s is not None:
+                self._maybe_release_band(now)
             next_t += self.period
             delay = next_t - time.monotonic()
             if delay > 0:
                 self._stop.wait(delay)
             elif delay < -self.period:
                 next_t = time.monotonic()  # fell behind (scheduler hiccup): re-base rather than burst
+
+    def _maybe_release_band(self, now: float) -> None:
+        first = self._first_enabled_cmd_time
+        if first is not None and now - first >= self.release_band_after_s:
+            self.release_band_after_s = None
+            self.set_band(False)
+
+    def set_band(self, enabled: bool) -> None:
+        """Attach or release the elastic band (``hold="band"`` only; HardwareError otherwise)."""
+        if self.plant_kind != "mujoco" or self.hold != "band":
+            raise HardwareError(f"there is no band to {'attach' if enabled else 'release'}: the robot is held "
+                                f"{self.hold!r} (start with --hold band)")  # fmt: skip
+        self.plant.set_band(enabled)
+        self.report(f"band {'attached' if enabled else 'released'} at t = {self.plant.time:.2f} s")
+
+    def pelvis(self) -> dict[str, Any]:
+        """The simulator's pelvis (privileged, for tests and the console): position m, quaternion, height, tilt °."""
+        if not hasattr(self.plant, "pelvis_pose"):
+            return {"pos": None, "quat": None, "height": None, "tilt_deg": None}
+        pos, quat = self.plant.pelvis_pose()
+        x, y = float(quat[1]), float(quat[2])
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))
+        return {"pos": pos.tolist(), "quat": quat.tolist(), "height": float(pos[2]), "tilt_deg": tilt}
 
     def _publish_once(self) -> None:
         faults, stats = self.faults, self.stats
@@ -257,7 +322,7 @@ class G1Peer:
         quat, gyro, accel = self.plant.read_imu()
         st.quaternion[:], st.gyroscope[:], st.accelerometer[:] = quat, gyro, accel
         st.rpy[:] = _rpy_from_quat(*(float(v) for v in quat))
-        st.wireless_remote[:] = self.remote
+        st.wireless_remote[:] = np.frombuffer(self.remote.raw, dtype=np.uint8)
         st.tick = int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
         frame = self._state_codec.encode(st)
         return bytes(self._state_cdr.to_cdr(frame))
@@ -293,6 +358,8 @@ class G1Peer:
                     stats["lowcmd_mode_pr_rejected"] += 1  # AB mode is not simulated
                     continue
                 on = cmd.mode == 1
+                if self._first_enabled_cmd_time is None and on.any():
+                    self._first_enabled_cmd_time = self._last_cmd_time
                 zeros = self._zeros
                 plant.set_motor_command(
                     idx, np.where(on, cmd.q, zeros), np.where(on, cmd.dq, zeros), np.where(on, cmd.kp, zeros),
@@ -330,7 +397,12 @@ class G1Peer:
             raw = request["bytes"]
             if len(raw) != 40:
                 return {"ok": False, "error": f"wireless_remote is 40 bytes, got {len(raw)}"}
-            self.remote[:] = raw
+            self.remote.set_raw(bytes(raw))
+            return {"ok": True}
+        if op == "pelvis":
+            return {"ok": True, **self.pelvis(), "time": self.plant.time}
+        if op == "band":
+            self.set_band(bool(request["enabled"]))
             return {"ok": True}
         if op == "plant":
             q, dq, tau = self.plant.read_joints(np.asarray(request["idx"], dtype=np.int64))
@@ -377,19 +449,216 @@ def _stdio_control(proto_out: Any) -> Callable[[G1Peer], None]:
     return loop
 
 
+MAX_DOMAIN_ID = 232
+"""Largest DDS domain id (the RTPS port mapping's limit; the backend refuses larger ones too)."""
+
+
+def add_peer_arguments(parser: argparse.ArgumentParser, *, hold_default: str = "fixed") -> None:
+    """The peer's options, shared by ``python -m …dds_g1`` (DdsG1Device) and ``g1stack sim serve``."""
+    parser.add_argument(
+        "--domain",
+        type=int,
+        default=1,
+        metavar="N",
+        help="DDS domain id, 0..232 (default 1, the simulators' convention; the robot uses 0)",
+    )
+    parser.add_argument(
+        "--interface",
+        default="lo",
+        help="network interface to bind (default lo: loopback only, nothing leaves 127.0.0.1)",
+    )
+    parser.add_argument(
+        "--hold",
+        choices=HOLDS,
+        default=hold_default,
+        help="none: free on the floor, it must balance; band: Unitree's elastic band holds the "
+        "pelvis; fixed: pelvis pinned on a stand, feet clear (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--release-band-after",
+        type=float,
+        default=None,
+        metavar="S",
+        help="--hold band: release the band S s after the first LowCmd_ that enables a motor "
+        "(default: keep it; `band off` on the console releases it by hand)",
+    )
+    parser.add_argument(
+        "--remote-file",
+        metavar="PATH",
+        default=None,
+        help="YAML/JSON file with the wireless-remote keys and sticks, re-read when it changes "
+        "(e.g. `keys: L2+B`; see g1stack.hw_drivers.devices.remote_input)",
+    )
+    parser.add_argument("--variant", default="g1_29dof", help="G1 variant: joints and mode_machine (%(default)s)")
+    parser.add_argument("--mode-machine", type=int, default=None, help="mode_machine to report (default: variant's)")
+    parser.add_argument(
+        "--plant",
+        default="auto",
+        choices=("auto", "mujoco", "joint_space"),
+        help="auto: the MuJoCo G1 if mujoco is installed; joint_space: no MuJoCo (--hold fixed only)",
+    )
+    parser.add_argument("--rate", type=float, default=500.0, help="LowState_ rate, Hz (default 500, the robot's)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the fault draws and sensor noise")
+    parser.add_argument("--lease", type=float, default=None, metavar="S", help="DDS lease duration, s (default 10)")
+
+
+def check_peer_arguments(args: argparse.Namespace) -> str | None:
+    """Why these peer options cannot run (one clear sentence), or None."""
+    from g1stack.contract.g1_constants import g1_variants
+
+    if not 0 <= args.domain <= MAX_DOMAIN_ID:
+        return f"--domain must be 0..{MAX_DOMAIN_ID}, got {args.domain}"
+    if args.variant not in g1_variants():
+        return f"unknown --variant {args.variant!r}; known: {', '.join(g1_variants())}"
+    try:
+        socket.if_nametoindex(args.interface)
+    except OSError:
+        names = ", ".join(name for _, name in socket.if_nameindex())
+        return f"--interface {args.interface!r} is not a network interface of this machine; it has: {names}"
+    if not (math.isfinite(args.rate) and 1.0 <= args.rate <= 2000.0):
+        return f"--rate must be 1..2000 Hz, got {args.rate}"
+    if args.lease is not None and not (math.isfinite(args.lease) and args.lease > 0.0):
+        return f"--lease must be a positive number of seconds, got {args.lease}"
+    if args.release_band_after is not None:
+        if args.hold != "band":
+            return f"--release-band-after needs --hold band (the robot is held {args.hold!r}: there is no band)"
+        if not (math.isfinite(args.release_band_after) and args.release_band_after >= 0.0):
+            return f"--release-band-after must be >= 0 s, got {args.release_band_after}"
+    if args.plant == "joint_space" and args.hold != "fixed":
+        return f"--hold {args.hold} needs the MuJoCo G1: the joint-space plant has no floating base (--hold fixed)"
+    if args.remote_file is not None:
+        from g1stack.hw_drivers.devices.remote_input import RemoteInputError, read_remote_file
+
+        try:
+            read_remote_file(args.remote_file)
+        except RemoteInputError as exc:
+            return str(exc)
+    return None
+
+
+def _console_control(peer: G1Peer) -> None:
+    """The server's console: one command per line on stdin (remote_input.CONSOLE_HELP); EOF leaves it running."""
+    from g1stack.hw_drivers.devices.remote_input import CONSOLE_HELP, PRESS_S, RemoteInputError
+
+    for line in sys.stdin:
+        words = line.split()
+        if not words:
+            continue
+        verb, rest = words[0].lower(), words[1:]
+        try:
+            if verb in ("quit", "exit", "q"):
+                peer.stop()
+                return
+            elif verb == "help":
+                print(CONSOLE_HELP, file=sys.stderr, flush=True)
+            elif verb == "press" and 1 <= len(rest) <= 2:
+                peer.remote.press(rest[0], float(rest[1]) if len(rest) == 2 else PRESS_S)
+            elif verb == "hold" and len(rest) == 1:
+                peer.remote.hold(rest[0])
+            elif verb == "release" and not rest:
+                peer.remote.release()
+            elif verb == "stick" and len(rest) == 2:
+                peer.remote.stick(rest[0], float(rest[1]))
+            elif verb == "band" and len(rest) == 1 and rest[0] in ("on", "off"):
+                peer.set_band(rest[0] == "on")
+            elif verb == "status" and not rest:
+                pelvis = peer.pelvis()
+                with peer._lock:
+                    stats = dict(peer.stats)
+                height = "n/a" if pelvis["height"] is None else f"{pelvis['height']:.3f} m"
+                tilt = "n/a" if pelvis["tilt_deg"] is None else f"{pelvis['tilt_deg']:.1f}°"
+                band = peer.plant.band_enabled if peer.hold == "band" else None
+                print(f"t {peer.plant.time:.2f} s  pelvis {height}  tilt {tilt}  hold {peer.hold}"
+                      f"{'' if band is None else ' (band on)' if band else ' (band released)'}  "
+                      f"LowState_ {stats['lowstate_published']}  LowCmd_ applied {stats['lowcmd_applied']}"
+                      f" (crc rejected {stats['lowcmd_crc_rejected']})", file=sys.stderr, flush=True)  # fmt: skip
+            else:
+                print(f"? {line.strip()!r}; `help` lists the commands", file=sys.stderr, flush=True)
+        except (RemoteInputError, HardwareError, ValueError) as exc:
+            print(f"refused: {exc}", file=sys.stderr, flush=True)
+
+
+class PelvisRecorder:
+    """Samples the simulator's pelvis at ``rate_hz`` (privileged; for sim2sim reports) and saves an npz."""
+
+    def __init__(self, peer: G1Peer, path: str, rate_hz: float = 50.0) -> None:
+        self.peer, self.path, self.period = peer, path, 1.0 / rate_hz
+        self.t: list[float] = []
+        self.pos: list[list[float]] = []
+        self.quat: list[list[float]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="dds-g1-pelvis", daemon=True)
+
+    def start(self) -> PelvisRecorder:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            pelvis = self.peer.pelvis()
+            if pelvis["pos"] is None:
+                return
+            self.pos.append(pelvis["pos"])
+            self.quat.append(pelvis["quat"])
+            self.t.append(self.peer.plant.time)
+
+    def stop_and_save(self) -> dict[str, float]:
+        """Stop sampling, write ``t`` (s, simulated), ``pos`` (T, 3) m, ``quat`` (T, 4) w,x,y,z; return a summary."""
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        n = len(self.t)
+        pos = np.asarray(self.pos[:n], dtype=np.float64).reshape(n, 3)
+        quat = np.asarray(self.quat[:n], dtype=np.float64).reshape(n, 4)
+        np.savez(self.path, t=np.asarray(self.t[:n]), pos=pos, quat=quat)
+        if not n:
+            return {"samples": 0}
+        x, y = quat[:, 1], quat[:, 2]
+        tilt = np.degrees(np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0)))
+        return {"samples": n, "min_height_m": float(pos[:, 2].min()), "max_tilt_deg": float(tilt.max())}
+
+
+def serve(args: argparse.Namespace, *, console: bool = False, pelvis_log: str | None = None) -> int:
+    """Run the simulated G1 until Ctrl-C, SIGTERM or ``quit``: what ``g1stack sim serve --transport dds`` does."""
+    problem = check_peer_arguments(args)
+    if problem is not None:
+        raise HardwareError(problem)
+    robot = g1_robot_spec(args.variant)
+    peer = G1Peer(domain_id=args.domain, interface=args.interface, variant=args.variant,
+                  mode_machine=args.mode_machine, log_joints=robot.joint_names, plant=args.plant, rate_hz=args.rate,
+                  seed=args.seed, lease_s=args.lease, hold=args.hold, release_band_after_s=args.release_band_after,
+                  remote_file=args.remote_file)  # fmt: skip
+    signal.signal(signal.SIGTERM, lambda *_: peer.stop())
+    band = ""
+    if args.hold == "band":
+        after = args.release_band_after
+        band = " (released %s)" % ("by hand: `band off`" if after is None else f"{after:g} s after the first LowCmd_")
+    print(f"g1stack sim serve: simulated G1 {args.variant} ({peer.plant_kind}, physics dt {peer.plant.dt * 1e3:g} ms) "
+          f"on DDS domain {args.domain}, interface {args.interface}: rt/lowstate at {args.rate:g} Hz, rt/lowcmd in; "
+          f"mode_machine {peer.mode_machine}; hold {args.hold}{band}.", file=sys.stderr, flush=True)  # fmt: skip
+    print("Ctrl-C stops" + ("; type `help` for the remote and band commands" if console else ""), file=sys.stderr,
+          flush=True)  # fmt: skip
+    recorder = PelvisRecorder(peer, pelvis_log).start() if pelvis_log and peer.plant_kind == "mujoco" else None
+    try:
+        with contextlib.suppress(KeyboardInterrupt):
+            peer.run(_console_control if console else None, None)
+    finally:
+        if recorder is not None:
+            summary = recorder.stop_and_save()
+            print(f"pelvis log {pelvis_log}: {json.dumps(summary)}", file=sys.stderr, flush=True)
+    stats = peer.stats
+    print(f"stopped: LowState_ published {stats['lowstate_published']}, LowCmd_ applied {stats['lowcmd_applied']}, "
+          f"CRC rejected {stats['lowcmd_crc_rejected']}, other robot's mode_machine "
+          f"{stats['lowcmd_mode_machine_rejected']}", file=sys.stderr, flush=True)  # fmt: skip
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the peer process (``python -m g1stack.hw_drivers.devices.dds_g1 --help``)."""
     parser = argparse.ArgumentParser(prog=f"python -m {MODULE}", description="A simulated G1 on rt/lowstate and "
-                                     "rt/lowcmd (Cyclone DDS), driven by the MuJoCo plant.")  # fmt: skip
-    parser.add_argument("--domain", type=int, default=1, help="DDS domain id (simulators use 1; the robot 0)")
-    parser.add_argument("--interface", default="lo", help="network interface; lo = loopback only (default)")
-    parser.add_argument("--variant", default="g1_29dof", help="G1 variant (joints, mode_machine)")
-    parser.add_argument("--mode-machine", type=int, default=None, help="mode_machine to report (default: variant's)")
+                                     "rt/lowcmd (Cyclone DDS), driven by the MuJoCo plant. Users: `g1stack sim serve "
+                                     "--transport dds`.")  # fmt: skip
+    add_peer_arguments(parser)
     parser.add_argument("--log-joints", default="", help="comma-separated joints the command log records (all)")
-    parser.add_argument("--plant", default="auto", choices=("auto", "mujoco", "joint_space"))
-    parser.add_argument("--rate", type=float, default=500.0, help="LowState_ rate, Hz")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--lease", type=float, default=None, help="DDS lease duration, s (default 10)")
     parser.add_argument(
         "--control",
         choices=("stdio", "none"),
@@ -397,29 +666,28 @@ def main(argv: list[str] | None = None) -> int:
         help="stdio: JSON control channel on stdin/stdout (used by DdsG1Device); none: run until ^C",
     )
     args = parser.parse_args(argv)
-    proto_out = None
-    if args.control == "stdio":
-        # Replies go to the original stdout; anything else printed to stdout lands on stderr instead.
-        proto_out = os.fdopen(os.dup(1), "w", buffering=1)
-        os.dup2(2, 1)
-        sys.stdout = sys.stderr
+    if args.control == "none":
+        return serve(args)
+    problem = check_peer_arguments(args)
+    if problem is not None:
+        parser.error(problem)
+    # Replies go to the original stdout; anything else printed to stdout lands on stderr instead.
+    proto_out = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
     robot = g1_robot_spec(args.variant)
     log_joints = tuple(n for n in args.log_joints.split(",") if n) or robot.joint_names
-    parent_pid = os.getppid() if args.control == "stdio" else None
     peer = G1Peer(domain_id=args.domain, interface=args.interface, variant=args.variant,
                   mode_machine=args.mode_machine, log_joints=log_joints, plant=args.plant, rate_hz=args.rate,
-                  seed=args.seed, lease_s=args.lease)  # fmt: skip
+                  seed=args.seed, lease_s=args.lease, hold=args.hold, release_band_after_s=args.release_band_after,
+                  remote_file=args.remote_file)  # fmt: skip
     signal.signal(signal.SIGTERM, lambda *_: peer.stop())
     ready = {"ready": True, "plant": peer.plant_kind, "dt": peer.plant.dt, "joints": list(robot.joint_names),
-             "mode_machine": peer.mode_machine, "pid": os.getpid()}  # fmt: skip
-    if proto_out is not None:
-        proto_out.write(json.dumps(ready) + "\n")
-        proto_out.flush()
-    else:
-        print(f"dds_g1: simulated G1 ({peer.plant_kind} plant) on domain {args.domain}, interface {args.interface}, "
-              f"mode_machine {peer.mode_machine}; Ctrl-C stops", file=sys.stderr)  # fmt: skip
+             "mode_machine": peer.mode_machine, "pid": os.getpid(), "hold": peer.hold}  # fmt: skip
+    proto_out.write(json.dumps(ready) + "\n")
+    proto_out.flush()
     with contextlib.suppress(KeyboardInterrupt):
-        peer.run(_stdio_control(proto_out) if proto_out is not None else None, parent_pid)
+        peer.run(_stdio_control(proto_out), os.getppid())
     return 0
 
 
@@ -560,6 +828,8 @@ class DdsG1Device:
         lease_s: the peer's DDS lease, s: how long the backend takes to notice a killed peer as DISCONNECTED.
         interface: ``lo`` (loopback only).
         startup_timeout_s: how long ``start`` waits for the peer to report ready, s.
+        hold: ``fixed`` (the pelvis on a stand, the default), ``band`` (elastic band) or ``none`` (free).
+        release_band_after_s: ``hold="band"``: release it this long after the first enabling LowCmd_, s.
     """
 
     def __init__(
@@ -575,8 +845,12 @@ class DdsG1Device:
         lease_s: float | None = 1.0,
         interface: str = "lo",
         startup_timeout_s: float = 30.0,
+        hold: str = "fixed",
+        release_band_after_s: float | None = None,
     ) -> None:
         self.joint_names = tuple(joint_names)
+        self.hold = hold
+        self.release_band_after_s = release_band_after_s
         self.domain_id = domain_id
         self.variant = variant
         self.mode_machine = mode_machine
@@ -614,7 +888,9 @@ class DdsG1Device:
         cmd = [sys.executable, "-m", MODULE, "--control", "stdio", "--domain", str(self.domain_id),
                "--interface", self.interface, "--variant", self.variant, "--plant", self.plant_kind,
                "--rate", str(self.rate_hz), "--seed", str(self.seed),
-               "--log-joints", ",".join(self.joint_names)]  # fmt: skip
+               "--log-joints", ",".join(self.joint_names), "--hold", self.hold]  # fmt: skip
+        if self.release_band_after_s is not None:
+            cmd += ["--release-band-after", str(self.release_band_after_s)]
         if self.mode_machine is not None:
             cmd += ["--mode-machine", str(self.mode_machine)]
         if self.lease_s is not None:
@@ -754,6 +1030,14 @@ class DdsG1Device:
         """Make the peer publish these 40 wireless-remote bytes in every LowState_ from now on."""
         self.request("remote", bytes=list(bytes(raw)))
 
+    def pelvis(self) -> dict[str, Any]:
+        """The simulator's pelvis (privileged): ``pos`` m, ``quat`` w,x,y,z, ``height`` m, ``tilt_deg``, ``time`` s."""
+        return self.request("pelvis")
+
+    def set_band(self, enabled: bool) -> None:
+        """Attach or release the peer's elastic band (``hold="band"``; HardwareError otherwise)."""
+        self.request("band", enabled=bool(enabled))
+
 
 # ================================================================================================================
 # The simulated pair
@@ -773,12 +1057,14 @@ def simulated_pair(
     timing: BackendTiming | None = None,
     backend_options: dict[str, Any] | None = None,
     startup_timeout_s: float = 30.0,
+    hold: str = "fixed",
 ) -> SimPair:
     """A UnitreeDdsBackend (built, not configured) and a started peer process on a test-unique loopback domain.
 
     ``plant``: None or ``"auto"`` (the MuJoCo G1 if available), ``"mujoco"``, ``"joint_space"`` — a name, because
     the plant lives in the peer process (a Plant object cannot be handed over). ``peer_mode_machine``: what the peer
-    reports (default: the variant's). ``backend_options``: UnitreeDdsConfig fields to override. The pair runs in
+    reports (default: the variant's). ``hold``: ``fixed`` (on a stand), ``band`` or ``none`` (free standing:
+    the MuJoCo G1 only). ``backend_options``: UnitreeDdsConfig fields to override. The pair runs in
     real time (``lock_step=False``: ``advance`` sleeps); ``pair.plant`` is a read-only view of the peer's plant.
     """
     from g1stack.hw_drivers.backends.unitree_dds import UnitreeDdsBackend, UnitreeDdsConfig
@@ -800,7 +1086,7 @@ def simulated_pair(
     )
     device = DdsG1Device(names, domain_id=domain, variant=variant, mode_machine=peer_mode_machine,
                          plant=plant or "auto", rate_hz=rate_hz, seed=seed, lease_s=lease_s,
-                         startup_timeout_s=startup_timeout_s)  # fmt: skip
+                         startup_timeout_s=startup_timeout_s, hold=hold)  # fmt: skip
     device.start()
     # state.q is the newest LowState_ (≤ one read timeout old) while the plant view is read a pipe round trip later:
     # in real time they differ by the joint's motion in between, float32 quantisation aside.
