@@ -123,6 +123,14 @@ class HardwareBackend(abc.ABC):
         """Build the backend from a parsed profile (its ``options`` parsed with profile.parse_options)."""
         raise NotImplementedError(f"{cls.__name__} cannot be built from a profile")
 
+    def buses(self) -> tuple[tuple[str, tuple[str, ...]], ...]:
+        """The buses this backend drives: (label, joint names) per bus, in bus order (every joint on exactly one).
+
+        Default: one bus carrying every joint, labelled with the backend's name. Multi-bus backends (serial ports,
+        composite parts) list each; fault messages and ``g1stack bench hw`` name buses by these labels.
+        """
+        return ((self.backend_name or type(self).__name__, self.joint_names),)
+
     # -- protocol hooks ----------------------------------------------------------------------------------------
 
     def _configure(self) -> None:  # noqa: B027 (optional hook)

@@ -263,6 +263,9 @@ class CanMitBackend(HardwareBackend):
         config = parse_options(CanMitConfig, profile.options, f"{profile.source}: options")
         return cls(profile.limits, config, timing=profile.timing)
 
+    def buses(self) -> tuple[tuple[str, tuple[str, ...]], ...]:
+        return ((f"can:{self.config.channel}", self.joint_names),)
+
     # -- configure -------------------------------------------------------------------------------------------
 
     def _configure(self) -> None:

@@ -655,6 +655,9 @@ class GoM8010Backend(HardwareBackend):
         except HardwareError as exc:
             raise HardwareError(f"{profile.source}: {exc}") from None
 
+    def buses(self) -> tuple[tuple[str, tuple[str, ...]], ...]:
+        return tuple((f"serial:{p.device}", tuple(m.joint for m in p.motors)) for p in self.options.ports)
+
     # -- what workers call (their threads) --------------------------------------------------------------------
 
     def _command_rows(self, start: int, stop: int) -> list[list[float]]:

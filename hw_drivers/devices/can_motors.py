@@ -243,7 +243,7 @@ class CanMotorDevice:
     def _process(self, batch: list[can.Message]) -> list[tuple[can.Message, float]]:
         """Apply a batch of received frames; the replies to send and their delays, s."""
         faults = self.faults
-        if faults.disconnected:
+        if faults.bus_disconnected(0):
             if not self._unplugged:
                 # Unplugged: the motors' CAN timeout fires and they zero their commands.
                 self._zero_plant(np.arange(len(self.motors)))

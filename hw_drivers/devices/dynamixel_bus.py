@@ -274,7 +274,7 @@ class DynamixelBus:
                 except OSError:  # the slave side went away: nothing to serve until it is reopened
                     time.sleep(0.001)
                     data = b""
-                if data and not self.faults.disconnected:
+                if data and not self.faults.bus_disconnected(0):
                     reader.feed(data)
                     while (packet := reader.next_packet()) is not None:
                         try:
@@ -285,7 +285,7 @@ class DynamixelBus:
             self._flush()
 
     def _flush(self) -> None:
-        if self.faults.disconnected:  # unplugged: what was still on its way is lost
+        if self.faults.bus_disconnected(0):  # unplugged: what was still on its way is lost
             self._pending.clear()
             self._out.clear()
             return

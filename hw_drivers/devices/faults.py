@@ -30,6 +30,9 @@ class FaultConfig:
     """Joints whose reported position/velocity freeze at their current values (a stuck encoder)."""
     disconnected: bool = False
     """The device answers nothing (unplugged); set back to False and it answers again."""
+    disconnected_buses: tuple[int, ...] = ()
+    """Indices of the device's buses (ports, in the backend's ``buses()`` order) that answer nothing while the
+    others go on: one cable cut. A single-bus device has bus 0."""
     motor_error_joints: tuple[str, ...] = ()
     """Joints that report a motor error bit in their replies."""
     seed: int = 0
@@ -38,6 +41,10 @@ class FaultConfig:
 
     def __post_init__(self) -> None:
         self._rng = random.Random(self.seed)
+
+    def bus_disconnected(self, index: int = 0) -> bool:
+        """Bus ``index`` of the device answers nothing (the whole device unplugged, or that bus alone)."""
+        return self.disconnected or index in self.disconnected_buses
 
     def drop(self) -> bool:
         """Draw: should this reply be dropped (disconnected counts as always)?"""

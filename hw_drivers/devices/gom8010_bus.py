@@ -327,7 +327,7 @@ class GoM8010Bus:
     def _on_bytes(self, port: _Port, data: bytes) -> None:
         if self.echo_tx:
             self._write(port, data)  # the adapter's receiver hears its own transmitter
-        if self.faults.disconnected:
+        if self.faults.bus_disconnected(port.index):
             port.rx.clear()  # the cable is cut: nothing reaches the motors
             return
         rx = port.rx
