@@ -543,7 +543,7 @@ def test_a_clip_missing_policy_joints_is_refused(tmp_path: Path) -> None:
 def test_an_anchor_term_needs_anchor_data_and_a_pelvis_or_torso_anchor(tmp_path: Path) -> None:
     terms = (*TRACKING_TERMS, "motion_anchor_ori_b")
     path, _ = tracking_policy(tmp_path, terms=terms, anchor_body="left_wrist_yaw_link")
-    with pytest.raises(ContractMismatch, match="only for the pelvis .* and the torso") as info:
+    with pytest.raises(ContractMismatch, match=r"only for the pelvis .* and the torso") as info:
         load(path)
     assert info.value.field == "obs.terms[6]"
     other = tmp_path / "other"
