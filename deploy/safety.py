@@ -910,8 +910,12 @@ class SafetyLayer:
             self._immediate.take(state.joint_fault, out=m, mode="clip")  # the method: np.take's wrapper costs µs
             if np.count_nonzero(m):
                 i, name = self._joint_name(m)
-                fault = JointFault(int(state.joint_fault[i])).name
-                self._fire(Trigger.BUS, f"joint {name} reports {fault}", joint=name, value=int(state.joint_fault[i]))
+                code = int(state.joint_fault[i])
+                fault = JointFault(code).name
+                # Every joint with that fault (a lost bus: exactly its joints), so the reason says what is unusable.
+                same = [self.joint_names[k] for k in np.flatnonzero(state.joint_fault == code)]
+                more = f" ({len(same)} joints: {', '.join(same)})" if len(same) > 1 else ""
+                self._fire(Trigger.BUS, f"joint {name} reports {fault}{more}", joint=name, value=code)
             elif self._unhealthy >= c.bus_max_unhealthy_ticks:
                 bad = np.flatnonzero(state.joint_fault)
                 detail = ", ".join(

@@ -5,12 +5,19 @@ real backend against its simulated device in this process: one write() + read() 
 motors on one virtual bus; RS-485: 29 GO-M8010-6 motors on 2 ports; Dynamixel: sync write + sync read of 14
 servos). The simulated devices answer from threads of this same process, so the figures include their
 scheduling on these 2 cores: an upper bound of the host-side cost, not a measurement of wire time.
+
+Buses in parallel (``buses_in_parallel``): the same robot split over several buses, run one bus after the other and
+with one worker per bus, measured side by side in one run (the setups are open together and take turns in blocks of
+``BLOCK`` cycles, so machine load falls on both alike): CAN, 29 MIT motors on four buses (a composite of four
+``can`` parts, ``parallel: false`` / ``true``; one bus of 29 for reference); RS-485, 29 GO-M8010-6 on two ports
+(``parallel_ports: false`` / ``true``). Each gives the medians' and p99s' ratio parallel / sequential.
 """
 
 from __future__ import annotations
 
 import platform
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -18,11 +25,14 @@ import numpy as np
 from g1stack.contract.timing_stats import median_p99 as timing_median_p99
 from g1stack.hw_drivers import registry
 from g1stack.hw_drivers.codecs import bench as codec_bench
+from g1stack.hw_drivers.devices.pair import SimPair
 from g1stack.hw_drivers.types import JointCommand
 
 PERIOD_US = 2000.0
 EXCHANGES = {"can": "can_29_motor_exchange", "serial": "rs485_bus_cycle_29_motors_2_ports",
              "dynamixel": "dynamixel_sync_write_read_14_servos"}  # fmt: skip
+BLOCK = 50
+"""Cycles each setup runs before the next one takes its turn (side-by-side comparisons)."""
 
 
 def median_p99(samples: list[float], period_us: float = PERIOD_US) -> dict[str, float]:
@@ -34,33 +44,109 @@ def median_p99(samples: list[float], period_us: float = PERIOD_US) -> dict[str, 
             "p99_fraction_of_period": round(p99 / period_us, 4), "samples": len(samples)}  # fmt: skip
 
 
+def _prepare(pair: SimPair) -> JointCommand:
+    """Configure and activate ``pair``'s backend, settle it; the damping command holding the pose it settled at."""
+    b = pair.backend
+    b.configure()
+    b.activate()
+    cmd = JointCommand.damping(b.joint_names, 0.5)
+    for _ in range(50):  # warm up and settle
+        b.write(cmd)
+        pair.advance(0.002)
+        state = b.read()
+    cmd.q[:] = state.q
+    return cmd
+
+
+def _timed(pair: SimPair, cmd: JointCommand, cycles: int, samples: list[float]) -> int:
+    """``cycles`` timed write() + read(), physics outside the timed window; appends µs; returns unhealthy reads."""
+    b, unhealthy = pair.backend, 0
+    for _ in range(cycles):
+        pair.advance(0.002)
+        t0 = time.perf_counter_ns()
+        b.write(cmd)
+        state = b.read()
+        samples.append((time.perf_counter_ns() - t0) / 1000.0)
+        unhealthy += not state.healthy
+    return unhealthy
+
+
 def exchange_timing(backend: str, cycles: int) -> dict[str, Any]:
     """Median/p99 of one write() + read() of every motor of ``backend`` against its simulated device."""
     pair = registry.simulated_pair(backend)
-    b = pair.backend
     try:
-        b.configure()
-        b.activate()
-        cmd = JointCommand.damping(b.joint_names, 0.5)
-        for _ in range(50):  # warm up and settle
-            b.write(cmd)
-            pair.advance(0.002)
-            state = b.read()
-        cmd.q[:] = state.q
-        samples, unhealthy = [], 0
-        for _ in range(cycles):
-            pair.advance(0.002)  # physics outside the timed window
-            t0 = time.perf_counter_ns()
-            b.write(cmd)
-            state = b.read()
-            samples.append((time.perf_counter_ns() - t0) / 1000.0)
-            unhealthy += not state.healthy
+        cmd = _prepare(pair)
+        samples: list[float] = []
+        unhealthy = _timed(pair, cmd, cycles, samples)
         out = median_p99(samples)
-        out["joints"] = len(b.joint_names)
+        out["joints"] = len(pair.backend.joint_names)
         out["unhealthy_reads"] = unhealthy
         return out
     finally:
         pair.close()
+
+
+def side_by_side(setups: dict[str, Callable[[], SimPair]], cycles: int, block: int = BLOCK) -> dict[str, Any]:
+    """Median/p99 of each setup's write() + read(), the setups open together and taking turns ``block`` cycles at a
+    time (``cycles`` each), so load from elsewhere falls on all of them alike."""
+    pairs: dict[str, SimPair] = {}
+    try:
+        for name, make in setups.items():
+            pairs[name] = make()
+        cmds = {name: _prepare(pair) for name, pair in pairs.items()}
+        samples: dict[str, list[float]] = {name: [] for name in pairs}
+        unhealthy = dict.fromkeys(pairs, 0)
+        done = 0
+        while done < cycles:
+            n = min(block, cycles - done)
+            for name, pair in pairs.items():
+                unhealthy[name] += _timed(pair, cmds[name], n, samples[name])
+            done += n
+        out = {}
+        for name, pair in pairs.items():
+            row = median_p99(samples[name])
+            row["joints"] = len(pair.backend.joint_names)
+            row["buses"] = [len(joints) for _, joints in pair.backend.buses()]
+            row["unhealthy_reads"] = unhealthy[name]
+            out[name] = row
+        return out
+    finally:
+        for pair in pairs.values():
+            pair.close()
+
+
+def _ratios(rows: dict[str, Any]) -> dict[str, float]:
+    par, seq = rows["parallel"], rows["sequential"]
+    return {
+        "median_ratio_parallel_to_sequential": round(par["median_us"] / seq["median_us"], 3),
+        "p99_ratio_parallel_to_sequential": round(par["p99_us"] / seq["p99_us"], 3),
+    }
+
+
+def buses_in_parallel(cycles: int) -> dict[str, Any]:
+    """The multi-bus setups, sequential vs parallel, side by side (module docstring)."""
+    from g1stack.hw_drivers.backends import composite
+    from g1stack.hw_drivers.backends.composite import g1_can_buses
+
+    can = side_by_side(
+        {
+            "one_bus": lambda: composite.simulated_pair(parts=g1_can_buses(1)),
+            "sequential": lambda: composite.simulated_pair(parts=g1_can_buses(4), parallel=False),
+            "parallel": lambda: composite.simulated_pair(parts=g1_can_buses(4), parallel=True),
+        },
+        cycles,
+    )
+    rs485 = side_by_side(
+        {
+            "sequential": lambda: registry.simulated_pair("serial", parallel_ports=False),
+            "parallel": lambda: registry.simulated_pair("serial", parallel_ports=True),
+        },
+        cycles,
+    )
+    return {
+        "can_29_motors_4_buses": {**can, **_ratios(can)},
+        "rs485_29_motors_2_ports": {**rs485, **_ratios(rs485)},
+    }
 
 
 def run(iterations: int = 5000, cycles: int = 500) -> dict[str, Any]:
@@ -71,5 +157,10 @@ def run(iterations: int = 5000, cycles: int = 500) -> dict[str, Any]:
     }
     for backend, label in EXCHANGES.items():
         results[label] = exchange_timing(backend, cycles)
+    parallel = buses_in_parallel(cycles)
+    for setup, rows in parallel.items():
+        for mode in ("sequential", "parallel"):
+            results[f"{setup}_{mode}"] = rows[mode]
     return {"period_us": PERIOD_US, "iterations": iterations, "cycles": cycles, "python": platform.python_version(),
-            "numpy": np.__version__, "machine": platform.machine(), "results": results}  # fmt: skip
+            "numpy": np.__version__, "machine": platform.machine(), "results": results,
+            "buses_in_parallel": parallel}  # fmt: skip

@@ -18,13 +18,17 @@ integers and a flag under one ``threading.Condition``.
 
 Lifecycle transitions of the part (configure, activate, deactivate, close) stay on the owner's thread: the owner
 calls :meth:`BusWorker.quiesce` first, which waits until the worker is idle with nothing pending.
+
+:class:`LostBuses` is the one rule for "this bus is gone while the others answer", shared by every multi-bus
+backend (the composite's parts, the serial backend's ports).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -180,3 +184,59 @@ class BusWorker:
                     return False
                 self._cond.wait(remaining)
             return True
+
+
+class LostBuses:
+    """Which buses of a multi-bus backend are lost: none of their joints answered for ``lost_after_s``.
+
+    A lost bus's joints — exactly those — read DISCONNECTED (the deploy safety layer damps at once on it, naming
+    the joint), and its backend stops waiting for it, so the other buses keep their cycle time; ``fault`` gets
+    one line naming the bus and its joints when it is lost and one when it answers again.
+
+    Args:
+        buses: (label, joint names) per bus, as ``HardwareBackend.buses()`` gives them.
+        lost_after_s: how long a bus may answer nothing before it is lost, s.
+        fault: records a fault line (the backend's ``_fault``).
+    """
+
+    def __init__(
+        self, buses: Sequence[tuple[str, tuple[str, ...]]], lost_after_s: float, fault: Callable[[str], None]
+    ) -> None:
+        if not (lost_after_s > 0.0 and math.isfinite(lost_after_s)):
+            raise ValueError(f"bus_lost_after_s must be > 0 s, got {lost_after_s!r}")
+        self.buses = tuple(buses)
+        self.lost_after_s = float(lost_after_s)
+        self.lost = np.zeros(len(self.buses), dtype=bool)
+        """Per bus: lost now. Shape: (num_buses,)."""
+        self.losses = 0
+        """Times a bus was lost."""
+        self.last_event = ""
+        """The last loss or recovery line (also handed to ``fault``; the backend's ``health.last_fault`` is
+        overwritten by the next joint-fault line)."""
+        self._silent_since = np.full(len(self.buses), np.nan)
+        self._fault = fault
+
+    def update(self, i: int, answered: bool, now: float) -> bool:
+        """Bus ``i`` did (``answered``) or did not bring any joint's reply in the read at ``now``; returns lost."""
+        if answered:
+            self._silent_since[i] = math.nan
+            if self.lost[i]:
+                self.lost[i] = False
+                self._note(f"bus {self.buses[i][0]} answers again")
+            return False
+        since = self._silent_since[i]
+        if math.isnan(since):
+            self._silent_since[i] = now
+        elif not self.lost[i] and now - since >= self.lost_after_s:
+            self.lost[i] = True
+            self.losses += 1
+            label, joints = self.buses[i]
+            self._note(
+                f"bus {label} lost: none of its {len(joints)} joints answered for {(now - since) * 1e3:.0f} ms; "
+                f"DISCONNECTED: {', '.join(joints)}"
+            )
+        return bool(self.lost[i])
+
+    def _note(self, line: str) -> None:
+        self.last_event = line
+        self._fault(line)

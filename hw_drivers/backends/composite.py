@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from g1stack.hw_drivers.base import BackendTiming, HardwareBackend
-from g1stack.hw_drivers.bus_workers import BusWorker
+from g1stack.hw_drivers.bus_workers import BusWorker, LostBuses
 from g1stack.hw_drivers.devices.faults import CommandLog, FaultConfig
 from g1stack.hw_drivers.devices.pair import SimPair
 from g1stack.hw_drivers.profile import BackendProfile, load_profile
@@ -105,11 +105,9 @@ class CompositeBackend(HardwareBackend):
         self._workers: list[BusWorker] = []
         # How long read() waits for the parts: the slowest part's own read timeout, plus the composite's.
         self._join_s = max(p.timing.read_timeout_s for p in parts) + self.timing.read_timeout_s
-        # Per part: when its current run of silent reads began (NaN: it answers), whether it is lost, and
-        # whether this read completed (parallel: the worker finished in time).
-        self._silent_since = np.full(len(parts), np.nan)
-        self.lost = np.zeros(len(parts), dtype=bool)
-        """Per part: lost (silent for ``bus_lost_after_s``; its joints read DISCONNECTED). Shape: (num_parts,)."""
+        part_buses = [(label, p.joint_names) for label, p in zip(self._labels, parts, strict=True)]
+        self.bus_loss = LostBuses(part_buses, bus_lost_after_s, self._fault)
+        """Which parts are lost (``bus_loss.lost``: silent for ``bus_lost_after_s``, their joints DISCONNECTED)."""
         self._done = np.zeros(len(parts), dtype=bool)
         self._answered = np.zeros(len(names), dtype=bool)
         self._scratch = np.zeros(len(names), dtype=bool)
@@ -229,9 +227,10 @@ class CompositeBackend(HardwareBackend):
                 w.post_read()
             start = time.monotonic()
             deadline = start + self._join_s
+            lost = self.bus_loss.lost
             for i, w in enumerate(self._workers):
                 # A lost bus is not waited for: the others keep their cycle time (its read is still requested).
-                done[i] = w.read_ready() if self.lost[i] else w.wait_read(deadline)
+                done[i] = w.read_ready() if lost[i] else w.wait_read(deadline)
         else:
             for part in self.parts:
                 part.read()
@@ -251,8 +250,7 @@ class CompositeBackend(HardwareBackend):
             np.not_equal(faults, _TIMEOUT, out=answered)
             np.not_equal(faults, _DISCONNECTED, out=scratch)
             answered &= scratch
-            self._track_bus(i, bool(answered.any()), now)
-            if self.lost[i]:
+            if self.bus_loss.update(i, bool(answered.any()), now):
                 faults[:] = _DISCONNECTED
         if self._imu_part is not None and done[self._imu_index]:
             ps = self._imu_part.state
@@ -266,24 +264,6 @@ class CompositeBackend(HardwareBackend):
             setattr(health, field, sum(getattr(p.health, field) for p in self.parts))
         health.backend_errors += sum(w.errors for w in self._workers)
         return fresh
-
-    def _track_bus(self, i: int, any_answer: bool, now: float) -> None:
-        """Per part: the run of silent reads, lost after ``bus_lost_after_s``, back on the first answer."""
-        if any_answer:
-            self._silent_since[i] = np.nan
-            if self.lost[i]:
-                self.lost[i] = False
-                self._fault(f"bus {self._labels[i]} answers again")
-            return
-        if math.isnan(self._silent_since[i]):
-            self._silent_since[i] = now
-        elif not self.lost[i] and now - self._silent_since[i] >= self.bus_lost_after_s:
-            self.lost[i] = True
-            joints = self.parts[i].joint_names
-            self._fault(
-                f"bus {self._labels[i]} lost: none of its {len(joints)} joints answered for "
-                f"{(now - self._silent_since[i]) * 1e3:.0f} ms; DISCONNECTED: {', '.join(joints)}"
-            )
 
     def _write(self, cmd: JointCommand) -> None:
         if self._workers:

@@ -57,6 +57,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from g1stack.hw_drivers.base import BackendTiming, HardwareBackend
+from g1stack.hw_drivers.bus_workers import LostBuses
 from g1stack.hw_drivers.codecs import gom8010 as go
 from g1stack.hw_drivers.codecs.frames import FrameError, FrameFault
 from g1stack.hw_drivers.profile import BackendProfile, parse_options
@@ -173,6 +174,14 @@ class GoM8010Options:
     port does not support it (pseudo-terminals, some adapters) — ``port_stats()`` says whether it took."""
     reopen_interval_s: float = 0.2
     """After a port fails (adapter unplugged), how often the worker tries to reopen it, s."""
+    parallel_ports: bool = True
+    """The ports' workers run their cycles at the same time (a cycle takes as long as the busiest port). False: one
+    port after the other, port 0 first (the sum of the ports; for comparison and for adapters that cannot share a
+    USB hub's bandwidth)."""
+    bus_lost_after_s: float = 0.05
+    """A port none of whose motors answered for this long is lost, s: exactly its joints read DISCONNECTED and read()
+    stops waiting for it (the other ports keep their cycle time); while it is lost, a cycle probes its first motor
+    only, so the port's worker notices within one reply timeout when it answers again."""
 
     def __post_init__(self) -> None:
         if not self.ports:
@@ -187,8 +196,8 @@ class GoM8010Options:
                 if m.joint in owner:
                     raise ValueError(f"joint {m.joint!r} is on both {owner[m.joint]} and {p.device}")
                 owner[m.joint] = p.device
-        if not (self.reply_timeout_s > 0.0 and self.reopen_interval_s > 0.0):
-            raise ValueError("reply_timeout_s and reopen_interval_s must be > 0")
+        if not (self.reply_timeout_s > 0.0 and self.reopen_interval_s > 0.0 and self.bus_lost_after_s > 0.0):
+            raise ValueError("reply_timeout_s, reopen_interval_s and bus_lost_after_s must be > 0")
         if self.frozen_replies < 0:
             raise ValueError("frozen_replies must be >= 0 (0: off)")
 
@@ -351,6 +360,9 @@ class _PortWorker:
         self.last_error = ""
         self._retry_at = 0.0
         self._flush = True
+        self.silent = False
+        """No motor of the port answered in its last cycle (the next cycle probes one motor only)."""
+        self._probe = 0
 
     # -- port handling (the first open happens in configure, on the caller's thread, to raise clearly) ---------
 
@@ -443,6 +455,8 @@ class _PortWorker:
                 if self._stop:
                     return
                 gen = self.started = self.requested
+            if not self.backend.options.parallel_ports and self.index > 0:  # ports one after the other
+                self.backend._workers[self.index - 1].wait_done(gen, time.monotonic() + self.backend._sync_timeout)
             try:
                 self._cycle()
             except Exception as exc:  # never let the worker die: a bug here shows as DISCONNECTED, with the cause
@@ -462,7 +476,19 @@ class _PortWorker:
             return
         rows = backend._command_rows(self.bus_start, self.bus_stop)
         cache_rows, cache_frames = self._cache_rows, self._cache_frames
-        for k, row in enumerate(rows):
+        n = len(rows)
+        if self.silent:
+            # Nobody answered in the last cycle: probe one motor (in turn), so that a cut cable costs one reply
+            # timeout per cycle rather than one per motor; the others did not answer either.
+            backend._store_port(self, _TIMEOUT)
+            probe = self._probe % n
+            self._probe += 1
+            order: Any = (probe,)
+        else:
+            order = range(n)
+        answered = False
+        for k in order:
+            row = rows[k]
             if row != cache_rows[k]:
                 encoded = go.encode_command(
                     self.ids[k], int(row[0]), q=row[1], dq=row[2], tau=row[3], kp=row[4], kd=row[5]
@@ -475,8 +501,11 @@ class _PortWorker:
             except (OSError, termios.error) as exc:  # tcflush raises termios.error on a dead port
                 self._lose(exc)
                 backend._store_port(self, _DISCONNECTED, first=k)
+                answered = True  # not silent: gone (DISCONNECTED, reopened by the worker)
                 break
             backend._store(self.joints[k], status, reply, time.monotonic())
+            answered |= status != _TIMEOUT
+        self.silent = not answered
         t1 = time.monotonic()
         self.durations[self.cycles % self._RING] = t1 - t0
         self.cpu[self.cycles % self._RING] = time.thread_time() - c0
@@ -646,6 +675,13 @@ class GoM8010Backend(HardwareBackend):
             self._workers.append(_PortWorker(self, i, p, start, [index[m.joint] for m in p.motors]))
             start += len(p.motors)
         self._sync_timeout = max(len(p.motors) for p in options.ports) * options.reply_timeout_s + 0.25
+        if not options.parallel_ports:  # the last port starts when all the others are done
+            self._sync_timeout = sum(len(p.motors) for p in options.ports) * options.reply_timeout_s + 0.25
+        # Lost ports (LostBuses): per port its joints (index arrays) and scratch, so read() allocates nothing.
+        self.bus_loss = LostBuses(self.buses(), options.bus_lost_after_s, self._fault)
+        self._port_joints = [np.array(w.joints, dtype=np.int64) for w in self._workers]
+        self._port_scratch = [(np.zeros(len(w.joints), np.uint8), np.zeros(len(w.joints), bool),
+                               np.zeros(len(w.joints), bool)) for w in self._workers]  # fmt: skip
 
     @classmethod
     def from_profile(cls, profile: BackendProfile) -> GoM8010Backend:
@@ -797,9 +833,11 @@ class GoM8010Backend(HardwareBackend):
             # written since); otherwise for the newest requested one.
             targets = [w.started if w.done < w.started and w.started > previous else self._gen for w in self._workers]
             self._read_gen = min(targets)
-        deadline = time.monotonic() + self.timing.read_timeout_s
-        for w, target in zip(self._workers, targets, strict=True):
-            w.wait_done(target, deadline)
+        now = time.monotonic()
+        deadline = now + self.timing.read_timeout_s
+        lost = self.bus_loss.lost
+        for i, (w, target) in enumerate(zip(self._workers, targets, strict=True)):
+            w.wait_done(target, now if lost[i] else deadline)  # a lost port is not waited for
         snap = self._snap
         with self._res_lock:
             np.copyto(snap, self._live)
@@ -826,6 +864,15 @@ class GoM8010Backend(HardwareBackend):
         np.greater(snap[_TEMP], self.options.max_temperature_c, out=mask)
         mask &= ok
         codes[mask] = JointFault.OVER_TEMPERATURE
+        now = time.monotonic()
+        for i, (idx, (port_codes, answered, scratch)) in enumerate(zip(self._port_joints, self._port_scratch,
+                                                                       strict=True)):  # fmt: skip
+            np.take(codes, idx, out=port_codes)
+            np.not_equal(port_codes, _TIMEOUT, out=answered)
+            np.not_equal(port_codes, _DISCONNECTED, out=scratch)
+            answered &= scratch
+            if self.bus_loss.update(i, bool(answered.any()), now):
+                np.put(codes, idx, _DISCONNECTED)
         np.copyto(state.joint_fault, codes)
         health = self.health
         health.timeouts += int(np.count_nonzero(codes == _TIMEOUT))

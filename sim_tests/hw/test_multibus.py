@@ -1,0 +1,134 @@
+"""Conformance of the multi-bus backends (issue 19, items 1 and 4), beside test_conformance.py's suite.
+
+Every backend that drives several buses — the composite (one part per bus: the G1 on four CAN buses, in parallel
+and one after the other; CAN legs + RS-485 arms) and the serial backend (two RS-485 ports) — against its simulated
+devices, with one bus cut (``faults.disconnected_buses``) while the others keep answering:
+
+- the state reports exactly the cut bus's joints as DISCONNECTED, every other joint OK and fresh;
+- the other buses keep cycling, and (parallel backends) the read no longer waits for the cut bus;
+- the deploy safety layer damps on it, naming the joints;
+- the bus comes back and the state is healthy again.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+
+from g1stack.deploy.safety import SafetyAction, SafetyConfig, SafetyLayer, Trigger
+from g1stack.hw_drivers import registry
+from g1stack.hw_drivers.backends import composite
+from g1stack.hw_drivers.backends.composite import CompositeBackend, g1_can_buses
+from g1stack.hw_drivers.devices.pair import SimPair
+from g1stack.hw_drivers.selftest import moderate_gains
+from g1stack.hw_drivers.types import JointCommand, JointFault, RobotState
+
+CYCLE_S = 0.002
+
+PAIRS: dict[str, Callable[[], SimPair]] = {
+    "can_4_buses": lambda: composite.simulated_pair(parts=g1_can_buses(4)),
+    "can_4_buses_sequential": lambda: composite.simulated_pair(parts=g1_can_buses(4), parallel=False),
+    "composite_can_serial": lambda: registry.simulated_pair("composite"),
+    "serial_2_ports": lambda: registry.simulated_pair("serial"),
+}
+
+
+@pytest.fixture(params=list(PAIRS))
+def active(request: pytest.FixtureRequest) -> Iterator[tuple[SimPair, JointCommand]]:
+    pair = PAIRS[request.param]()
+    try:
+        b = pair.backend
+        b.configure()
+        b.activate()
+        state = _until(pair, JointCommand.damping(b.joint_names, 0.5), lambda s: s.healthy, 3.0)
+        hold = JointCommand.zeros(b.joint_names)
+        hold.q[:] = state.q
+        hold.kp[:], hold.kd[:] = moderate_gains(b.joint_names)
+        yield pair, hold
+    finally:
+        pair.close()
+
+
+def _exchange(pair: SimPair, cmd: JointCommand) -> RobotState:
+    pair.backend.write(cmd)
+    pair.advance(CYCLE_S)
+    return pair.backend.read()
+
+
+def _until(pair: SimPair, cmd: JointCommand, predicate: Callable[[RobotState], bool], timeout_s: float) -> RobotState:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        state = _exchange(pair, cmd)
+        if predicate(state):
+            return state
+        if time.monotonic() > deadline:
+            faults = {n: JointFault(int(f)).name for n, f in zip(state.joint_names, state.joint_fault, strict=True)}
+            pytest.fail(f"not reached in {timeout_s} s: faults={faults}, last fault: {pair.backend.health.last_fault}")
+
+
+def _read_timeout_of_bus(pair: SimPair, bus: int) -> float:
+    """The read timeout the backend would wait on the cut bus if it still waited for it, s."""
+    b = pair.backend
+    if isinstance(b, CompositeBackend):
+        offsets = np.cumsum([len(p.buses()) for p in b.parts])
+        return b.parts[int(np.searchsorted(offsets, bus, side="right"))].timing.read_timeout_s
+    return b.timing.read_timeout_s
+
+
+def test_buses_list_every_joint_once(active: tuple[SimPair, JointCommand]) -> None:
+    pair, _ = active
+    buses = pair.backend.buses()
+    assert len(buses) >= 2
+    joints = [j for _, js in buses for j in js]
+    assert sorted(joints) == sorted(pair.backend.joint_names)
+    assert len({label for label, _ in buses}) == len(buses)
+
+
+def test_one_bus_cut_reports_exactly_its_joints_and_the_others_keep_cycling(
+    active: tuple[SimPair, JointCommand],
+) -> None:
+    pair, hold = active
+    b = pair.backend
+    label, cut_joints = b.buses()[1]
+    cut = np.isin(np.array(b.joint_names), cut_joints)
+    parallel = not (isinstance(b, CompositeBackend) and not b.parallel)
+
+    pair.device.faults.disconnected_buses = (1,)
+    state = _until(pair, hold, lambda s: bool(np.all(s.joint_fault[cut] == JointFault.DISCONNECTED)), 3.0)
+    assert label in b.bus_loss.last_event and "lost" in b.bus_loss.last_event
+    assert all(j in b.bus_loss.last_event for j in cut_joints)
+
+    # The other buses answer on: their joints OK and fresh every cycle, the cut bus's exactly DISCONNECTED.
+    stamps, seq = state.joint_stamp.copy(), state.seq
+    reads = []
+    for _ in range(40):
+        b.write(hold)
+        pair.advance(CYCLE_S)
+        t0 = time.monotonic()
+        state = b.read()
+        reads.append(time.monotonic() - t0)
+        assert np.all(state.joint_fault[cut] == JointFault.DISCONNECTED)
+        others = {n: JointFault(int(f)).name for n, f in zip(b.joint_names, state.joint_fault, strict=True)}
+        assert np.all(state.joint_fault[~cut] == JointFault.OK), others
+        assert not state.healthy
+    assert state.seq > seq
+    assert np.all(state.joint_stamp[~cut] > stamps[~cut]), "the answering buses' joints must stay fresh"
+    assert np.all(state.joint_stamp[cut] == stamps[cut])
+    if parallel:  # the read no longer waits for the cut bus: the others keep their cycle time
+        assert float(np.median(reads)) < _read_timeout_of_bus(pair, 1), reads
+
+    # The daemon's safety layer damps on it at once, and its reason names the unusable joints.
+    safety = SafetyLayer(SafetyConfig(), b.limits)
+    verdict = safety.check(state)
+    assert not verdict.ok and verdict.trigger is Trigger.BUS and verdict.action is SafetyAction.DAMP
+    assert verdict.joint in cut_joints and "DISCONNECTED" in verdict.reason
+    assert all(j in verdict.reason for j in cut_joints) and not any(
+        j in verdict.reason for j in b.joint_names if j not in cut_joints
+    )
+
+    pair.device.faults.disconnected_buses = ()
+    _until(pair, hold, lambda s: s.healthy, 3.0)
+    assert "answers again" in b.bus_loss.last_event and b.bus_loss.losses == 1
