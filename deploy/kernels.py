@@ -84,6 +84,7 @@ def observation(
     prog: np.ndarray,
     const: np.ndarray,
     flags: int,
+    waist: np.ndarray,
     out: np.ndarray,
 ) -> None:
     """Fill the runtime's inputs from a RobotState and write the observation (one frame, history 1).
@@ -93,7 +94,10 @@ def observation(
     index[j], (J,). inp: the runtime's float64 inputs [q J | dq J | quat 4 | gyro 3 | velocity 3 | motion row W].
     table: motion rows (K, W) (K = 0: none); row min(tick, K − 1) is copied into the motion row. last_action:
     (1, A) float32. prog: (T, 5) int64 rows (kind, frame column, size, src, aux). const: float64
-    [default_pos J | scale F | lo F | hi F]. flags: bit 0 clip, bit 1 scale. out: (1, F) float32.
+    [default_pos J | scale F | lo F | hi F]. flags: bit 0 clip, bit 1 scale, bit 2 torso anchor: the last 4 inputs
+    get the torso orientation, the IMU's carried up the waist (contract.torso_kinematics.torso_quat_w_floats, the
+    same operations), from the waist angles at q columns waist (3,) int64 (yaw, roll, pitch; −1: locked at 0).
+    out: (1, F) float32.
     """
     j = index.shape[0]
     for k in range(j):
@@ -115,6 +119,22 @@ def observation(
         mo = qo + 10
         for k in range(table.shape[1]):
             inp[mo + k] = table[r, k]
+    if (flags & 4) != 0:
+        yaw = inp[waist[0]] if waist[0] >= 0 else 0.0
+        roll = inp[waist[1]] if waist[1] >= 0 else 0.0
+        pitch = inp[waist[2]] if waist[2] >= 0 else 0.0
+        hy, hr, hp = 0.5 * yaw, 0.5 * roll, 0.5 * pitch
+        cy, sy, cr, sr = math.cos(hy), math.sin(hy), math.cos(hr), math.sin(hr)
+        cp, sp = math.cos(hp), math.sin(hp)
+        pw, px, py, pz = inp[qo], inp[qo + 1], inp[qo + 2], inp[qo + 3]
+        # torso_kinematics._compose_quat: ⊗ yaw about z, ⊗ roll about x, ⊗ pitch about y
+        w1, x1, y1, z1 = pw * cy - pz * sy, px * cy + py * sy, py * cy - px * sy, pw * sy + pz * cy
+        w2, x2, y2, z2 = w1 * cr - x1 * sr, w1 * sr + x1 * cr, y1 * cr + z1 * sr, z1 * cr - y1 * sr
+        n_in = inp.shape[0]
+        inp[n_in - 4] = w2 * cp - y2 * sp
+        inp[n_in - 3] = x2 * cp - z2 * sp
+        inp[n_in - 2] = w2 * sp + y2 * cp
+        inp[n_in - 1] = z2 * cp + x2 * sp
     f = out.shape[1]
     do_clip, do_scale = (flags & 1) != 0, (flags & 2) != 0
     so, lo_o, hi_o = j, j + f, j + 2 * f
@@ -597,7 +617,7 @@ def warm_up() -> None:
 
     idx = z(n, dtype=np.int64)
     observation(z(n), z(n), z(4), z(3), 1, idx, z(64), z(0, 4), 0, z(1, a, dtype=np.float32),
-                z(1, 5, dtype=np.int64), z(64), 0, z(1, f, dtype=np.float32))  # fmt: skip
+                z(1, 5, dtype=np.int64), z(64), 0, z(3, dtype=np.int64), z(1, f, dtype=np.float32))  # fmt: skip
     decode(z(1, f, dtype=np.float32), z(1, a, dtype=np.float32), z(1, a, dtype=np.float32), z(a + n), z(2, a), idx,
            z(5, n), z(4, n))  # fmt: skip
     for action in (z(1, a, dtype=np.float32), z(1, a)):

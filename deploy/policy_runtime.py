@@ -549,13 +549,16 @@ def _unavailable_reason(
     return f"which deploy cannot produce: no backend state or estimator fills it yet{listed}"
 
 
-def _fast_obs_program(spec: PolicySpec, j: int, a: int) -> tuple[np.ndarray, np.ndarray, int] | None:
+def _fast_obs_program(
+    spec: PolicySpec, j: int, a: int, torso_slot: int | None = None
+) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The compiled observation's program for ``spec``, or None where it does not apply (the ObsBuilder runs then).
 
     It applies to one frame of history (``max_history_length == 1``: the frame is the observation) made of the terms
     deploy can feed and the kernel knows (``_FAST_TERMS``). Returns (prog (T, 5) int64, const float64
-    [default_pos J | scale F | lo F | hi F], flags: bit 0 any clip, bit 1 any scale ≠ 1), the same per-element
-    clip and scale the ObsBuilder applies. Offsets index the runtime's ``_inputs_f64`` buffer.
+    [default_pos J | scale F | lo F | hi F], flags: bit 0 any clip, bit 1 any scale ≠ 1, bit 2 torso anchor), the
+    same per-element clip and scale the ObsBuilder applies. Offsets index the runtime's ``_inputs_f64`` buffer;
+    ``torso_slot``: where the kernel writes a torso anchor's orientation (None: the anchor is the pelvis IMU).
     """
     obs = spec.obs
     if not kernels.AVAILABLE or obs.max_history_length != 1:
@@ -571,7 +574,7 @@ def _fast_obs_program(spec: PolicySpec, j: int, a: int) -> tuple[np.ndarray, np.
         "velocity_command": (kernels.OBS_COPY, 2 * j + 7, 0),
         "motion_joint_pos": (kernels.OBS_COPY, motion, 0),
         "motion_joint_vel": (kernels.OBS_COPY, motion + j, 0),
-        "motion_anchor_ori_b": (kernels.OBS_ANCHOR_ORI, quat, motion + 2 * j + 3),
+        "motion_anchor_ori_b": (kernels.OBS_ANCHOR_ORI, quat if torso_slot is None else torso_slot, motion + 2 * j + 3),
         "phase": (kernels.OBS_COPY, motion + 2 * j + 8, 0),
     }
     rows = []
@@ -662,7 +665,8 @@ class PolicyRuntime:
         # The float64 ones are views of one buffer, [q J | dq J | quat 4 | gyro 3 | velocity 3 | motion row W], the
         # layout the compiled observation (kernels.observation) fills in one call.
         width = 2 * j + 10  # motion row: joint_pos, joint_vel, anchor pos 3, anchor quat 4, phase, sin 2πφ, cos 2πφ
-        self._inputs_f64 = np.zeros(2 * j + 10 + width)
+        # + 4: the robot anchor's orientation when it is the torso (computed from the IMU and the waist joints).
+        self._inputs_f64 = np.zeros(2 * j + 10 + width + 4)
         buf = self._inputs_f64[None, :]
         self._q = buf[:, :j]
         self._dq = buf[:, j : 2 * j]
@@ -673,7 +677,7 @@ class PolicyRuntime:
         self._velocity_command = buf[:, 2 * j + 7 : 2 * j + 10]
         # Reference motion inputs: column views of one (1, W) row, refilled each tick by one copy of a row of
         # _motion_table (see below) instead of one copy per field.
-        self._motion_row = buf[:, 2 * j + 10 :]
+        self._motion_row = buf[:, 2 * j + 10 : 2 * j + 10 + width]
         self._motion_q = self._motion_row[:, :j]
         self._motion_dq = self._motion_row[:, j : 2 * j]
         self._motion_anchor_pos = self._motion_row[:, 2 * j : 2 * j + 3]
@@ -697,7 +701,7 @@ class PolicyRuntime:
         self._robot_anchor_quat = self._quat
         """The robot anchor's orientation the anchor terms read, (1, 4): the IMU's, or the torso's (own buffer)."""
         if self._anchor_from_waist:
-            self._robot_anchor_quat = np.zeros((1, 4))
+            self._robot_anchor_quat = buf[:, -4:]
             self._robot_anchor_quat[0, 0] = 1.0
             available["robot_anchor_quat_w"] = self._robot_anchor_quat
         self._anchor_row = self._robot_anchor_quat[0]
@@ -731,8 +735,19 @@ class PolicyRuntime:
                 phase_fn(phase_in, self._builder.ctx, row[None, 2 * j + 8 :])  # N = 1, as the builder calls it
             self._motion_table = table
         self._no_table = np.zeros((0, width))
-        self._fast_obs = None if self._anchor_from_waist else _fast_obs_program(spec, j, a)
-        """(prog, const, flags) of kernels.observation for this policy's terms, None: the ObsBuilder runs."""
+        # A torso anchor compiles too where the kernel sees every waist angle the ObsBuilder path would read: each
+        # waist joint is a policy joint (a column of q) or absent from the backend (locked at 0).
+        waist_in_policy = [spec.robot.joint_names.index(n) if n in spec.robot.joint_names else -1 for n in WAIST_JOINTS]
+        compiles = all(
+            i >= 0 or n not in backend_joint_names for i, n in zip(waist_in_policy, WAIST_JOINTS, strict=True)
+        )
+        self._waist_columns = np.array(waist_in_policy, dtype=np.int64)
+        if not self._anchor_from_waist:
+            self._fast_obs = _fast_obs_program(spec, j, a)
+        else:
+            program = _fast_obs_program(spec, j, a, torso_slot=self._inputs_f64.size - 4) if compiles else None
+            self._fast_obs = None if program is None else (program[0], program[1], program[2] | 4)
+        # self._fast_obs: (prog, const, flags) of kernels.observation for this policy's terms; None: the ObsBuilder.
 
         # Row views of the (1, …) inputs, made once: indexing [0] every tick costs ~0.15 µs each.
         self._q_row, self._dq_row = self._q[0], self._dq[0]
@@ -1100,7 +1115,7 @@ class PolicyRuntime:
             table = self._motion_table if self._motion_table is not None else self._no_table
             kernels.observation(state.q, state.dq, state.imu_quat, state.imu_gyro, imu, self._policy_index,
                                 self._inputs_f64, table, self.tick, self._last_action, fast[0], fast[1], fast[2],
-                                self._obs)  # fmt: skip
+                                self._waist_columns, self._obs)  # fmt: skip
         else:
             self._fill_inputs(state)
             self._builder.compute(self.inputs)

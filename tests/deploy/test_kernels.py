@@ -116,6 +116,36 @@ def test_clipped_scaled_velocity_policy_equals_obsbuilder(tmp_path: Path) -> Non
             ref.reset(state)
 
 
+def test_a_torso_anchor_compiles_and_equals_obsbuilder(mjlab_export, tmp_path: Path) -> None:
+    # BeyondMimic's 154-value actor with its torso_link anchor: the kernel carries the IMU up the waist as
+    # contract.torso_kinematics does, and its clip (inside the graph) is read as the ObsBuilder reads it.
+    import yaml
+
+    from g1stack.deploy.importers.pipeline import import_policy
+    from g1stack.presets import resolve_preset
+
+    inf = float("inf")
+    terms = [("command", 58), ("motion_anchor_ori_b", 6), ("base_ang_vel", 3), ("joint_pos", 29), ("joint_vel", 29),
+             ("actions", 29)]  # fmt: skip
+    r3 = [list(map(lambda v: round(float(v), 3), f)) for f in (ROBOT.default_pos, ROBOT.kp, ROBOT.kd)]
+    source, _ = mjlab_export(
+        tmp_path / "bm.onnx", obs_terms=[(n, w, 1.0, (-inf, inf), 0) for n, w in terms], joint_names=NAMES,
+        default_pos=r3[0], kp=r3[1], kd=r3[2], action_scale=0.5, frames=30,
+    )  # fmt: skip
+    contract = yaml.safe_load(resolve_preset("contracts", "mjlab_g1_tracking").read_text())
+    path = import_policy(source, stack="mjlab", contract=contract, out=tmp_path / "in.onnx").path
+    rng = np.random.default_rng(5)
+    names = NAMES[::-1]
+    fast, ref = _pair(path, names)
+    assert fast._fast_obs[2] & 4  # the torso bit
+    first = _random_state(rng, names)
+    fast.reset(first)
+    ref.reset(first)
+    for _ in range(40):  # past the clip's 30 frames
+        _step_both(fast, ref, _random_state(rng, names), None)
+        _assert_same_bits(fast._robot_anchor_quat, ref._robot_anchor_quat)
+
+
 def test_history_longer_than_one_frame_keeps_the_obsbuilder(tmp_path: Path) -> None:
     spec = standing_policy_spec(ROBOT)
     terms = tuple(dataclasses.replace(t, history_length=2) for t in spec.obs.terms)
