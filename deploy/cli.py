@@ -53,7 +53,7 @@ def _register_deploy(subparsers: argparse._SubParsersAction, fmt: type) -> None:
             "  g1stack deploy --profile configs/deploy/sim_standing.yaml --keyboard\n"
             "  g1stack deploy --backend sim --headless --duration 60 --report out/sim2sim\n"
             "  g1stack deploy --backend sim --policy walk.onnx --headless --duration 20 --report out/walk\n"
-            "  g1stack deploy --profile configs/deploy/unitree_dds_sim.yaml --headless --duration 5 --report out/dds"
+            "  g1stack deploy --profile configs/deploy/unitree_dds_pair.yaml --headless --duration 5 --report out/dds"
         ),
     )
     source = deploy.add_mutually_exclusive_group(required=True)

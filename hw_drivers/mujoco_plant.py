@@ -67,7 +67,7 @@ _WELD_SOLIMP = (0.999, 0.9999, 0.001, 0.5, 2.0)
 
 @dataclass(frozen=True)
 class BandConfig:
-    """The elastic band of ``hold="band"``: ``F = stiffness·(p* − p) − damping·v`` on the pelvis, world frame."""
+    """The elastic band of ``hold="band"``: ``F = stiffness·(p* − p) − damping·v`` on ``body``, world frame."""
 
     stiffness: float = 1000.0
     """N/m. 1000 N/m carries the 33 kg robot's weight at 0.33 m of stretch."""
@@ -77,6 +77,14 @@ class BandConfig:
     """Height of the anchor point p*, m above the floor (default: the standing pelvis height + ``lift``)."""
     lift: float = 0.05
     """When ``height`` is None: how far above the standing pelvis height the anchor sits, m."""
+    body: str = ROOT_BODY
+    """The body the band pulls, at its centre of mass (p, v: that point's position and velocity). The pelvis (the
+    sim backend's band, for a robot whose joints are held) or ``torso_link``, where Unitree's simulator hooks its
+    G1: a robot whose motors are passive hangs from the torso with its legs below, where from the pelvis its upper
+    body tips over. With a body other than the pelvis, ``height`` defaults to that body's standing height + lift."""
+    release_after_s: float | None = None
+    """Release the band this long after the first motor command with any gain (kp or kd > 0), s of simulated
+    time: the robot hangs while its controller damps and stands it up, then stands on its own. None: never."""
 
     def __post_init__(self) -> None:
         if not (self.stiffness >= 0.0 and self.damping >= 0.0 and math.isfinite(self.stiffness + self.damping)):
@@ -85,6 +93,11 @@ class BandConfig:
             raise ValueError(f"band height must be a positive number of metres, got {self.height}")
         if not math.isfinite(self.lift):
             raise ValueError("band lift must be finite")
+        if not isinstance(self.body, str) or not self.body:
+            raise ValueError(f"band body must be a body name, got {self.body!r}")
+        r = self.release_after_s
+        if r is not None and not (math.isfinite(r) and r >= 0.0):
+            raise ValueError(f"band release_after_s must be >= 0 s or None, got {r}")
 
 
 @dataclass(frozen=True)
@@ -314,6 +327,14 @@ class MuJoCoPlant:
         self._fresh_sensors = False  # data.sensordata matches the current qpos/qvel
         self._band_anchor = np.zeros(3)
         self._band_force = np.zeros(3)
+        self._band_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.config.band.body)
+        if self._band_body < 0:
+            raise HardwareError(f"band body {self.config.band.body!r} is not a body of the {robot.variant} model")
+        self._band_at_root = self._band_body == self._pelvis
+        self._band_vel = np.zeros(6)
+        self._band_release_at: float | None = None
+        self.band_released_at: float | None = None
+        """Simulated time the band was released, s (None: still attached, or never had one)."""
         self._band_on = self.config.hold == "band"
         self.reset()
 
@@ -345,10 +366,14 @@ class MuJoCoPlant:
                 model.eq_data[self._weld, 3:6] = -pos
                 model.eq_data[self._weld, 6:10] = data.qpos[self._root_q + 3 : self._root_q + 7]
             band = self.config.band
+            if not self._band_at_root:  # the body's standing centre of mass, at the keyframe
+                mujoco.mj_forward(model, data)
+                standing = data.xipos[self._band_body].copy()
             height = band.height if band.height is not None else standing[2] + band.lift
             self._band_anchor[:] = (standing[0], standing[1], height)
             data.xfrc_applied[:] = 0.0
             self._band_on = hold == "band"  # a released band is attached again
+            self._band_release_at = self.band_released_at = None
             mujoco.mj_forward(model, data)
             self._fresh_sensors = True
 
@@ -376,8 +401,10 @@ class MuJoCoPlant:
             raise HardwareError(f"the plant is held {self.config.hold!r}: only hold='band' has a band to release")
         with self.lock:
             self._band_on = bool(enabled)
+            self._band_release_at = None
+            self.band_released_at = None if self._band_on else float(self.data.time)
             if not self._band_on:
-                self.data.xfrc_applied[self._pelvis, :3] = 0.0
+                self.data.xfrc_applied[self._band_body, :3] = 0.0
 
     @property
     def band_anchor(self) -> np.ndarray:
@@ -404,6 +431,10 @@ class MuJoCoPlant:
             self.cmd_kp[idx], self.cmd_kd[idx], self.cmd_tau[idx] = kp, kd, tau
             self._apply(idx)
             self._fresh_sensors = False  # the accelerometer depends on the actuator forces
+            release = self.config.band.release_after_s
+            armed = self._band_on and self._band_release_at is None and release is not None
+            if armed and (np.any(np.asarray(kp) > 0.0) or np.any(np.asarray(kd) > 0.0)):  # the controller took over
+                self._band_release_at = float(self.data.time) + release
 
     def _apply(self, idx: np.ndarray) -> None:
         """Write the commands of joints ``idx`` into their actuators (lock held)."""
@@ -441,12 +472,21 @@ class MuJoCoPlant:
             with self.lock:
                 for callback in self._callbacks:
                     callback(float(data.time))
+                if self._band_release_at is not None and data.time >= self._band_release_at:
+                    self.set_band(False)
                 if self._band_on:  # read under the lock: set_band may release it between two steps
                     f = self._band_force
-                    np.subtract(self._band_anchor, data.qpos[pos], out=f)
-                    f *= band.stiffness
-                    f -= band.damping * data.qvel[lin]
-                    data.xfrc_applied[self._pelvis, :3] = f
+                    if self._band_at_root:
+                        np.subtract(self._band_anchor, data.qpos[pos], out=f)
+                        f *= band.stiffness
+                        f -= band.damping * data.qvel[lin]
+                    else:  # the body's centre of mass, from the last step's kinematics (one step behind qpos)
+                        mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, self._band_body,
+                                                 self._band_vel, 0)  # fmt: skip
+                        np.subtract(self._band_anchor, data.xipos[self._band_body], out=f)
+                        f *= band.stiffness
+                        f -= band.damping * self._band_vel[3:]
+                    data.xfrc_applied[self._band_body, :3] = f
                 mujoco.mj_step(model, data)
                 self._fresh_sensors = False
 

@@ -69,7 +69,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     serve.add_argument(
         "--transport", type=_transport, required=True, metavar="dds", help="the robot transport to serve: dds"
     )
-    add_peer_arguments(serve, hold_default="band")
+    add_peer_arguments(serve, hold_default="band", wait_default=True)
     serve.add_argument(
         "--console",
         action=argparse.BooleanOptionalAction,

@@ -1,9 +1,9 @@
-# The deploy daemon, unchanged, on the unitree_dds backend against its simulated G1 peer over loopback:
-#   g1stack deploy --profile configs/deploy/unitree_dds_sim.yaml --headless --duration 5 --report out/dds
+# The deploy daemon, unchanged, on the unitree_dds backend against a simulated G1 peer it starts itself (tests):
+#   g1stack deploy --profile configs/deploy/unitree_dds_pair.yaml --headless --duration 5 --report out/dds
 # `hardware.simulated` starts the peer process itself (registry.simulated_pair("unitree_dds"): a test-unique DDS
 # domain on interface lo, the MuJoCo G1 with its pelvis on a stand). To drive a peer you started by hand
-# (python -m g1stack.hw_drivers.devices.dds_g1 --domain 1) use `hardware: {profile: ../hw/unitree_dds_sim.yaml}`.
-name: unitree_dds_sim
+# (`g1stack sim serve --transport dds`) with the robot's own profile, use unitree_dds_sim.yaml.
+name: unitree_dds_pair
 robot: g1_29dof
 hardware:
   simulated: unitree_dds

@@ -16,6 +16,8 @@ options:
   band_damping: 200.0            # N·s/m
   band_height: null              # m above the floor; null = standing pelvis height + band_lift
   band_lift: 0.05                # m
+  band_body: pelvis              # pelvis | torso_link (where Unitree's simulator and `g1stack sim serve` hook it)
+  band_release_after_s: null     # s (simulated) after the first command with a gain; null = never released
   fixed_lift: 0.3                # m above standing height, hold: fixed only
   gravity_compensation: null     # null = on for hold: fixed only (weightless links)
   self_collision: null           # null = off for hold: fixed only

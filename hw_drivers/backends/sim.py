@@ -85,6 +85,11 @@ class SimBackendConfig:
     """Height of the band's anchor above the floor, m (default: standing pelvis height + ``band_lift``)."""
     band_lift: float = 0.05
     """Anchor above the standing pelvis height when ``band_height`` is not given, m."""
+    band_body: str = "pelvis"
+    """The body the band pulls: ``pelvis``, or ``torso_link`` as Unitree's simulator (and ``g1stack sim serve``)
+    hooks the G1 — there a robot with passive motors hangs upright instead of tipping over its upper body."""
+    band_release_after_s: float | None = None
+    """Release the band this long after the first command with any gain, s of simulated time (null: never)."""
     fixed_lift: float = 0.3
     """``hold: fixed``: how far above its standing height the pelvis is pinned, m (the feet swing clear)."""
     gravity_compensation: bool | None = None
@@ -137,7 +142,8 @@ class SimBackendConfig:
         self.perturbation()
 
     def band_config(self) -> BandConfig:
-        return BandConfig(self.band_stiffness, self.band_damping, self.band_height, self.band_lift)
+        return BandConfig(self.band_stiffness, self.band_damping, self.band_height, self.band_lift, self.band_body,
+                          self.band_release_after_s)  # fmt: skip
 
     def noise(self) -> SensorNoise:
         return SensorNoise(
@@ -157,7 +163,8 @@ class SimBackendConfig:
 
 
 _PLANT_OPTIONS = frozenset(
-    {"variant", "hold", "band_stiffness", "band_damping", "band_height", "band_lift", "fixed_lift"}
+    {"variant", "hold", "band_stiffness", "band_damping", "band_height", "band_lift", "band_body"}
+    | {"band_release_after_s", "fixed_lift"}
     | {"gravity_compensation", "self_collision"}
     | {"mass_scale", "foot_friction", "kp_scale", "kd_scale", "effort_scale"}
     | {f.name for f in fields(SimBackendConfig) if f.name.endswith("_noise_std")}

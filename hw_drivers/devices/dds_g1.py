@@ -76,6 +76,11 @@ JOINT_SPACE_LINK_INERTIA = 0.05
 HOLDS = ("none", "band", "fixed")
 """How the peer's robot is held: free on the floor, in Unitree's elastic band, or pinned on a stand (mujoco_plant)."""
 
+BAND_BODY = "torso_link"
+"""Where the served robot's band hooks: the torso, as Unitree's simulator hooks its G1 (mujoco_plant.BandConfig.body).
+The peer's motors are passive until a LowCmd_ arrives, and a passive G1 hanging from its pelvis tips over its own
+upper body (measured: 166° in 4 s; from the torso 10°)."""
+
 SIM_TIMING = BackendTiming(read_timeout_s=0.02, stale_after_s=0.1, damping_kd=2.0)
 """Backend timing of the simulated pair. The robot publishes every 2 ms from its own CPU; the peer publishes from
 a Python process sharing two cores with the test, where a 5–20 ms scheduling hiccup is routine. A 20 ms read
@@ -87,23 +92,28 @@ timeout and 100 ms staleness keep such hiccups from reading as faults while ever
 # ================================================================================================================
 
 
-def _build_plant(kind: str, robot: RobotSpec, seed: int, hold: str = "fixed") -> tuple[Any, str]:
+def _build_plant(
+    kind: str, robot: RobotSpec, seed: int, hold: str = "fixed", release_band_after_s: float | None = None
+) -> tuple[Any, str]:
     """The peer's plant driving every joint of ``robot``; ``kind`` auto | mujoco | joint_space.
 
     The MuJoCo G1 is :func:`~g1stack.hw_drivers.mujoco_plant.make_g1_plant` with its defaults — the model, physics
-    settings (5 ms steps, ``sim.physics.PhysicsSettings``), band and collision rules of the sim backend — and
-    ``hold``. The joint-space fallback has no floating base, so only ``hold="fixed"`` describes it.
+    settings (5 ms steps, ``sim.physics.PhysicsSettings``), band spring and collision rules of the sim backend —
+    and ``hold``. The band hooks the torso (:data:`BAND_BODY`). The joint-space fallback has no floating base, so
+    only ``hold="fixed"`` describes it.
     """
     if hold not in HOLDS:
         raise HardwareError(f"dds_g1: unknown hold {hold!r}; known: {', '.join(HOLDS)}")
     if kind in ("auto", "mujoco"):
         try:
-            from g1stack.hw_drivers.mujoco_plant import make_g1_plant
+            from g1stack.hw_drivers.mujoco_plant import BandConfig, make_g1_plant
         except ImportError:
             if kind == "mujoco" or hold != "fixed":
                 raise
         else:
-            return make_g1_plant(robot.joint_names, hold=hold, variant=robot.variant, seed=seed), "mujoco"
+            band = BandConfig(body=BAND_BODY, release_after_s=release_band_after_s)
+            plant = make_g1_plant(robot.joint_names, hold=hold, variant=robot.variant, seed=seed, band=band)
+            return plant, "mujoco"
     if kind not in ("auto", "joint_space"):
         raise HardwareError(f"dds_g1: unknown plant {kind!r}; known: auto, mujoco, joint_space")
     if hold != "fixed":
@@ -148,6 +158,7 @@ class G1Peer:
         release_band_after_s: float | None = None,
         remote_file: str | None = None,
         report: Callable[[str], None] | None = None,
+        wait_for_lowcmd: bool = False,
     ) -> None:
         from g1stack.hw_drivers.codecs.unitree_hg import LowCmdCodec, LowState, LowStateCodec
         from g1stack.hw_drivers.dds_participant import (
@@ -165,9 +176,12 @@ class G1Peer:
         self.hold = hold
         if release_band_after_s is not None and hold != "band":
             raise HardwareError(f"dds_g1: release_band_after_s needs hold 'band', not {hold!r}")
-        self.release_band_after_s = release_band_after_s
         self.report = report or (lambda text: print(f"dds_g1: {text}", file=sys.stderr, flush=True))
-        self.plant, self.plant_kind = _build_plant(plant, robot, seed, hold)
+        self.plant, self.plant_kind = _build_plant(plant, robot, seed, hold, release_band_after_s)
+        self._band_reported = release_band_after_s is None
+        self.wait_for_lowcmd = wait_for_lowcmd
+        """Keep the physics still (the robot in its standing keyframe, LowState_ flowing) until the first applied
+        LowCmd_: the in-process sim backend's physics starts with its controller too."""
         self._plant_idx = self.plant.joint_index(robot.joint_names)
         self.runner = PlantRunner(self.plant)
         self.faults = FaultConfig(seed=seed)
@@ -184,8 +198,6 @@ class G1Peer:
         self._remote_watcher = (
             RemoteFileWatcher(remote_file, self.remote, on_error=self.report) if remote_file is not None else None
         )
-        self._first_enabled_cmd_time: float | None = None
-        """time.monotonic() of the first applied LowCmd_ enabling a motor (the band release counts from it)."""
         self._motor_mode = np.zeros(robot.num_joints, dtype=np.uint8)
         self._stuck: dict[int, tuple[float, float]] = {}
         self._stop = threading.Event()
@@ -213,7 +225,8 @@ class G1Peer:
 
     def run(self, control: Callable[[G1Peer], None] | None, parent_pid: int | None) -> None:
         """Publish until stopped; ``control`` (if given) runs on its own thread and may call ``stop``."""
-        self.runner.start()
+        if not self.wait_for_lowcmd:
+            self.runner.start()
         if self._remote_watcher is not None:
             self._remote_watcher.start()
         receiver = threading.Thread(target=self._receive_loop, name="dds-g1-lowcmd", daemon=True)
@@ -250,8 +263,9 @@ class G1Peer:
                 if os.getppid() != parent_pid:
                     return  # the parent died: we were re-parented
             self._publish_once()
-            if self.release_band_after_s is not None:
-                self._maybe_release_band(now)
+            if not self._band_reported and self.plant.band_released_at is not None:
+                self._band_reported = True
+                self.report(f"band released at t = {self.plant.band_released_at:.2f} s (simulated)")
             next_t += self.period
             delay = next_t - time.monotonic()
             if delay > 0:
@@ -259,18 +273,13 @@ class G1Peer:
             elif delay < -self.period:
                 next_t = time.monotonic()  # fell behind (scheduler hiccup): re-base rather than burst
 
-    def _maybe_release_band(self, now: float) -> None:
-        first = self._first_enabled_cmd_time
-        if first is not None and now - first >= self.release_band_after_s:
-            self.release_band_after_s = None
-            self.set_band(False)
-
     def set_band(self, enabled: bool) -> None:
         """Attach or release the elastic band (``hold="band"`` only; HardwareError otherwise)."""
         if self.plant_kind != "mujoco" or self.hold != "band":
             raise HardwareError(f"there is no band to {'attach' if enabled else 'release'}: the robot is held "
                                 f"{self.hold!r} (start with --hold band)")  # fmt: skip
         self.plant.set_band(enabled)
+        self._band_reported = True
         self.report(f"band {'attached' if enabled else 'released'} at t = {self.plant.time:.2f} s")
 
     def pelvis(self) -> dict[str, Any]:
@@ -358,8 +367,6 @@ class G1Peer:
                     stats["lowcmd_mode_pr_rejected"] += 1  # AB mode is not simulated
                     continue
                 on = cmd.mode == 1
-                if self._first_enabled_cmd_time is None and on.any():
-                    self._first_enabled_cmd_time = self._last_cmd_time
                 zeros = self._zeros
                 plant.set_motor_command(
                     idx, np.where(on, cmd.q, zeros), np.where(on, cmd.dq, zeros), np.where(on, cmd.kp, zeros),
@@ -372,6 +379,10 @@ class G1Peer:
                 self.log.set_enabled(np.flatnonzero(on_log), True)
                 self.log.set_enabled(np.flatnonzero(~on_log), False)
                 stats["lowcmd_applied"] += 1
+                if self.wait_for_lowcmd:
+                    self.wait_for_lowcmd = False
+                    self.runner.start()
+                    self.report("first LowCmd_ applied: the physics runs")
 
     # -- control requests --------------------------------------------------------------------------------------
 
@@ -453,7 +464,9 @@ MAX_DOMAIN_ID = 232
 """Largest DDS domain id (the RTPS port mapping's limit; the backend refuses larger ones too)."""
 
 
-def add_peer_arguments(parser: argparse.ArgumentParser, *, hold_default: str = "fixed") -> None:
+def add_peer_arguments(
+    parser: argparse.ArgumentParser, *, hold_default: str = "fixed", wait_default: bool = False
+) -> None:
     """The peer's options, shared by ``python -m …dds_g1`` (DdsG1Device) and ``g1stack sim serve``."""
     parser.add_argument(
         "--domain",
@@ -479,7 +492,7 @@ def add_peer_arguments(parser: argparse.ArgumentParser, *, hold_default: str = "
         type=float,
         default=None,
         metavar="S",
-        help="--hold band: release the band S s after the first LowCmd_ that enables a motor "
+        help="--hold band: release the band S s (simulated) after the first LowCmd_ with any motor gain "
         "(default: keep it; `band off` on the console releases it by hand)",
     )
     parser.add_argument(
@@ -488,6 +501,13 @@ def add_peer_arguments(parser: argparse.ArgumentParser, *, hold_default: str = "
         default=None,
         help="YAML/JSON file with the wireless-remote keys and sticks, re-read when it changes "
         "(e.g. `keys: L2+B`; see g1stack.hw_drivers.devices.remote_input)",
+    )
+    parser.add_argument(
+        "--wait-for-lowcmd",
+        action=argparse.BooleanOptionalAction,
+        default=wait_default,
+        help="hold the physics still, the robot standing in its keyframe, until the first LowCmd_ is applied (as the "
+        "in-process sim backend starts with its controller; LowState_ flows meanwhile) (default: %(default)s)",
     )
     parser.add_argument("--variant", default="g1_29dof", help="G1 variant: joints and mode_machine (%(default)s)")
     parser.add_argument("--mode-machine", type=int, default=None, help="mode_machine to report (default: variant's)")
@@ -626,7 +646,7 @@ def serve(args: argparse.Namespace, *, console: bool = False, pelvis_log: str | 
     peer = G1Peer(domain_id=args.domain, interface=args.interface, variant=args.variant,
                   mode_machine=args.mode_machine, log_joints=robot.joint_names, plant=args.plant, rate_hz=args.rate,
                   seed=args.seed, lease_s=args.lease, hold=args.hold, release_band_after_s=args.release_band_after,
-                  remote_file=args.remote_file)  # fmt: skip
+                  remote_file=args.remote_file, wait_for_lowcmd=args.wait_for_lowcmd)  # fmt: skip
     signal.signal(signal.SIGTERM, lambda *_: peer.stop())
     band = ""
     if args.hold == "band":
@@ -680,7 +700,7 @@ def main(argv: list[str] | None = None) -> int:
     peer = G1Peer(domain_id=args.domain, interface=args.interface, variant=args.variant,
                   mode_machine=args.mode_machine, log_joints=log_joints, plant=args.plant, rate_hz=args.rate,
                   seed=args.seed, lease_s=args.lease, hold=args.hold, release_band_after_s=args.release_band_after,
-                  remote_file=args.remote_file)  # fmt: skip
+                  remote_file=args.remote_file, wait_for_lowcmd=args.wait_for_lowcmd)  # fmt: skip
     signal.signal(signal.SIGTERM, lambda *_: peer.stop())
     ready = {"ready": True, "plant": peer.plant_kind, "dt": peer.plant.dt, "joints": list(robot.joint_names),
              "mode_machine": peer.mode_machine, "pid": os.getpid(), "hold": peer.hold}  # fmt: skip

@@ -94,7 +94,7 @@ def test_sigterm_ends_a_daemon_process_with_the_damping_command(tmp_path: Path, 
 @pytest.mark.slow
 @pytest.mark.dds
 def test_the_same_daemon_drives_the_unitree_dds_simulated_g1(tmp_path: Path, short_dir: Path) -> None:
-    config = load_deploy_config(REPO / "configs" / "deploy" / "unitree_dds_sim.yaml")
+    config = load_deploy_config(REPO / "configs" / "deploy" / "unitree_dds_pair.yaml")
     config = config.replace(control=ControlConfig(socket=str(short_dir / "d.sock")))
     daemon = Daemon(config, session_dir=tmp_path, console_log=False)
     daemon.start()

@@ -32,7 +32,7 @@ def short_dir() -> Iterator[Path]:
 
 
 def test_the_dds_daemon_with_the_writer_in_its_own_process(tmp_path: Path, short_dir: Path) -> None:
-    config = load_deploy_config(REPO / "configs" / "deploy" / "unitree_dds_sim.yaml")
+    config = load_deploy_config(REPO / "configs" / "deploy" / "unitree_dds_pair.yaml")
     config = config.replace(
         control=ControlConfig(socket=str(short_dir / "d.sock")),
         loop=dataclasses.replace(config.loop, writer_process=True),
