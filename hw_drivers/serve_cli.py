@@ -86,17 +86,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from g1stack.hw_drivers.registry import unavailable_reason
-
-    reason = unavailable_reason("unitree_dds")
-    if reason is not None:
-        print(f"g1stack: error: sim serve --transport dds needs cyclonedds: {reason}", file=sys.stderr)
-        return 2
     from g1stack.hw_drivers.devices.dds_g1 import check_peer_arguments, serve
+    from g1stack.hw_drivers.registry import unavailable_reason
 
     problem = check_peer_arguments(args)
     if problem is not None:
         print(f"g1stack sim serve: error: {problem}", file=sys.stderr)
+        return 2
+    reason = unavailable_reason("unitree_dds")
+    if reason is not None:
+        print(f"g1stack sim serve: error: --transport dds needs cyclonedds: {reason}", file=sys.stderr)
         return 2
     console = sys.stdin.isatty() if args.console is None else args.console
     return serve(args, console=console, pelvis_log=args.pelvis_log)

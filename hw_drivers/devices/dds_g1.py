@@ -76,6 +76,9 @@ JOINT_SPACE_LINK_INERTIA = 0.05
 HOLDS = ("none", "band", "fixed")
 """How the peer's robot is held: free on the floor, in Unitree's elastic band, or pinned on a stand (mujoco_plant)."""
 
+GRAVITY = 9.81
+"""m/s², the magnitude of the physics settings' gravity (sim.physics.PhysicsSettings)."""
+
 BAND_BODY = "torso_link"
 """Where the served robot's band hooks: the torso, as Unitree's simulator hooks its G1 (mujoco_plant.BandConfig.body).
 The peer's motors are passive until a LowCmd_ arrives, and a passive G1 hanging from its pelvis tips over its own
@@ -329,6 +332,11 @@ class G1Peer:
             if name in robot.joint_names:
                 st.motorstate[robot.joint_index(name)] = SIM_MOTOR_ERROR
         quat, gyro, accel = self.plant.read_imu()
+        if self.wait_for_lowcmd:
+            # Held still: the specific force of a body at rest is gravity's reaction, +g along world up in the body
+            # frame (the keyframe's first instant has no contact force yet, and its accelerometer would read 0).
+            w, x, y, z = (float(v) for v in quat)
+            accel = GRAVITY * np.array([2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)])
         st.quaternion[:], st.gyroscope[:], st.accelerometer[:] = quat, gyro, accel
         st.rpy[:] = _rpy_from_quat(*(float(v) for v in quat))
         st.wireless_remote[:] = np.frombuffer(self.remote.raw, dtype=np.uint8)
@@ -655,8 +663,9 @@ def serve(args: argparse.Namespace, *, console: bool = False, pelvis_log: str | 
     print(f"g1stack sim serve: simulated G1 {args.variant} ({peer.plant_kind}, physics dt {peer.plant.dt * 1e3:g} ms) "
           f"on DDS domain {args.domain}, interface {args.interface}: rt/lowstate at {args.rate:g} Hz, rt/lowcmd in; "
           f"mode_machine {peer.mode_machine}; hold {args.hold}{band}.", file=sys.stderr, flush=True)  # fmt: skip
-    print("Ctrl-C stops" + ("; type `help` for the remote and band commands" if console else ""), file=sys.stderr,
-          flush=True)  # fmt: skip
+    wait = "the robot stands still in its keyframe until the first LowCmd_; " if peer.wait_for_lowcmd else ""
+    hint = "; type `help` for the remote and band commands" if console else ""
+    print(f"{wait}Ctrl-C stops{hint}", file=sys.stderr, flush=True)
     recorder = PelvisRecorder(peer, pelvis_log).start() if pelvis_log and peer.plant_kind == "mujoco" else None
     try:
         with contextlib.suppress(KeyboardInterrupt):
@@ -849,7 +858,8 @@ class DdsG1Device:
         interface: ``lo`` (loopback only).
         startup_timeout_s: how long ``start`` waits for the peer to report ready, s.
         hold: ``fixed`` (the pelvis on a stand, the default), ``band`` (elastic band) or ``none`` (free).
-        release_band_after_s: ``hold="band"``: release it this long after the first enabling LowCmd_, s.
+        release_band_after_s: ``hold="band"``: release it this long after the first LowCmd_ with a gain, s.
+        wait_for_lowcmd: keep the physics still (standing in the keyframe) until the first applied LowCmd_.
     """
 
     def __init__(
@@ -867,10 +877,12 @@ class DdsG1Device:
         startup_timeout_s: float = 30.0,
         hold: str = "fixed",
         release_band_after_s: float | None = None,
+        wait_for_lowcmd: bool = False,
     ) -> None:
         self.joint_names = tuple(joint_names)
         self.hold = hold
         self.release_band_after_s = release_band_after_s
+        self.wait_for_lowcmd = wait_for_lowcmd
         self.domain_id = domain_id
         self.variant = variant
         self.mode_machine = mode_machine
@@ -911,6 +923,8 @@ class DdsG1Device:
                "--log-joints", ",".join(self.joint_names), "--hold", self.hold]  # fmt: skip
         if self.release_band_after_s is not None:
             cmd += ["--release-band-after", str(self.release_band_after_s)]
+        if self.wait_for_lowcmd:
+            cmd += ["--wait-for-lowcmd"]
         if self.mode_machine is not None:
             cmd += ["--mode-machine", str(self.mode_machine)]
         if self.lease_s is not None:
@@ -1078,13 +1092,15 @@ def simulated_pair(
     backend_options: dict[str, Any] | None = None,
     startup_timeout_s: float = 30.0,
     hold: str = "fixed",
+    wait_for_lowcmd: bool = False,
 ) -> SimPair:
     """A UnitreeDdsBackend (built, not configured) and a started peer process on a test-unique loopback domain.
 
     ``plant``: None or ``"auto"`` (the MuJoCo G1 if available), ``"mujoco"``, ``"joint_space"`` — a name, because
     the plant lives in the peer process (a Plant object cannot be handed over). ``peer_mode_machine``: what the peer
     reports (default: the variant's). ``hold``: ``fixed`` (on a stand), ``band`` or ``none`` (free standing:
-    the MuJoCo G1 only). ``backend_options``: UnitreeDdsConfig fields to override. The pair runs in
+    the MuJoCo G1 only); ``wait_for_lowcmd``: the physics starts with the first LowCmd_ (a free robot is still
+    standing when the backend takes over). ``backend_options``: UnitreeDdsConfig fields to override. The pair runs in
     real time (``lock_step=False``: ``advance`` sleeps); ``pair.plant`` is a read-only view of the peer's plant.
     """
     from g1stack.hw_drivers.backends.unitree_dds import UnitreeDdsBackend, UnitreeDdsConfig
@@ -1106,7 +1122,8 @@ def simulated_pair(
     )
     device = DdsG1Device(names, domain_id=domain, variant=variant, mode_machine=peer_mode_machine,
                          plant=plant or "auto", rate_hz=rate_hz, seed=seed, lease_s=lease_s,
-                         startup_timeout_s=startup_timeout_s, hold=hold)  # fmt: skip
+                         startup_timeout_s=startup_timeout_s, hold=hold,
+                         wait_for_lowcmd=wait_for_lowcmd)  # fmt: skip
     device.start()
     # state.q is the newest LowState_ (≤ one read timeout old) while the plant view is read a pipe round trip later:
     # in real time they differ by the joint's motion in between, float32 quantisation aside.
