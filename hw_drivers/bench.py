@@ -10,7 +10,11 @@ Buses in parallel (``buses_in_parallel``): the same robot split over several bus
 with one worker per bus, measured side by side in one run (the setups are open together and take turns in blocks of
 ``BLOCK`` cycles, so machine load falls on both alike): CAN, 29 MIT motors on four buses (a composite of four
 ``can`` parts, ``parallel: false`` / ``true``; one bus of 29 for reference); RS-485, 29 GO-M8010-6 on two ports
-(``parallel_ports: false`` / ``true``). Each gives the medians' and p99s' ratio parallel / sequential.
+(``parallel_ports: false`` / ``true``). Each gives the medians' and p99s' ratio parallel / sequential, and each runs
+twice: with the simulated devices answering at once (the host's and the simulation's CPU only), and with the wire
+time modelled in the devices (``*_wire_modelled``: 1 Mbit/s CAN, every exchange taking its turn on its bus; 4 Mbaud
+RS-485, every exchange 82.5 µs), where the waits on the buses can overlap. ``wire_limit_us`` is the busiest bus's
+wire time for one cycle (the sum of the ports' for sequential RS-485).
 """
 
 from __future__ import annotations
@@ -123,30 +127,52 @@ def _ratios(rows: dict[str, Any]) -> dict[str, float]:
     }
 
 
+CAN_BITRATE = 1_000_000
+"""bit/s of the modelled CAN buses (classic CAN, as configs/hw/can_g1_4bus.yaml)."""
+RS485_BAUD = 4_000_000
+"""Baud of the modelled RS-485 ports (the GO-M8010-6's)."""
+
+
+def _wire_limit_us(setup: str, motors_per_bus: list[int]) -> float:
+    """The busiest bus's wire time for one exchange of each of its motors, µs (CAN: stuff bits not counted)."""
+    if setup == "can":
+        from g1stack.hw_drivers.devices.can_motors import frame_bits
+
+        per_motor = (frame_bits(8) + frame_bits(8)) / CAN_BITRATE  # 8-byte command, 8-byte AK / Damiao reply
+    else:
+        from g1stack.hw_drivers.codecs import gom8010
+
+        per_motor = (gom8010.COMMAND_SIZE + gom8010.REPLY_SIZE) * 10 / RS485_BAUD
+    return round(max(motors_per_bus) * per_motor * 1e6, 1)
+
+
 def buses_in_parallel(cycles: int) -> dict[str, Any]:
-    """The multi-bus setups, sequential vs parallel, side by side (module docstring)."""
+    """The multi-bus setups, sequential vs parallel, side by side (module docstring); each twice: with the simulated
+    devices answering at once, and with the wire time modelled (``wire_bitrate`` / ``wire_baud``)."""
     from g1stack.hw_drivers.backends import composite
     from g1stack.hw_drivers.backends.composite import g1_can_buses
 
-    can = side_by_side(
-        {
-            "one_bus": lambda: composite.simulated_pair(parts=g1_can_buses(1)),
-            "sequential": lambda: composite.simulated_pair(parts=g1_can_buses(4), parallel=False),
-            "parallel": lambda: composite.simulated_pair(parts=g1_can_buses(4), parallel=True),
-        },
-        cycles,
-    )
-    rs485 = side_by_side(
-        {
-            "sequential": lambda: registry.simulated_pair("serial", parallel_ports=False),
-            "parallel": lambda: registry.simulated_pair("serial", parallel_ports=True),
-        },
-        cycles,
-    )
-    return {
-        "can_29_motors_4_buses": {**can, **_ratios(can)},
-        "rs485_29_motors_2_ports": {**rs485, **_ratios(rs485)},
-    }
+    out: dict[str, Any] = {}
+    for wire in (False, True):
+        can_opts = {"can": {"wire_bitrate": CAN_BITRATE}} if wire else None
+        serial_opts: dict[str, Any] = {"wire_baud": RS485_BAUD} if wire else {}
+
+        def can(buses: int, parallel: bool, opts: Any = can_opts) -> Callable[[], SimPair]:
+            return lambda: composite.simulated_pair(parts=g1_can_buses(buses), parallel=parallel, part_options=opts)
+
+        def rs485(parallel: bool, opts: dict[str, Any] = serial_opts) -> Callable[[], SimPair]:
+            return lambda: registry.simulated_pair("serial", parallel_ports=parallel, **opts)
+
+        suffix = "_wire_modelled" if wire else ""
+        rows = side_by_side({"one_bus": can(1, False), "sequential": can(4, False), "parallel": can(4, True)}, cycles)
+        for row in rows.values():
+            row["wire_limit_us"] = _wire_limit_us("can", row["buses"])
+        out[f"can_29_motors_4_buses{suffix}"] = {**rows, **_ratios(rows)}
+        rows = side_by_side({"sequential": rs485(False), "parallel": rs485(True)}, cycles)
+        for row in rows.values():  # sequential: the ports' wire times add up
+            row["wire_limit_us"] = _wire_limit_us("rs485", row["buses"] if row is rows["parallel"] else [29])
+        out[f"rs485_29_motors_2_ports{suffix}"] = {**rows, **_ratios(rows)}
+    return out
 
 
 def run(iterations: int = 5000, cycles: int = 500) -> dict[str, Any]:

@@ -373,14 +373,16 @@ def simulated_pair(
     plant: Any = None,
     parallel: bool | None = None,
     bus_lost_after_s: float = 0.05,
+    part_options: dict[str, dict[str, Any]] | None = None,
 ) -> SimPair:
     """A composite over several simulated buses sharing one plant.
 
     Default: the G1 legs and waist (15 joints) on CAN MIT motors and the arms (14 joints) on RS-485 GO-M8010
     motors, both driving one fixed-base MuJoCo G1. ``parts``: (backend name, joints) per part, e.g.
     :func:`g1_can_buses` for the 29 joints on four CAN buses. ``parallel``, ``bus_lost_after_s``: as
-    :class:`CompositeBackend`. ``pair.notes["buses"]``: the joints of each bus (``device.faults.disconnected_buses``
-    numbers them in this order).
+    :class:`CompositeBackend`. ``part_options``: per backend name, keyword arguments of that backend's
+    ``simulated_pair`` for each of its parts (e.g. ``{"can": {"wire_bitrate": 1e6}}``). ``pair.notes["buses"]``:
+    the joints of each bus (``device.faults.disconnected_buses`` numbers them in this order).
     """
     from g1stack.contract import G1_JOINT_NAMES_SDK_ORDER
     from g1stack.hw_drivers.mujoco_plant import make_g1_plant
@@ -393,7 +395,8 @@ def simulated_pair(
     pairs: list[SimPair] = []
     try:
         for i, (backend, joints) in enumerate(parts):
-            pairs.append(part_pair(backend, joint_names=joints, seed=seed + i, plant=plant))
+            extra = (part_options or {}).get(backend, {})
+            pairs.append(part_pair(backend, joint_names=joints, seed=seed + i, plant=plant, **extra))
         composite = CompositeBackend([p.backend for p in pairs], parallel=parallel, bus_lost_after_s=bus_lost_after_s)
     except BaseException:
         for p in pairs:

@@ -21,9 +21,9 @@ Faults (``device.faults``, applied to each reply): ``drop_rate`` (no reply), ``c
 no checksum: the reply is sent truncated to 5 bytes or with an id byte no motor has, alternately at random),
 ``delay_s`` (each reply leaves that long after its command), ``stale`` (the motor's previous reply bytes again),
 ``stuck_joints`` (reported position/velocity frozen), ``disconnected`` (frames are not received at all; the motors'
-CAN watchdog zeroes their commands), ``motor_error_joints`` (Damiao: ERR nibble 0xA, over-current; AK 8-byte
-replies: error byte 1; the 6-byte plain reply has no error field, so the fault cannot be shown and is counted in
-``unrepresentable_errors``).
+CAN watchdog zeroes their commands; ``disconnected_buses = (0,)`` does the same: this device is one bus),
+``motor_error_joints`` (Damiao: ERR nibble 0xA, over-current; AK 8-byte replies: error byte 1; the 6-byte plain
+reply has no error field, so the fault cannot be shown and is counted in ``unrepresentable_errors``).
 """
 
 from __future__ import annotations
@@ -111,6 +111,13 @@ def g1_motor_table(joint_names: tuple[str, ...] | None = None) -> tuple[MotorCon
     return tuple(motors)
 
 
+def frame_bits(dlc: int) -> int:
+    """Bits one classic-CAN data frame with an 11-bit id and ``dlc`` data bytes occupies on the wire, interframe
+    space included, stuff bits not (a lower bound: stuffing adds up to ~20 %): SOF 1 + id 11 + RTR/IDE/r0 3 +
+    DLC 4 + data 8·dlc + CRC 15 + delimiters/ACK/EOF 1+2+7 + IFS 3 = 47 + 8·dlc."""
+    return 47 + 8 * dlc
+
+
 class CanMotorDevice:
     """The motors of one bus, simulated on one thread (see the module docstring).
 
@@ -124,6 +131,10 @@ class CanMotorDevice:
         torque_noise_codes: uniform noise on the reply torque field, ± this many codes, and no two consecutive
             replies identical (0 = exact, and a motor at rest repeats itself).
         temperature_c: initial motor temperature, °C (``device.temperature_c`` is per joint and may be changed).
+        wire_bitrate: model the bus's wire time at this bit rate, bit/s (None: replies leave at once). Every
+            exchange (command and reply frame, :func:`frame_bits` each) occupies the bus in turn, so the k-th reply
+            of a batch leaves k exchanges after the first command arrived: what a real classic-CAN bus allows
+            (arbitration reorders frames, not the total).
     """
 
     def __init__(
@@ -137,8 +148,13 @@ class CanMotorDevice:
         seed: int = 0,
         torque_noise_codes: int = 1,
         temperature_c: float = 35.0,
+        wire_bitrate: float | None = None,
     ) -> None:
         by_joint = {m.joint: m for m in motors}
+        if wire_bitrate is not None and not wire_bitrate > 0:
+            raise HardwareError(f"simulated CAN motors: wire_bitrate must be > 0 bit/s, got {wire_bitrate!r}")
+        self.wire_bitrate = wire_bitrate
+        self._wire_free = 0.0  # time.monotonic() when the modelled bus is next idle
         missing = [n for n in joint_names if n not in by_joint]
         if missing:
             raise HardwareError(f"simulated CAN motors: no motor for joint(s) {missing}")
@@ -226,7 +242,7 @@ class CanMotorDevice:
                     batch.append(msg)
                     msg = bus.recv(timeout=0.0) if len(batch) < 64 else None
                 if batch:
-                    for reply, delay in self._process(batch):
+                    for reply, delay in self._wire(self._process(batch)):
                         if delay > 0.0:
                             seq += 1
                             heapq.heappush(pending, (time.monotonic() + delay, seq, reply))
@@ -239,6 +255,19 @@ class CanMotorDevice:
                     self.replies_out += 1
             except Exception as exc:  # keep answering; the test sees it in device.errors
                 self.errors.append(exc)
+
+    def _wire(self, replies: list[tuple[can.Message, float]]) -> list[tuple[can.Message, float]]:
+        """With ``wire_bitrate``: each reply delayed until its exchange has had its turn on the modelled bus."""
+        if self.wire_bitrate is None or not replies:
+            return replies
+        now = time.monotonic()
+        free = max(self._wire_free, now)
+        out = []
+        for msg, delay in replies:
+            free += (frame_bits(mit.COMMAND_SIZE) + frame_bits(len(msg.data))) / self.wire_bitrate
+            out.append((msg, max(delay, free - now)))
+        self._wire_free = free
+        return out
 
     def _process(self, batch: list[can.Message]) -> list[tuple[can.Message, float]]:
         """Apply a batch of received frames; the replies to send and their delays, s."""
@@ -367,7 +396,7 @@ class CanMotorDevice:
 
 # -- the simulated pair -------------------------------------------------------------------------------------------
 
-_DEVICE_KEYS = ("torque_noise_codes", "temperature_c")
+_DEVICE_KEYS = ("torque_noise_codes", "temperature_c", "wire_bitrate")
 
 SIM_TIMING = BackendTiming(read_timeout_s=0.015)
 """Default timing of simulated pairs. One 29-motor exchange on python-can's virtual bus takes ~3.5 ms in Python
@@ -385,8 +414,8 @@ def simulated_pair(
     :class:`CanMitConfig` key (``interface`` is always ``"virtual"``; ``channel`` defaults to a unique name),
     ``limits`` (JointLimits; default the G1's), ``timing`` (BackendTiming or mapping; default :data:`SIM_TIMING`),
     and the device's
-    ``torque_noise_codes`` / ``temperature_c``. Default plant: the MuJoCo G1 (pelvis fixed) for G1 joints, else a
-    JointSpacePlant with the limits' efforts.
+    ``torque_noise_codes`` / ``temperature_c`` / ``wire_bitrate``. Default plant: the MuJoCo G1 (pelvis fixed) for
+    G1 joints, else a JointSpacePlant with the limits' efforts.
 
     ``pair.notes["q_quantum"]``: per joint, one position code on the joint side, rad — the quantisation of
     ``state.q``; ``pair.notes["q_tolerance"]``: how far ``state.q`` may be from the plant's q after a read, rad

@@ -24,6 +24,7 @@ Faults (``device.faults``, shared by every port; change them at any time):
 - ``stale``: every motor repeats the bytes of its last reply (a hung firmware).
 - ``stuck_joints``: a frozen encoder; position and speed stay where they were, the torque reading lives on.
 - ``disconnected``: the cable is cut; commands are lost, nothing answers.
+- ``disconnected_buses``: the same on those ports only (indices in port order); the others answer on.
 - ``motor_error_joints``: MError ``motor_error_code`` in the replies.
 
 Beyond FaultConfig: ``echo_tx`` echoes every received byte back first, as a half-duplex adapter that hears its own
@@ -142,6 +143,9 @@ class GoM8010Bus:
         seed: seed of the fault draws and the noise.
         record_raw: keep the last ``record_raw`` raw frames received/sent in ``raw_rx`` / ``raw_tx``
             as (port, bytes) (0: keep none).
+        wire_baud: model the wire time at this baud rate (None: a reply leaves as soon as its command is decoded):
+            each reply leaves (17 + 16) bytes × 10 bits / baud after its command arrived (82.5 µs at 4 Mbaud), the
+            half-duplex exchange the real port needs; the ports run side by side, as separate cables do.
     """
 
     def __init__(
@@ -156,8 +160,13 @@ class GoM8010Bus:
         motor_error_code: int = go.GoMotorError.OVERCURRENT,
         seed: int = 0,
         record_raw: int = 0,
+        wire_baud: float | None = None,
     ) -> None:
         motors = [m for p in ports for m in p]
+        if wire_baud is not None and not wire_baud > 0:
+            raise HardwareError(f"gom8010 bus: wire_baud must be > 0, got {wire_baud!r}")
+        self.wire_s = 0.0 if wire_baud is None else (go.COMMAND_SIZE + go.REPLY_SIZE) * 10 / float(wire_baud)
+        """Modelled wire time of one exchange, s (0: not modelled)."""
         names = tuple(joint_names) if joint_names is not None else tuple(m.joint for m in motors)
         log_index = {n: i for i, n in enumerate(names)}
         missing = [m.joint for m in motors if m.joint not in log_index]
@@ -382,7 +391,7 @@ class GoM8010Bus:
                 return
         if self._record_raw:
             self.raw_tx.append((port.index, frame))
-        delay = faults.delay_s
+        delay = faults.delay_s + self.wire_s
         if delay > 0.0 or port.pending:
             port.pending.append((time.monotonic() + delay, frame))
         else:
@@ -464,7 +473,8 @@ def simulated_pair(
         mounting: ``"varied"`` (right-side motors mounted reversed, direction −1, and zero offsets drawn in
             ±0.3 rad, so that the conformance runs exercise the mapping) or ``"plain"`` (direction +1, offset 0).
         options: keyword arguments of :func:`pair_for_motors` (``echo_tx``, ``noise_lsb``, ``reply_timeout_s``,
-            ``timing``, ``record_raw``) and GoM8010Options fields (``max_temperature_c``, ``frozen_replies``, …).
+            ``timing``, ``record_raw``, ``wire_baud``) and GoM8010Options fields (``max_temperature_c``,
+            ``frozen_replies``, …).
     """
     robot = g1_robot_spec()
     names = tuple(joint_names) if joint_names is not None else robot.joint_names
@@ -505,6 +515,7 @@ def pair_for_motors(
     reply_timeout_s: float = 0.02,
     timing: BackendTiming | None = None,
     record_raw: int = 0,
+    wire_baud: float | None = None,
     **options: Any,
 ) -> SimPair:
     """The serial backend on simulated motors described motor by motor (each port's MotorConfigs).
@@ -515,7 +526,7 @@ def pair_for_motors(
         plant: the physics (default: the MuJoCo G1, pelvis held).
         limits: the backend's limits (default: the G1's for ``joint_names``).
         seed: seed of the fault draws and the noise.
-        echo_tx, noise_lsb, record_raw: see :class:`GoM8010Bus`.
+        echo_tx, noise_lsb, record_raw, wire_baud: see :class:`GoM8010Bus`.
         reply_timeout_s: the backend's per-motor reply timeout, s. Larger than on hardware: the simulated motors
             run on a Python thread, and a thread woken by its pty can wait for the GIL up to the interpreter's
             5 ms switch interval (twice in an exchange), more on a loaded machine.
@@ -528,8 +539,9 @@ def pair_for_motors(
     if plant is None:
         plant = _default_plant(names)
     device = GoM8010Bus(
-        plant, motor_ports, names, echo_tx=echo_tx, noise_lsb=noise_lsb, seed=seed, record_raw=record_raw
-    )
+        plant, motor_ports, names, echo_tx=echo_tx, noise_lsb=noise_lsb, seed=seed, record_raw=record_raw,
+        wire_baud=wire_baud,
+    )  # fmt: skip
     try:
         port_cfgs = tuple(
             PortConfig(device=path, motors=tuple(row)) for path, row in zip(device.paths, motor_ports, strict=True)

@@ -132,3 +132,35 @@ def test_one_bus_cut_reports_exactly_its_joints_and_the_others_keep_cycling(
     pair.device.faults.disconnected_buses = ()
     _until(pair, hold, lambda s: s.healthy, 3.0)
     assert "answers again" in b.bus_loss.last_event and b.bus_loss.losses == 1
+
+
+@pytest.mark.parametrize("setup", ["can_1_bus", "can_4_buses", "serial_2_ports"])
+def test_a_modelled_wire_bounds_the_cycle_by_the_busiest_bus(setup: str) -> None:
+    """With the wire time modelled in the devices, a cycle cannot beat its busiest bus's wire time: 29 exchanges of
+    222 µs on one CAN bus, 8 on the busiest of four, 15 × 82.5 µs on the busier RS-485 port."""
+    from g1stack.hw_drivers.devices.can_motors import frame_bits
+
+    can_exchange = 2 * frame_bits(8) / 1e6
+    if setup == "serial_2_ports":
+        pair, wire = registry.simulated_pair("serial", wire_baud=4e6), 15 * 33 * 10 / 4e6
+    else:
+        buses = 1 if setup == "can_1_bus" else 4
+        pair = composite.simulated_pair(parts=g1_can_buses(buses), part_options={"can": {"wire_bitrate": 1e6}})
+        wire = max(len(j) for _, j in g1_can_buses(buses)) * can_exchange
+    try:
+        b = pair.backend
+        b.configure()
+        b.activate()
+        cmd = JointCommand.damping(b.joint_names, 0.5)
+        _until(pair, cmd, lambda s: s.healthy, 3.0)
+        times = []
+        for _ in range(30):
+            pair.advance(CYCLE_S)
+            t0 = time.monotonic()
+            b.write(cmd)
+            state = b.read()
+            times.append(time.monotonic() - t0)
+            assert state.healthy
+        assert min(times) >= wire * 0.95, (min(times), wire)
+    finally:
+        pair.close()
