@@ -64,6 +64,51 @@ def read_source(path: str | os.PathLike[str]) -> SourcePolicy:
     )
 
 
+_PASS_THROUGH = frozenset({"Identity", "Reshape", "Squeeze", "Unsqueeze", "Flatten", "Cast"})
+"""Ops between the bounding op and the graph output that keep its values."""
+
+
+def output_bound(source: SourcePolicy, output: str) -> str | None:
+    """What the graph itself says about the range of ``output``, in words (None when nothing does): the op that
+    produces it, looked through reshapes — ``Tanh`` (−1, 1), ``Sigmoid`` (0, 1), ``Clip`` with constant bounds, or
+    ``Mul`` of such a value by a constant (a scale baked into the network)."""
+    from onnx import numpy_helper
+
+    graph = source.model.graph
+    producers = {o: n for n in graph.node for o in n.output}
+    constants = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
+    for n in graph.node:
+        if n.op_type == "Constant" and n.attribute:
+            constants[n.output[0]] = numpy_helper.to_array(n.attribute[0].t)
+
+    def scalar(name: str) -> float | None:
+        value = constants.get(name)
+        return float(value.reshape(-1)[0]) if value is not None and value.size == 1 else None
+
+    def describe(name: str, depth: int = 0) -> str | None:
+        node = producers.get(name)
+        if node is None or depth > 8:
+            return None
+        if node.op_type in _PASS_THROUGH:
+            return describe(node.input[0], depth + 1)
+        if node.op_type == "Tanh":
+            return "the graph ends in Tanh, so raw actions lie in (-1, 1)"
+        if node.op_type == "Sigmoid":
+            return "the graph ends in Sigmoid, so raw actions lie in (0, 1)"
+        if node.op_type == "Clip":
+            bounds = [scalar(i) if i else None for i in list(node.input[1:3]) + [""] * (3 - len(node.input))][:2]
+            if any(b is not None for b in bounds):
+                return f"the graph clips its output to [{bounds[0]}, {bounds[1]}]"
+        if node.op_type == "Mul" and len(node.input) == 2:
+            for value, other in ((node.input[0], node.input[1]), (node.input[1], node.input[0])):
+                factor, inner = scalar(value), describe(other, depth + 1)
+                if factor is not None and inner is not None:
+                    return f"{inner}, then multiplies it by {factor:g} (a scale baked into the network)"
+        return None
+
+    return describe(output)
+
+
 def write_imported(source: SourcePolicy, spec: PolicySpec, out: str | os.PathLike[str]) -> Path:
     """Write ``source``'s graph with ``spec`` as its only metadata into ``out`` (atomically); returns the path.
 

@@ -31,7 +31,7 @@ from g1stack.contract.declared_contract import (
 from g1stack.contract.g1_constants import g1_robot_spec
 from g1stack.contract.policy_spec import PolicySpec
 from g1stack.deploy.errors import PolicyImportError
-from g1stack.deploy.importers.onnx_file import SourcePolicy, read_source, write_imported
+from g1stack.deploy.importers.onnx_file import SourcePolicy, output_bound, read_source, write_imported
 from g1stack.version import __version__
 
 SOURCES: dict[str, str] = {
@@ -136,7 +136,13 @@ def declare(
     merged = _merge(inferred, user)
     missing = _missing_keys(DeclaredContract, merged)
     if missing:
-        evidence = getattr(module, "EVIDENCE", {})
+        evidence = dict(getattr(module, "EVIDENCE", {}))
+        outputs = list(source.outputs)
+        output = merged.get("onnx", {}).get("output") if isinstance(merged.get("onnx"), Mapping) else None
+        bound = output_bound(source, output or outputs[0]) if (output or len(outputs) == 1) else None
+        for key in ("action.scale", "action.clip"):
+            if bound is not None:
+                evidence[key] = f"{evidence[key]}; {bound}" if key in evidence else bound
         lines = [f"  {key}{_evidence(evidence, key)}" for key in missing]
         raise PolicyImportError(
             f"{source.path.name}: {len(missing)} conventions are neither in the file nor declared; declare them in "

@@ -5,6 +5,7 @@ missing, contradicted or misordered convention is refused by name; our own polic
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -228,3 +229,47 @@ def test_loading_a_policy_on_the_obsbuilder_path_compiles_every_kernel_before_an
     assert proc.returncode == 0, proc.stderr
     uncompiled, count = proc.stdout.strip().rsplit(" ", 1)
     assert int(count) == 7 and uncompiled == "[]", proc.stdout
+
+
+@pytest.mark.parametrize(
+    ("tail", "evidence"),
+    [
+        (["Tanh"], r"the graph ends in Tanh, so raw actions lie in \(-1, 1\)"),
+        (
+            ["Tanh", "Mul"],
+            r"ends in Tanh, so raw actions lie in \(-1, 1\), then multiplies it by 0\.25 \(a scale baked",
+        ),
+        (["Clip"], r"the graph clips its output to \[-3\.0, 3\.0\]"),
+        ([], None),
+    ],
+)
+def test_a_missing_action_scale_is_refused_with_the_graphs_own_evidence(tmp_path: Path, tail, evidence) -> None:
+    path = _holosoma_export(tmp_path / "policy.onnx")
+    model = onnx.load(str(path))
+    graph = model.graph
+    last = "action"
+    graph.node[-1].output[0] = "pre"
+    name = "pre"
+    for k, op in enumerate(tail):
+        out = last if k == len(tail) - 1 else f"t{k}"
+        if op == "Mul":
+            graph.initializer.append(numpy_helper.from_array(np.array(0.25, dtype=np.float32), "gain"))
+            graph.node.append(helper.make_node("Mul", [name, "gain"], [out]))
+        elif op == "Clip":
+            for bound, value in (("lo", -3.0), ("hi", 3.0)):
+                graph.initializer.append(numpy_helper.from_array(np.array(value, dtype=np.float32), bound))
+            graph.node.append(helper.make_node("Clip", [name, "lo", "hi"], [out]))
+        else:
+            graph.node.append(helper.make_node(op, [name], [out]))
+        name = out
+    if not tail:
+        graph.node.append(helper.make_node("Identity", ["pre"], [last]))
+    onnx.save(model, str(path))
+    with pytest.raises(PolicyImportError) as info:
+        import_policy(path, stack="holosoma", contract=None, out=None)
+    line = next(x for x in str(info.value).splitlines() if x.strip().startswith("action.scale"))
+    assert "this export has no action_scale" in line
+    if evidence is None:
+        assert "the graph" not in line
+    else:
+        assert re.search(evidence, line), line
