@@ -29,6 +29,8 @@ missing key is refused naming it. The schema (``format: g1stack.declared_contrac
       terms:                          # in the order the network reads them
         - {name: last_action, source_name: actions, scale: 1.0, clip: null, history_length: 1}
     gait_clock: {period_s: 1.0, start_phase: [0.0, 3.14159…], stand_phase: [3.14159…, 3.14159…], stand_below: 0.01}
+    motion: null                      # or the clip file a g1stack tracking policy reads (MotionRef: id, sha256, fps,
+    #                                   num_frames, anchor_body, source); <id>.npz must sit beside the policy
     reference: null                   # or a reference clip baked into the graph (BeyondMimic/mjlab tracking):
     #   time_step_input: time_step        # the (1, 1) input that indexes the clip
     #   outputs: {joint_pos: joint_pos, joint_vel: joint_vel, body_pos_w: body_pos_w, body_quat_w: body_quat_w}
@@ -47,6 +49,7 @@ same quantity, kept for the reader. stdlib + numpy only.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -56,7 +59,7 @@ from g1stack.contract.errors import SpecError
 from g1stack.contract.gait_clock import GaitClockSpec
 from g1stack.contract.obs_terms import get_term
 from g1stack.contract.onnx_reference import OnnxReferenceSpec
-from g1stack.contract.policy_spec import ActionSpec, ObsSpec, ObsTermSpec, PolicySpec, RobotContract
+from g1stack.contract.policy_spec import ActionSpec, MotionRef, ObsSpec, ObsTermSpec, PolicySpec, RobotContract
 from g1stack.contract.robot_spec import RobotSpec
 
 FORMAT = "g1stack.declared_contract/1"
@@ -157,6 +160,24 @@ class DeclaredGaitClock:
 
 
 @dataclass(frozen=True)
+class DeclaredMotion:
+    """The reference-motion file a tracking policy reads (``contract.policy_spec.MotionRef``)."""
+
+    id: str
+    sha256: str
+    fps: float
+    num_frames: int
+    anchor_body: str
+    source: str
+
+    def spec(self) -> MotionRef:
+        try:
+            return MotionRef(self.id, self.sha256, self.fps, self.num_frames, self.anchor_body, self.source)
+        except SpecError as exc:
+            raise DeclaredContractError(f"motion.{exc.field}: {exc.message}") from None
+
+
+@dataclass(frozen=True)
 class DeclaredReferenceOutputs:
     joint_pos: str
     joint_vel: str
@@ -213,6 +234,7 @@ class DeclaredContract:
     action: DeclaredAction
     observation: DeclaredObservation
     gait_clock: DeclaredGaitClock | None
+    motion: DeclaredMotion | None
     reference: DeclaredReference | None
     commands: dict
 
@@ -236,6 +258,12 @@ class DeclaredContract:
                 raise DeclaredContractError(f"observation.terms: {exc.args[0]}") from None
         if self.reference is not None:
             self.reference.spec()  # checked now, naming the key
+        if self.motion is not None:
+            self.motion.spec()
+            if self.reference is not None:
+                raise DeclaredContractError(
+                    "motion: a policy reads its clip from a file (motion) or its graph (reference)"
+                )
 
     def policy_spec(self, robot: RobotSpec, *, g1stack_version: str, extra: dict | None = None) -> PolicySpec:
         """The PolicySpec this declaration describes, checked; ``robot`` is the declared variant's RobotSpec."""
@@ -314,6 +342,7 @@ class DeclaredContract:
             extra=merged,
             gait_clock=clock,
             onnx_reference=None if self.reference is None else self.reference.spec(),
+            motion=None if self.motion is None else self.motion.spec(),
         )
 
 
@@ -367,6 +396,7 @@ def declare_from_policy_spec(spec: PolicySpec, *, source: str) -> DeclaredContra
         gait_clock=None
         if clock is None
         else DeclaredGaitClock(clock.period_s, clock.start_phase, clock.stand_phase, clock.stand_below),
+        motion=None if spec.motion is None else DeclaredMotion(*dataclasses.astuple(spec.motion)),
         reference=None if spec.onnx_reference is None else _declared_reference(spec.onnx_reference),
         commands=dict(spec.extra.get("declared_contract", {}).get("commands", {})),
     )

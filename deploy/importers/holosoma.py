@@ -80,6 +80,7 @@ def infer(source: SourcePolicy, sidecar: Path | None = None) -> dict[str, Any]:
     if len(source.inputs) == 1 and len(source.outputs) == 1:
         inferred["onnx"] = {"input": next(iter(source.inputs)), "output": next(iter(source.outputs))}
         inferred["reference"] = None  # one input: no clip baked into the graph
+        inferred["motion"] = None  # holosoma's policies read no g1stack motion file
     elif "time_step" in source.inputs:
         raise PolicyImportError(
             f"{source.path.name}: a holosoma motion-tracking export (a time_step input, outputs "

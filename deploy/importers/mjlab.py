@@ -257,6 +257,7 @@ def infer(source: SourcePolicy, sidecar: Path | None = None, *, stack: str = "mj
     full_scale = _full_precision(meta, "action_scale", names)
     inferred: dict[str, Any] = {
         "source": stack,
+        "motion": None,  # mjlab's and BeyondMimic's policies read no g1stack motion file (a clip is in the graph)
         "robot": {
             "joint_names": names,
             "default_pos": figure("default_joint_pos"),

@@ -29,7 +29,7 @@ from g1stack.contract.declared_contract import (
     declared_contract_from_mapping,
 )
 from g1stack.contract.g1_constants import g1_robot_spec
-from g1stack.contract.policy_spec import PolicySpec
+from g1stack.contract.policy_spec import MotionRef, PolicySpec
 from g1stack.deploy.errors import PolicyImportError
 from g1stack.deploy.importers.onnx_file import SourcePolicy, output_bound, read_source, write_imported
 from g1stack.version import __version__
@@ -224,4 +224,22 @@ def import_policy(
         raise PolicyImportError(str(exc)) from None
     _check_graph(source, spec)
     path = write_imported(source, spec, out) if out is not None else None
+    if path is not None and spec.motion is not None:
+        notes += (_place_motion(spec.motion, source.path.parent, path.parent),)
     return ImportResult(spec=spec, declared=declared, source=source, path=path, notes=notes)
+
+
+def _place_motion(ref: MotionRef, source_dir: Path, out_dir: Path) -> str:
+    """Put the declared clip beside the imported policy, where deploy looks for it; say what was done."""
+    import hashlib
+    import shutil
+
+    name = f"{ref.id}.npz"
+    target = out_dir / name
+    for candidate in (target, source_dir / name):
+        if candidate.is_file() and hashlib.sha256(candidate.read_bytes()).hexdigest() == ref.sha256:
+            if candidate != target:
+                shutil.copyfile(candidate, target)
+                return f"motion: copied {name} (sha256 {ref.sha256[:12]}…) beside the policy"
+            return f"motion: {name} (sha256 {ref.sha256[:12]}…) is beside the policy"
+    return f"motion: no {name} with sha256 {ref.sha256[:12]}… found; put it in {out_dir} before deploying"

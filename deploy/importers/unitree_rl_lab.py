@@ -330,6 +330,7 @@ def infer(source: SourcePolicy, sidecar: Path | None = None) -> dict[str, Any]:
         "gait_clock": None,  # no term it maps reads the per-foot clock
         "commands": dict(commands),
         "reference": None,  # one input: no reference clip baked into the graph
+        "motion": None,  # unitree_rl_lab's policies read no g1stack motion file
     }
     if len(source.inputs) == 1 and len(source.outputs) == 1:
         inferred["onnx"] = {"input": next(iter(source.inputs)), "output": next(iter(source.outputs))}

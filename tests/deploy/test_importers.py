@@ -4,6 +4,7 @@ missing, contradicted or misordered convention is refused by name; our own polic
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -273,3 +274,38 @@ def test_a_missing_action_scale_is_refused_with_the_graphs_own_evidence(tmp_path
         assert "the graph" not in line
     else:
         assert re.search(evidence, line), line
+
+
+SQUAT = Path(__file__).resolve().parents[2] / "policies" / "g1_squat_deepmimic" / "policy.onnx"
+
+
+@pytest.mark.skipif(not SQUAT.is_file(), reason="the shipped squat policy is not in this checkout")
+def test_our_tracking_policy_round_trips_with_its_motion_file(tmp_path: Path) -> None:
+    from g1stack.deploy.policy_runtime import read_policy_spec
+
+    spec = read_policy_spec(SQUAT)
+    assert spec.motion is not None
+    declared = declared_contract_to_mapping(declare_from_policy_spec(spec, source="g1stack"))
+    assert declared["motion"]["sha256"] == spec.motion.sha256 and declared["reference"] is None
+    result = import_policy(
+        SQUAT, stack="yaml", contract=yaml.safe_load(yaml.safe_dump(declared)), out=tmp_path / "p.onnx"
+    )
+    assert result.spec.motion == spec.motion and result.spec.action == spec.action
+    # The same terms; training's observation noise is not part of a declared contract (deploy adds none).
+    assert result.spec.obs.terms == tuple(dataclasses.replace(t, noise=0.0) for t in spec.obs.terms)
+    assert result.notes == (
+        f"motion: copied {spec.motion.id}.npz (sha256 {spec.motion.sha256[:12]}…) beside the policy",
+    )
+    kwargs = {"backend_joint_names": ROBOT.joint_names, "backend_provides": PROVIDES, "robot": ROBOT}
+    runtimes = [PolicyRuntime.load(p, control_dt=0.02, **kwargs) for p in (SQUAT, result.path)]
+    state = RobotState.allocate(ROBOT.joint_names, has_imu=True)
+    rng = np.random.default_rng(8)
+    for _ in range(30):
+        state.q[:] = ROBOT.default_pos + rng.normal(0.0, 0.1, 29)
+        state.dq[:] = rng.normal(0.0, 1.0, 29)
+        a, b = (r.step(state).q.copy() for r in runtimes)
+        np.testing.assert_array_equal(a, b)
+    # A declared clip whose bytes are nowhere to be found: the import says where it must go.
+    declared["motion"]["sha256"] = "0" * 64
+    other = import_policy(SQUAT, stack="yaml", contract=declared, out=tmp_path / "elsewhere" / "p.onnx")
+    assert other.notes[-1].startswith(f"motion: no {spec.motion.id}.npz with sha256 000000000000… found; put it in")
