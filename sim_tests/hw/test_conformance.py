@@ -24,7 +24,8 @@ from g1stack.hw_drivers.devices.pair import SimPair
 from g1stack.hw_drivers.selftest import moderate_gains
 from g1stack.hw_drivers.types import JointCommand, JointFault, LifecycleError, RobotState
 
-BACKENDS = ("sim", pytest.param("unitree_dds", marks=pytest.mark.dds), "can", "serial", "dynamixel", "composite")
+BACKENDS = ("sim", pytest.param("unitree_dds", marks=pytest.mark.dds), "can", "serial", "dynamixel", "composite",
+            "composite_can_4_buses")  # fmt: skip
 CYCLE_S = 0.002
 """One exchange, s (the 500 Hz command rate of the G1)."""
 
@@ -35,6 +36,10 @@ Q_TOL, OTHER_TOL = 1e-3, 1e-2
 
 
 def _open(name: str) -> SimPair:
+    if name == "composite_can_4_buses":  # the G1 on four CAN buses, one worker per bus (configs/hw/can_g1_4bus.yaml)
+        from g1stack.hw_drivers.backends import composite
+
+        return composite.simulated_pair(parts=composite.g1_can_buses(4))
     return registry.simulated_pair(name)
 
 
