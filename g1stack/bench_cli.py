@@ -33,7 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "LowCmd_ encode + CRC and LowState_ decode + check; one 29-motor CAN exchange, one RS-485 bus cycle\n"
             "(29 motors, 2 ports) and a Dynamixel sync write + read of 14 servos against their simulated\n"
-            "devices. Each as median/p99 µs and as a fraction of the 2 ms period."
+            "devices. Each as median/p99 µs and as a fraction of the 2 ms period. buses_in_parallel: CAN on 4\n"
+            "buses and RS-485 on 2 ports, one bus after the other vs one worker per bus, side by side, with and\n"
+            "without the wire time modelled in the devices (docs/hw/buses.md)."
         ),
     )
     hw.add_argument("--iterations", type=int, default=5000, help="timed calls per codec path (default 5000)")
@@ -222,8 +224,13 @@ def _hw(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
-    print(f"{'path':<40}{'median µs':>11}{'p99 µs':>10}{'median/2ms':>12}{'p99/2ms':>10}")
+    print(f"{'path':<56}{'median µs':>11}{'p99 µs':>10}{'median/2ms':>12}{'p99/2ms':>10}")
     for name, r in report["results"].items():
-        print(f"{name:<40}{r['median_us']:>11}{r['p99_us']:>10}{r['median_fraction_of_period']:>12}"
+        print(f"{name:<56}{r['median_us']:>11}{r['p99_us']:>10}{r['median_fraction_of_period']:>12}"
               f"{r['p99_fraction_of_period']:>10}")  # fmt: skip
+    for setup, rows in report.get("buses_in_parallel", {}).items():
+        print(
+            f"{setup}: parallel / sequential, median {rows['median_ratio_parallel_to_sequential']}, "
+            f"p99 {rows['p99_ratio_parallel_to_sequential']}"
+        )
     return 0

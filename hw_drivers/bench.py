@@ -185,8 +185,9 @@ def run(iterations: int = 5000, cycles: int = 500) -> dict[str, Any]:
         results[label] = exchange_timing(backend, cycles)
     parallel = buses_in_parallel(cycles)
     for setup, rows in parallel.items():
-        for mode in ("sequential", "parallel"):
-            results[f"{setup}_{mode}"] = rows[mode]
+        for mode in ("one_bus", "sequential", "parallel"):
+            if mode in rows:
+                results[f"{setup}_{mode}"] = rows[mode]
     return {"period_us": PERIOD_US, "iterations": iterations, "cycles": cycles, "python": platform.python_version(),
             "numpy": np.__version__, "machine": platform.machine(), "results": results,
             "buses_in_parallel": parallel}  # fmt: skip

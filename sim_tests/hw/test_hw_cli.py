@@ -71,8 +71,20 @@ def test_bench_hw_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "hw", "--json", "--iterations", "200", "--cycles", "20"]) == 0
     report = json.loads(capsys.readouterr().out)
     results = report["results"]
-    assert set(results) == {"lowcmd_encode_crc", "lowstate_decode_check", "can_29_motor_exchange",
-                            "rs485_bus_cycle_29_motors_2_ports", "dynamixel_sync_write_read_14_servos"}  # fmt: skip
+    setups = ("can_29_motors_4_buses", "rs485_29_motors_2_ports", "can_29_motors_4_buses_wire_modelled",
+              "rs485_29_motors_2_ports_wire_modelled")  # fmt: skip
+    multibus = {f"{s}_{m}" for s in setups for m in ("sequential", "parallel")}
+    multibus |= {f"{s}_one_bus" for s in setups if s.startswith("can")}
+    single = {"lowcmd_encode_crc", "lowstate_decode_check", "can_29_motor_exchange",
+              "rs485_bus_cycle_29_motors_2_ports", "dynamixel_sync_write_read_14_servos"}  # fmt: skip
+    assert set(results) == single | multibus
     for figures in results.values():
         assert 0 < figures["median_us"] <= figures["p99_us"]
         assert figures["median_fraction_of_period"] == pytest.approx(figures["median_us"] / 2000.0, abs=1e-3)
+    parallel = report["buses_in_parallel"]
+    assert set(parallel) == set(setups)
+    for setup, rows in parallel.items():
+        ratio = rows["parallel"]["median_us"] / rows["sequential"]["median_us"]
+        assert rows["median_ratio_parallel_to_sequential"] == pytest.approx(ratio, abs=1e-3)
+        assert rows["parallel"]["buses"] == ([7, 7, 8, 7] if setup.startswith("can") else [15, 14])
+        assert rows["parallel"]["wire_limit_us"] > 0
