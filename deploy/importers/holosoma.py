@@ -32,6 +32,8 @@ EVIDENCE: dict[str, str] = {
     "physics_dt": "holosoma exports carry no simulator step; its G1 configs train at 200 Hz (0.005 s)",
     "robot.variant": "holosoma exports name no robot variant (its G1 29-DoF config is g1stack's g1_29dof)",
     "robot.figures_from_variant": "holosoma exports carry no effort or joint limits",
+    "robot.control_figures": "holosoma's G1 gains and default pose are g1stack's g1_29dof figures (declare variant; "
+    "policy if you trained with your own)",
     "robot.default_pos": "holosoma exports carry no default pose (robot config default_dof_angles)",
     "robot.effort": "holosoma exports carry no effort limits",
     "robot.lower": "holosoma exports carry no joint limits",

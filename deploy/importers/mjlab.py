@@ -66,6 +66,8 @@ _EVIDENCE_COMMON: dict[str, str] = {
     "physics_dt": "the exports carry no simulator step; the G1 tasks step physics at 0.005 s",
     "robot.variant": "the exports name no robot variant (mjlab's and BeyondMimic's G1 is g1stack's g1_29dof)",
     "robot.figures_from_variant": "the exports carry no effort or joint limits",
+    "robot.control_figures": "the G1 tasks' gains and default pose are g1stack's g1_29dof figures (declare variant; "
+    "policy if the task set its own)",
     "robot.effort": "the exports carry no effort limits",
     "robot.lower": "the exports carry no joint limits",
     "robot.upper": "the exports carry no joint limits",

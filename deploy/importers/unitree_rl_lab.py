@@ -67,6 +67,8 @@ EVIDENCE: dict[str, str] = {
     "sim.dt 0.005 s (decimation 4)",
     "robot.variant": "deploy.yaml names no robot; joint_ids_map indexes the G1's SDK motors (29 joints: g1_29dof)",
     "robot.figures_from_variant": "deploy.yaml carries no effort or joint limits",
+    "robot.control_figures": "unitree_rl_lab trains with Unitree's gains and default pose (kp 40-200, knees 0.3 rad), "
+    "not g1stack's: declare policy",
     "robot.effort": "deploy.yaml carries no effort limits",
     "robot.lower": "deploy.yaml carries no joint limits",
     "robot.upper": "deploy.yaml carries no joint limits",
