@@ -6,6 +6,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from g1stack.train.env.psi import PSIConfig
 from g1stack.train.env.randomization import DomainRandomizationConfig
 from g1stack.train.env.rewards import AnchorTrackingRewardConfig, DeepMimicRewardConfig
 from g1stack.train.env.start_states import ResetNoiseConfig
@@ -15,7 +16,7 @@ REWARD_PRESETS = ("deepmimic", "anchor_tracking")
 """``deepmimic``: the notes' imitation reward (pose, velocity, end-effector, centre of mass); ``anchor_tracking``:
 the anchor-relative tracking reward of the BeyondMimic family."""
 
-START_MODES = ("uniform", "adaptive", "start")
+START_MODES = ("uniform", "adaptive", "start", "psi")
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,11 @@ class TrackingEnvConfig:
     joint_limit_weight: float = 10.0
     """Penalty weight on the joint-position soft-limit violation (rad), subtracted from the reward."""
     start_mode: str = "adaptive"
-    """Reference state initialisation: ``uniform`` over the clip, ``adaptive`` (failure-weighted 1-s bins) or
-    ``start`` (always frame 0)."""
+    """Reference state initialisation: ``uniform`` over the clip, ``adaptive`` (failure-weighted 1-s bins),
+    ``start`` (always frame 0) or ``psi`` (InterMimic's physical state initialisation: per-frame buffers of states
+    the policy reached, settings in ``psi``)."""
+    psi: PSIConfig = field(default_factory=PSIConfig)
+    """Physical state initialisation (read only with ``start_mode: psi``; see ``train/env/psi.py``)."""
     reset_noise: ResetNoiseConfig = field(default_factory=ResetNoiseConfig)
     terminations: TerminationConfig = field(default_factory=TerminationConfig)
     randomization: DomainRandomizationConfig = field(default_factory=DomainRandomizationConfig)
@@ -101,6 +105,10 @@ class TrackingEnvConfig:
             raise ValueError(f"reward: unknown preset {self.reward!r}; known: {', '.join(REWARD_PRESETS)}")
         if self.start_mode not in START_MODES:
             raise ValueError(f"start_mode: unknown mode {self.start_mode!r}; known: {', '.join(START_MODES)}")
+        if self.start_mode == "psi" and self.psi.horizon_s < self.control_dt:
+            raise ValueError(
+                f"psi.horizon_s ({self.psi.horizon_s} s) is shorter than one policy step ({self.control_dt} s)"
+            )
         for label in ("control_dt", "physics_dt", "max_episode_s"):
             value = getattr(self, label)
             if not (math.isfinite(value) and value > 0.0):

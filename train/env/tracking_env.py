@@ -37,6 +37,7 @@ from g1stack.sim.physics import PhysicsSettings
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.env.observations import COMMAND_TERM, OBS_ANCHOR_BODY, actor_obs_spec, critic_extra_dim
 from g1stack.train.env.physics import make_physics
+from g1stack.train.env.psi import PSIBuffer
 from g1stack.train.env.randomization import (
     ModelRandomizer,
     PushSchedule,
@@ -132,9 +133,13 @@ class TrackingEnv:
             anchor=body_names.index(REWARD_ANCHOR_BODY),
             end_effectors=tuple(body_names.index(b) for b in END_EFFECTORS),
         )
+        psi_mode = cfg.start_mode == "psi"
+        # Under psi the StartSampler keeps its failure statistics (logging) and picks frames when psi.frames names
+        # one of its modes (PSI complements it); with psi.frames == "psi" its draws are not used.
+        sampler_mode = (cfg.psi.frames if cfg.psi.frames != "psi" else "uniform") if psi_mode else cfg.start_mode
         self.start_sampler = StartSampler(
             [c.duration_s for c in self.reference.clips],
-            mode=cfg.start_mode,
+            mode=sampler_mode,
             clip_weights=self.reference.weights,
             rng=self.rng,
         )
@@ -196,6 +201,10 @@ class TrackingEnv:
         """With ``cfg.command_input``: env → the velocity command each env follows now, (vx, vy) in its heading
         frame (m/s) and yaw rate (rad/s), read at every observation (the AMP task sets it). Shape: (N, 3)."""
         self._obs_anchor = body_names.index(OBS_ANCHOR_BODY)
+        self.psi: PSIBuffer | None = None
+        """Physical state initialisation's start-state buffer (``start_mode: psi``), else None."""
+        if psi_mode:
+            self._init_psi()
         soft_lo = np.asarray(self.robot.soft_lower, dtype=np.float64)
         soft_hi = np.asarray(self.robot.soft_upper, dtype=np.float64)
         self._soft_lo, self._soft_hi = soft_lo, soft_hi
@@ -211,6 +220,8 @@ class TrackingEnv:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
             self.start_sampler.rng = self.rng
+            if self.psi is not None:
+                self.psi.rng = self.rng
             if self._obs_builder.noise_enabled:  # a fresh noise stream too, so a reseeded run repeats exactly
                 self._obs_builder = ObsBuilder(
                     self.obs_spec,
@@ -242,6 +253,8 @@ class TrackingEnv:
         self.ticks += 1
         self.episode_steps += 1
         self._read_state()
+        if self.psi is not None:
+            self._psi_record()
 
         reward, terms = self._reward(a)
         self.episode_return += reward
@@ -271,6 +284,8 @@ class TrackingEnv:
             # Failures count in the bin where they happened (BeyondMimic): start-bin counting would spread the
             # weight of one hard moment over every earlier bin. Past the clip's end they count in its last bin.
             self.start_sampler.record(self.clip_ids[ids], self.ticks[ids] * cfg.control_dt, terminated[ids])
+            if self.psi is not None:
+                info.update(self._psi_update(ids))
             self._reset_envs(ids)
         if self._apply_pushes() or np.any(done):
             self._read_state()  # once, after resets and pushes changed some envs' states
@@ -368,32 +383,41 @@ class TrackingEnv:
     def _reset_envs(self, ids: np.ndarray) -> None:
         cfg, idx, base = self.cfg, self.idx, self.base_model
         k = ids.size
-        clip_ids, start_s = self.start_sampler.sample(k)
-        clip_ids = np.asarray(clip_ids, dtype=np.int64)
-        last = self.reference.num_ticks[clip_ids] - 1
-        start = np.minimum(np.round(np.asarray(start_s) / cfg.control_dt).astype(np.int64), last)
+        if self.psi is None:
+            clip_ids, start_s = self.start_sampler.sample(k)
+            clip_ids = np.asarray(clip_ids, dtype=np.int64)
+            last = self.reference.num_ticks[clip_ids] - 1
+            start = np.minimum(np.round(np.asarray(start_s) / cfg.control_dt).astype(np.int64), last)
+            qpos, qvel = self.reference.qpos_qvel(
+                clip_ids,
+                start,
+                base.nq,
+                base.nv,
+                idx.root_qpos_adr,
+                idx.root_qvel_adr,
+                idx.qpos_adr,
+                idx.qvel_adr,
+                base.qpos0,
+            )
+            noisy = np.ones(k, dtype=bool)
+        else:
+            clip_ids, start, qpos, qvel, noisy = self._psi_sample(ids)
         self.clip_ids[ids] = clip_ids
         self.ticks[ids] = start
         self.start_ticks[ids] = start
         self.episode_steps[ids] = 0
         self.episode_return[ids] = 0.0
-        qpos, qvel = self.reference.qpos_qvel(
-            clip_ids,
-            start,
-            base.nq,
-            base.nv,
-            idx.root_qpos_adr,
-            idx.root_qvel_adr,
-            idx.qpos_adr,
-            idx.qvel_adr,
-            base.qpos0,
-        )
         if cfg.reset_noise is not None:
+            # Noise on reference starts only: a simulated PSI state is already physical (contacts resolved), and
+            # noise would undo exactly that. The draw covers every reset so the stream does not depend on slots.
             dpos, drot, djoint = reset_noise(k, self.rng, cfg.reset_noise, num_joints=self.robot.num_joints)
             r = idx.root_qpos_adr
-            qpos[:, r : r + 3] += dpos
-            qpos[:, r + 3 : r + 7] = quat_mul(quat_exp(drot), qpos[:, r + 3 : r + 7])
-            qpos[:, idx.qpos_adr] = np.clip(qpos[:, idx.qpos_adr] + djoint, self._soft_lo, self._soft_hi)
+            m = noisy
+            qpos[m, r : r + 3] += dpos[m]
+            qpos[m, r + 3 : r + 7] = quat_mul(quat_exp(drot[m]), qpos[m, r + 3 : r + 7])
+            qpos[np.ix_(m, idx.qpos_adr)] = np.clip(
+                qpos[np.ix_(m, idx.qpos_adr)] + djoint[m], self._soft_lo, self._soft_hi
+            )
         dr = cfg.randomization
         if dr.enabled:
             self.randomizer.apply_to(self.physics, ids, self.rng)
@@ -401,11 +425,105 @@ class TrackingEnv:
             self.latency[ids] = sample_latency(dr, k, self.rng)
             self.push_schedule.reset(ids, self.rng)
         self.physics.set_state(ids, qpos, qvel)
+        if self.psi is not None:
+            self._psi_rollout[ids, 0, : base.nq] = qpos
+            self._psi_rollout[ids, 0, base.nq :] = qvel
         self._action_hist[:, ids] = 0.0
         self.last_action[ids] = 0.0
         self._prev_action[ids] = 0.0
         self._obs_builder.reset(ids)
         self._critic_builder.reset(ids)
+
+    # -- physical state initialisation (start_mode psi) ----------------------------------------------------------
+
+    def _init_psi(self) -> None:
+        """The PSI buffer (slot 0: every frame's reference qpos/qvel) and the per-env recorder of visited states."""
+        cfg, base, idx = self.cfg, self.base_model, self.idx
+        self._psi_horizon, self._psi_min_rollout, self._psi_margin = cfg.psi.ticks(cfg.control_dt)
+        frames = self.reference.num_ticks
+        nq, size = base.nq, base.nq + base.nv
+        ref = np.zeros((self.reference.num_clips, int(frames.max()), size))
+        for c, count in enumerate(frames):  # once per clip, at construction
+            ticks = np.arange(count)
+            qpos, qvel = self.reference.qpos_qvel(
+                np.full(count, c), ticks, nq, base.nv, idx.root_qpos_adr, idx.root_qvel_adr, idx.qpos_adr,
+                idx.qvel_adr, base.qpos0,
+            )  # fmt: skip
+            ref[c, :count, :nq], ref[c, :count, nq:] = qpos, qvel
+        self.psi = PSIBuffer(ref, frames, cfg.psi, clip_weights=self.reference.weights, rng=self.rng)
+        self._psi_rollout = np.zeros((self.num_envs, self._psi_horizon + 1, size))
+        """States each env's episode visited: [env, k] = (qpos, qvel) at frame start + k, k = 0 … horizon.
+        Shape: (N, H + 1, nq + nv)."""
+        self._psi_slots = np.zeros(self.num_envs, dtype=np.int64)
+        """The slot each env's episode started from (0 = the reference)."""
+
+    def _psi_record(self) -> None:
+        """Store this step's state of every env whose episode is still within the horizon (one scatter)."""
+        nq = self.base_model.nq
+        k = self.episode_steps
+        qpos, qvel = self.physics.get_qpos(), self.physics.get_qvel()
+        if k.max() <= self._psi_horizon:
+            rows, cols = self._env_index, k
+        else:
+            rows = np.flatnonzero(k <= self._psi_horizon)
+            cols = k[rows]
+        self._psi_rollout[rows, cols, :nq] = qpos[rows]
+        self._psi_rollout[rows, cols, nq:] = qvel[rows]
+
+    def _psi_update(self, ids: np.ndarray) -> dict[str, float]:
+        """Score the episodes of envs ``ids`` that just ended into the buffer; returns their log figures."""
+        clip_ids, starts = self.clip_ids[ids], self.start_ticks[ids]
+        # The horizon ends H ticks after the start, or earlier where the episode itself must end (clip end + hold,
+        # max_episode_s): surviving to there scores 1.
+        limits = np.minimum(np.minimum(starts + self._psi_horizon, self._end_tick[clip_ids]), starts + self._max_steps)
+        replaced = self.psi.update(
+            clip_ids,
+            starts,
+            self.ticks[ids],
+            limits,
+            self._psi_rollout,
+            ids,
+            min_rollout=self._psi_min_rollout,
+            margin=self._psi_margin,
+        )
+        return {
+            "psi/replaced": float(replaced),
+            "psi/filled_frac": self.psi.filled_fraction(),
+            "psi/simulated_start_frac": float(np.mean(self._psi_slots[ids] > 0)),
+        }
+
+    def _psi_sample(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Starts of envs ``ids`` from the buffer: (clip ids, frames, qpos (n, nq), qvel (n, nv), from-reference
+        mask (n,))."""
+        psi, k, nq = self.psi, ids.size, self.base_model.nq
+        if self.cfg.psi.frames == "psi":
+            clip_ids, frames, slots = psi.sample(k)
+        else:  # PSI complements the adaptive / uniform sampler: it picks the frame, PSI the slot
+            clip_ids, start_s = self.start_sampler.sample(k)
+            frames = np.round(np.asarray(start_s) / self.cfg.control_dt).astype(np.int64)
+            clip_ids, frames, slots = psi.sample(k, clip_ids, frames)
+        self._psi_slots[ids] = slots
+        state = psi.start_states(clip_ids, frames, slots)
+        return clip_ids, frames, np.ascontiguousarray(state[:, :nq]), np.ascontiguousarray(state[:, nq:]), slots == 0
+
+    def state_dict(self) -> dict:
+        """The env's learnt state a checkpoint keeps: ``{"psi": buffer}`` under start_mode psi, else empty."""
+        return {} if self.psi is None else {"psi": self.psi.state_dict()}
+
+    def load_state_dict(self, state: dict | None) -> None:
+        """Restore :meth:`state_dict`; ValueError when the checkpoint and this env disagree about PSI."""
+        state = state or {}
+        if self.psi is None:
+            if "psi" in state:
+                raise ValueError(
+                    f"the checkpoint holds a PSI buffer but this env's start_mode is {self.cfg.start_mode!r}"
+                )
+            return
+        if "psi" not in state:
+            raise ValueError(
+                "this env starts episodes with PSI (start_mode psi) but the checkpoint holds no PSI buffer"
+            )
+        self.psi.load_state_dict(state["psi"])
 
     def _apply_pushes(self) -> bool:
         """Push the envs that are due (root velocity change); True if any was pushed."""

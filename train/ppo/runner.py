@@ -7,8 +7,10 @@ runner appends one JSON line to ``<run_dir>/metrics.jsonl``, writes the same num
 
 Resuming (``resume=True`` or :meth:`OnPolicyRunner.resume`) restores the model, optimiser, normalisers, counters and
 RNG states from the latest checkpoint, cuts ``metrics.jsonl`` (and the TensorBoard event stream) back to that
-iteration so no curve doubles, and continues. The env is not part of a checkpoint: a resumed run starts fresh episodes
-(env seeded with ``seed + iteration``); episodes in flight at the kill are lost.
+iteration so no curve doubles, and continues. A resumed run starts fresh episodes (env seeded with ``seed +
+iteration``); episodes in flight at the kill are lost. What the env itself has learnt is kept when it offers
+``state_dict``/``load_state_dict`` (TrackingEnv: its PSI start-state buffer), under ``"env"`` (numpy arrays as tensors);
+in a data-parallel run rank 0's is saved and every rank resumes from it.
 
 Launched by torchrun with WORLD_SIZE > 1, the runner trains data-parallel (``distributed.py``): each rank steps its
 own env copy, seeded with ``seed + rank``; only rank 0 writes logs and checkpoints; ``save`` and resuming are
@@ -469,6 +471,7 @@ class OnPolicyRunner:
             },
             "extra": self.extra_payload,
             "reward_hook": self.reward_hook.state_dict() if self.reward_hook is not None else None,
+            "env": _to_tensors(self.env.state_dict()) if hasattr(self.env, "state_dict") else None,
         }
 
     def save(self) -> Path:
@@ -531,6 +534,11 @@ class OnPolicyRunner:
         self.ppo.load_state_dict({"optimizer": payload["optimizer"], "learning_rate": payload["learning_rate"]})
         if self.reward_hook is not None:
             self.reward_hook.load_state_dict(hook_state)
+        if hasattr(self.env, "load_state_dict"):
+            try:
+                self.env.load_state_dict(payload.get("env"))
+            except (ValueError, KeyError) as err:
+                raise CheckpointError(f"checkpoint {path}: the env's saved state does not fit: {err}") from err
         self.iteration = int(payload["iteration"])
         self.env_steps = int(payload["env_steps"])
         self.elapsed_s = float(payload["elapsed_s"])
@@ -607,6 +615,15 @@ def _json_value(value: Any) -> Any:
     """JSON-safe: NaN/inf become null (strict JSON has no NaN)."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
+    return value
+
+
+def _to_tensors(value: Any) -> Any:
+    """numpy arrays inside nested dicts → CPU tensors (a weights-only checkpoint load reads tensors, not arrays)."""
+    if isinstance(value, dict):
+        return {k: _to_tensors(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(value.copy())
     return value
 
 
