@@ -95,7 +95,6 @@ class CompositeBackend(HardwareBackend):
         self.parallel = len(parts) > 1 if parallel is None else bool(parallel)
         """True: every part on its own worker thread (read() takes as long as the slowest part)."""
         self.bus_lost_after_s = float(bus_lost_after_s)
-        self._imu_part = imu_parts[0] if imu_parts else None
         self.provides = frozenset().union(*(p.provides for p in parts))
         bounds = np.cumsum([0] + [len(p.joint_names) for p in parts])
         self._slices = [slice(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
@@ -221,48 +220,60 @@ class CompositeBackend(HardwareBackend):
     # -- I/O ----------------------------------------------------------------------------------------------------
 
     def _read(self, state: RobotState) -> bool:
-        done = self._done
+        done, fresh = self._done, False
         if self._workers:
-            for w in self._workers:
-                w.post_read()
-            start = time.monotonic()
-            deadline = start + self._join_s
             lost = self.bus_loss.lost
             for i, w in enumerate(self._workers):
-                # A lost bus is not waited for: the others keep their cycle time (its read is still requested).
-                done[i] = w.read_ready() if lost[i] else w.wait_read(deadline)
+                if lost[i]:
+                    # A lost bus is not waited for: the others keep their cycle time. Its read asked for in an
+                    # earlier cycle is taken if it has finished (before the next is asked for: the worker would
+                    # write the part's state while it is copied), and a new one is asked for every cycle.
+                    done[i] = w.read_ready()
+                    if done[i]:
+                        fresh |= self._take(i)
+                w.post_read()
+            deadline = time.monotonic() + self._join_s
+            for i, w in enumerate(self._workers):
+                if not lost[i]:
+                    done[i] = w.wait_read(deadline)
+                    if done[i]:
+                        fresh |= self._take(i)
         else:
-            for part in self.parts:
+            for i, part in enumerate(self.parts):
                 part.read()
+                fresh |= self._take(i)
             done[:] = True
         now = time.monotonic()
-        fresh = False
-        for i, part in enumerate(self.parts):
+        for i in range(len(self.parts)):
             faults, answered, scratch = self._part_views[i]
-            if done[i]:
-                seq = part.state.seq
-                fresh |= seq != self._part_seq[i]  # seq advances only on reads that brought fresh data
-                self._part_seq[i] = seq
-                for dst, src in self._copies[i]:
-                    np.copyto(dst, src)
-            else:  # its worker is still in the part's read: the values stay, the joints did not answer
+            if not done[i]:  # its worker is still in the part's read: the values stay, the joints did not answer
                 faults[:] = _TIMEOUT
             np.not_equal(faults, _TIMEOUT, out=answered)
             np.not_equal(faults, _DISCONNECTED, out=scratch)
             answered &= scratch
             if self.bus_loss.update(i, bool(answered.any()), now):
                 faults[:] = _DISCONNECTED
-        if self._imu_part is not None and done[self._imu_index]:
-            ps = self._imu_part.state
+        health = self.health
+        for field in _SUMMED:
+            setattr(health, field, sum(getattr(p.health, field) for p in self.parts))
+        health.backend_errors += sum(w.errors for w in self._workers)
+        return fresh
+
+    def _take(self, i: int) -> bool:
+        """Copy part ``i``'s state (its read has finished) into the composite's; True if it brought fresh data."""
+        part, state = self.parts[i], self.state
+        seq = part.state.seq
+        fresh = seq != self._part_seq[i]  # seq advances only on reads that brought fresh data
+        self._part_seq[i] = seq
+        for dst, src in self._copies[i]:
+            np.copyto(dst, src)
+        if i == self._imu_index:
+            ps = part.state
             np.copyto(state.imu_quat, ps.imu_quat)
             np.copyto(state.imu_gyro, ps.imu_gyro)
             np.copyto(state.imu_accel, ps.imu_accel)
             np.copyto(state.wireless_remote, ps.wireless_remote)
             state.device_tick = ps.device_tick
-        health = self.health
-        for field in _SUMMED:
-            setattr(health, field, sum(getattr(p.health, field) for p in self.parts))
-        health.backend_errors += sum(w.errors for w in self._workers)
         return fresh
 
     def _write(self, cmd: JointCommand) -> None:

@@ -201,3 +201,22 @@ def test_a_part_slower_than_its_read_timeout_times_out_and_the_others_are_read()
         assert time.monotonic() - t0 < 0.03  # joined at 5 + 5 ms, not the part's 40 ms
         assert np.all(state.joint_fault[:4] == JointFault.OK)
         assert np.all(state.joint_fault[4:] == JointFault.TIMEOUT)
+
+
+def test_every_part_lost_at_once_comes_back() -> None:
+    """With nothing left to wait for, a lost part's finished read must still be taken (before the next is asked for)."""
+    with CompositeBackend(_parts(0.002, 0.004), bus_lost_after_s=0.02) as b:
+        for p in b.parts:
+            p.silent = True
+        deadline = time.monotonic() + 2.0
+        while not b.bus_loss.lost.all():
+            assert time.monotonic() < deadline
+            b.read()
+        for p in b.parts:
+            p.silent = False
+        state = b.read()
+        while not state.healthy:
+            assert time.monotonic() < deadline + 1.0, state.joint_fault
+            time.sleep(0.001)
+            state = b.read()
+        assert not b.bus_loss.lost.any()
