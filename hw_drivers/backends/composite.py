@@ -12,7 +12,9 @@ Parallel buses (``parallel: true``, the default with more than one part): every 
 and returns; ``read()`` asks every worker for a read and waits for all of them (at most the slowest part's
 ``read_timeout_s`` plus the composite's own), so one cycle takes as long as the busiest bus, not the sum of the
 buses. ``parallel: false`` runs the parts one after the other on the caller's thread (the old behaviour; the
-bench compares the two).
+bench compares the two). In parallel, ``write()``'s ``WriteResult.sent`` means the command was handed to every
+worker; a part whose bus refuses it counts it in its own health (summed into ``health.backend_errors``) and in
+``worker_stats()``. In sequence the parts' results were never looked at either.
 
 A bus that stops answering while the others go on (``bus_lost_after_s``): a part none of whose joints has
 answered (every joint TIMEOUT or DISCONNECTED) for that long is *lost*. Its joints — exactly those — read
