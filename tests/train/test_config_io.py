@@ -186,13 +186,14 @@ def test_merge_merges_mappings_and_replaces_everything_else() -> None:
 # -- the presets ----------------------------------------------------------------------------------------------------
 
 
-def test_the_presets_are_the_documented_seven() -> None:
+def test_the_presets_are_the_documented_eight() -> None:
     assert sorted(p.name for p in PRESETS.glob("*.yaml")) == [
         "amp_steering.yaml",
         "anchor_tracking.yaml",
         "deepmimic_arm_wave.yaml",
         "deepmimic_cmu_walk.yaml",
         "deepmimic_squat.yaml",
+        "deepmimic_squat_psi.yaml",
         "no_actuator_latency_dr.yaml",
         "smoke.yaml",
     ]
@@ -226,6 +227,16 @@ def test_the_ablation_preset_is_the_squat_recipe_minus_actuator_and_latency_term
     # Everything else identical, so the comparison isolates the four terms.
     same_env = dataclasses.replace(control.env, randomization=full.env.randomization)
     assert dataclasses.replace(control, env=same_env) == full
+
+
+def test_the_psi_preset_is_the_squat_recipe_with_physical_state_initialisation() -> None:
+    squat = load_config(PRESETS / "deepmimic_squat.yaml")
+    psi = load_config(PRESETS / "deepmimic_squat_psi.yaml")
+    assert (squat.env.start_mode, psi.env.start_mode) == ("adaptive", "psi")
+    assert (psi.env.psi.slots, psi.env.psi.frame0_prob, psi.env.psi.frames) == (3, 0.1, "psi")
+    assert psi.env.psi.ticks(psi.env.control_dt) == (500, 50, 17)
+    same_env = dataclasses.replace(psi.env, start_mode="adaptive", psi=squat.env.psi)
+    assert dataclasses.replace(psi, env=same_env) == squat
 
 
 def test_the_squat_and_anchor_presets_differ_where_their_names_say() -> None:
