@@ -16,6 +16,7 @@ import pytest
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.env.psi import PSIConfig
 from g1stack.train.env.randomization import DomainRandomizationConfig
+from g1stack.train.env.start_states import ResetNoiseConfig
 from g1stack.train.env.tracking_env import TrackingEnv, load_clips
 from g1stack.train.ppo.checkpoint import CheckpointError
 from g1stack.train.ppo.networks import PolicyConfig
@@ -26,21 +27,22 @@ STEPS = 300  # 6 s of policy time: ~6 episodes of 1 s per env
 PSI = PSIConfig(horizon_s=2.0, min_rollout_s=0.2, margin_s=0.1, frame0_prob=0.0)
 
 
-def _env() -> TrackingEnv:
+def _env(**overrides: object) -> TrackingEnv:
     clips, names = load_clips(["stand"])
-    cfg = TrackingEnvConfig(
-        motions=("stand",),
-        num_envs=4,
-        physics_backend="serial",
-        num_threads=1,
-        start_mode="psi",
-        psi=PSI,
-        reset_noise=None,
-        randomization=DomainRandomizationConfig.none(),
-        max_episode_s=1.0,
-        seed=0,
-    )
-    return TrackingEnv(cfg, clips=clips, clip_names=names)
+    values: dict[str, object] = {
+        "motions": ("stand",),
+        "num_envs": 4,
+        "physics_backend": "serial",
+        "num_threads": 1,
+        "start_mode": "psi",
+        "psi": PSI,
+        "reset_noise": None,
+        "randomization": DomainRandomizationConfig.none(),
+        "max_episode_s": 1.0,
+        "seed": 0,
+    }
+    values.update(overrides)
+    return TrackingEnv(TrackingEnvConfig(**values), clips=clips, clip_names=names)  # type: ignore[arg-type]
 
 
 def _state(env: TrackingEnv) -> np.ndarray:
@@ -103,6 +105,27 @@ def test_episodes_fill_the_buffer_with_visited_states_and_resets_draw_them(ran) 
     # the first resets start from the reference (nothing else yet); later ones from simulated states too
     assert all(slot == 0 for _, slot in resets[: env.num_envs])
     assert any(slot > 0 for _, slot in resets), resets
+
+
+def test_psi_complementing_adaptive_sampling_with_noise_on_reference_starts_only() -> None:
+    psi = PSIConfig(horizon_s=1.0, min_rollout_s=0.2, margin_s=0.1, frame0_prob=0.0, frames="adaptive")
+    env = _env(psi=psi, reset_noise=ResetNoiseConfig(), max_episode_s=0.6, num_envs=3)
+    try:
+        env.reset()
+        assert env.start_sampler.mode == "adaptive"
+        zero = np.zeros((env.num_envs, env.num_actions))
+        slots = []
+        for _ in range(150):
+            result = env.step(zero)
+            for i in np.flatnonzero(result.terminated | result.truncated):
+                slot = int(env._psi_slots[i])
+                stored = env.psi.states[env.clip_ids[i], env.start_ticks[i], slot]
+                # a simulated start is restored exactly; a reference start carries the reset noise
+                assert np.array_equal(_state(env)[i], stored) == (slot > 0), slot
+                slots.append(slot)
+        assert 0 in slots and any(s > 0 for s in slots), slots
+    finally:
+        env.close()
 
 
 def test_the_buffer_survives_a_checkpoint_and_resume(ran, tmp_path: Path) -> None:
