@@ -7,7 +7,8 @@ One policy step, all envs at once (no loop over envs except at resets)::
     → robot state from qpos/qvel, tracked bodies / centre of mass / contacts from the sensors (MuJoCo's, or
       filled from bound fields of the current state by the batch backend)
     → imitation reward (preset) − regularisers, terminations, truncation at the clip's end + hold
-    → auto-reset of finished envs (reference state initialisation, reset noise, new randomisation draw)
+    → (start_mode psi) the state of each env recorded; finished episodes scored into the PSI buffer
+    → auto-reset of finished envs (reference or PSI state initialisation, reset noise, new randomisation draw)
     → pushes → ObsBuilder (the contract's term functions, as deploy) → actor obs; critic obs
 
 The actor observation is built from exactly what a deploy RobotState carries (joint encoders with their bias, the
