@@ -1,9 +1,11 @@
 # sim2sim over the robot's own transport: configs/deploy/g1_real.yaml, the real robot's profile, with ONLY
-# hardware.options.interface and domain_id changed (and the name; tests/deploy/test_deploy_config.py checks that
-# nothing else differs). It drives the simulated G1 served on loopback DDS (docs/sim.md, "The G1 on DDS"):
-#   g1stack sim serve --transport dds --hold band --release-band-after 8        # terminal 1: the robot, in its band
+# hardware.options.interface and domain_id changed (and the name; tests/deploy/test_unitree_dds_sim_profile.py
+# checks that nothing else differs). It drives the simulated G1 served on loopback DDS (docs/sim.md, "The G1 on DDS"):
+#   g1stack sim serve --transport dds          # terminal 1: the robot, hanging in its band (its gantry)
 #   g1stack deploy --profile configs/deploy/unitree_dds_sim.yaml --policy g1_squat_deepmimic    # terminal 2
-#   g1stack ctl stand; g1stack ctl run            # or the remote chords: L2+A stand, R1+A run (`press L2+A` in 1)
+#   g1stack ctl stand; g1stack ctl run         # or the remote chords on terminal 1: `press L2+A`, `press R1+A`
+#   then `band off` on terminal 1: the robot stands on its own. Scripted: `sim serve ... --release-band-after 4`
+#   and `deploy ... --startup run --headless --duration 20 --report DIR` (STAND 3 s, RUN; the band lets go at 4 s).
 # The robot's procedure, unchanged: the daemon starts damping (the robot hangs in the band as on its gantry).
 # For the self-contained test pair (the daemon starts its own peer, on a stand) see unitree_dds_pair.yaml.
 name: unitree_dds_sim
