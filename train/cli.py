@@ -6,8 +6,8 @@ Module level stays light (argparse only): the handlers import the training code 
 1. the TrainConfig defaults;
 2. ``--config NAME`` (the packaged ``configs/train/NAME.yaml``) or ``--config PATH`` (or, with ``--resume`` and
    no ``--config``, the run's own ``config.yaml``);
-3. the flags (``--method``, ``--motion``, ``--iterations``, ``--num-envs``, ``--seed``, ``--reward``,
-   ``--randomization``);
+3. the flags (``--method``, ``--motion``, ``--teachers``, ``--iterations``, ``--num-envs``, ``--seed``,
+   ``--reward``, ``--randomization``);
 4. each ``--set key.path=value``, in order.
 
 Every config error (unknown key, wrong type, invalid value) exits with status 2 and one line naming the key path.
@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 DEFAULT_RUNS_DIR = "runs"
 """Where a run folder goes when --run is not given: ``runs/<motion>-<YYYYmmdd-HHMMSS>``."""
 
-METHOD_CHOICES = ("deepmimic", "amp", "add")
+METHOD_CHOICES = ("deepmimic", "amp", "add", "intermimic")
 """Mirrors ``g1stack.train.training.METHODS`` (importing it here would import torch)."""
 REWARD_CHOICES = ("deepmimic", "anchor_tracking")
 """Mirrors ``g1stack.train.env.config.REWARD_PRESETS`` (importing it here would import MuJoCo)."""
@@ -59,6 +59,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "  g1stack train --config my_recipe.yaml --run runs/mine   # a preset file of your own, by path\n"
             "  g1stack train --method amp --motion arm_wave squat --no-export --set amp.task=heading_velocity\n"
             "  g1stack train --method add --motion squat --run runs/squat-add\n"
+            "  g1stack train --method intermimic --teachers policies/g1_squat_deepmimic --run runs/squat-student\n"
             "  g1stack train --motion walk.npz --randomization no_actuator_latency --print-config"
         ),
     )
@@ -73,8 +74,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument(
         "--method",
         choices=METHOD_CHOICES,
-        help="deepmimic (imitation reward), amp (style reward from a motion-data discriminator, amp.*) or add "
-        "(differential discriminator on the tracking error, add.*); sets method",
+        help="deepmimic (imitation reward), amp (style reward from a motion-data discriminator, amp.*), add "
+        "(differential discriminator on the tracking error, add.*) or intermimic (a student distilled from "
+        "--teachers, intermimic.*); sets method",
+    )
+    train.add_argument(
+        "--teachers",
+        nargs="+",
+        metavar="POLICY_OR_RUN",
+        help="teacher policies for --method intermimic: exported policy.onnx files or their folders, run folders or "
+        ".pt checkpoints, one per clip or group of clips (sets intermimic.teachers; without --motion, env.motions "
+        "becomes the teachers' clips)",
     )
     train.add_argument(
         "--motion",
@@ -167,6 +177,18 @@ def flag_overrides(args: argparse.Namespace) -> dict[str, Any]:
         out["method"] = args.method
     if args.motion:
         env["motions"] = list(args.motion)
+    teachers = getattr(args, "teachers", None)
+    if teachers:
+        from g1stack.train.config_io import ConfigError
+
+        if args.method not in (None, "intermimic"):
+            raise ConfigError(f"--teachers: teachers are distilled by --method intermimic, not {args.method}")
+        out["method"] = "intermimic"
+        out["intermimic"] = {"teachers": list(teachers)}
+        if not args.motion:
+            from g1stack.train.distill.teachers import teacher_motion_files
+
+            env["motions"] = teacher_motion_files(teachers)
     if args.num_envs is not None:
         env["num_envs"] = args.num_envs
     if args.reward is not None:
@@ -334,7 +356,7 @@ def _print_plan(cfg: TrainConfig, run_dir: Path, *, resume: bool) -> None:
     terms = env.randomization.active_terms()
     samples = ppo.num_steps_per_env * env.num_envs
     print(f"run: {run_dir}{' (resuming)' if resume else ''}")
-    reward = env.reward if cfg.method == "deepmimic" else cfg.method
+    reward = env.reward if cfg.method in ("deepmimic", "intermimic") else cfg.method
     print(f"  method: {cfg.method}   motions: {', '.join(env.motions)}   reward: {reward}   start: {env.start_mode}")
     print(f"  envs: {env.num_envs}   iterations: {runner.num_iterations}   samples/iteration: {samples}")
     print(f"  randomisation: {', '.join(terms) if terms else 'off'}")

@@ -25,16 +25,22 @@ import yaml
 
 from g1stack.train.adversarial.config import ADDConfig, AMPConfig
 from g1stack.train.config_io import ConfigError, from_plain, merge, to_plain
+from g1stack.train.distill.config import DistillConfig
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.ppo.networks import PolicyConfig
 from g1stack.train.ppo.ppo import PPOConfig
 from g1stack.train.ppo.runner import RunnerConfig
 from g1stack.train.warm_start import WarmStartConfig
 
-METHODS = ("deepmimic", "amp", "add")
+METHODS = ("deepmimic", "amp", "add", "intermimic")
 """Training methods: ``deepmimic`` (the env's imitation reward), ``amp`` (a style reward from a discriminator on
 motion-data transitions, plus an optional task reward; ``TrainConfig.amp``), ``add`` (the reward of a
-discriminator on the tracking-error vector; ``TrainConfig.add``). docs/train.md, "AMP and ADD"."""
+discriminator on the tracking-error vector; ``TrainConfig.add``), ``intermimic`` (a student distilled from teacher
+policies while PPO on the env's imitation reward takes over; ``TrainConfig.intermimic``). docs/train.md, "AMP and
+ADD" and "Teacher → student distillation"."""
+
+ENV_REWARD_METHODS = ("deepmimic", "intermimic")
+"""Methods trained on the env's own imitation reward (the others replace it with a discriminator's)."""
 
 CONFIG_FILE = "config.yaml"
 EXPORT_DIR = "export"
@@ -73,11 +79,15 @@ class TrainConfig:
     """AMP settings (used when ``method: amp``)."""
     add: ADDConfig = field(default_factory=ADDConfig)
     """ADD settings (used when ``method: add``)."""
+    intermimic: DistillConfig = field(default_factory=DistillConfig)
+    """Teacher → student distillation settings (used when ``method: intermimic``; ``--teachers``)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ConfigError(f"method: {self.method!r} is not available; this release trains {', '.join(METHODS)}")
-        if self.method != "deepmimic":
+        if self.method == "intermimic" and not self.intermimic.teachers:
+            raise ConfigError("intermimic.teachers: method intermimic distils teacher policies; name them (--teachers)")
+        if self.method not in ENV_REWARD_METHODS:
             defaults = TrackingEnvConfig()
             for name, hint in (("imitation_weight", "style_weight"), ("task_weight", "task_weight")):
                 if getattr(self.env, name) != getattr(defaults, name):
@@ -156,18 +166,41 @@ def build_env(cfg: TrainConfig):
     from g1stack.train.env.tracking_env import TrackingEnv
 
     env_cfg = dataclasses.replace(cfg.env, seed=cfg.runner.seed)
-    if cfg.method != "deepmimic":
+    if cfg.method not in ENV_REWARD_METHODS:
         env_cfg = dataclasses.replace(env_cfg, imitation_weight=0.0, task_weight=1.0)
     return TrackingEnv(env_cfg)
 
 
 def build_reward_hook(cfg: TrainConfig, env):
-    """The AMP / ADD reward hook of ``cfg`` wired into ``env`` (None for deepmimic)."""
-    if cfg.method == "deepmimic":
+    """The AMP / ADD reward hook of ``cfg`` wired into ``env`` (None for deepmimic and intermimic)."""
+    if cfg.method in ENV_REWARD_METHODS:
         return None
     from g1stack.train.adversarial.build import attach
 
     return attach(cfg.method, env, cfg.amp, cfg.add, device=cfg.runner.device, seed=cfg.runner.seed)
+
+
+def build_distiller(cfg: TrainConfig, env):
+    """The teacher → student Distiller of ``cfg`` for ``env`` (None unless ``method: intermimic``); TeacherError
+    when a teacher is missing or does not fit the env (robot, action layout, rate, clips)."""
+    if cfg.method != "intermimic":
+        return None
+    from g1stack.train.distill.distiller import Distiller
+    from g1stack.train.distill.teachers import load_teacher
+
+    teachers = [load_teacher(t) for t in cfg.intermimic.teachers]
+    return Distiller(cfg.intermimic, env, teachers, seed=cfg.runner.seed)
+
+
+def method_extra(cfg: TrainConfig, env) -> dict[str, Any]:
+    """What the exported spec's ``extra`` records about the method: its name; for intermimic the teachers and the
+    student's observation terms (the student may observe less than its teachers)."""
+    extra: dict[str, Any] = {"method": cfg.method}
+    if cfg.method == "intermimic":
+        extra["teachers"] = [str(t) for t in cfg.intermimic.teachers]
+        extra["distill_schedule"] = cfg.intermimic.schedule
+        extra["observes"] = list(env.obs_spec.term_names)
+    return extra
 
 
 def train(
@@ -202,6 +235,7 @@ def train(
     env = build_env(cfg)
     try:
         reward_hook = build_reward_hook(cfg, env)
+        distiller = build_distiller(cfg, env)
         runner = OnPolicyRunner(
             env,
             cfg.policy,
@@ -213,6 +247,7 @@ def train(
             tensorboard=tensorboard,
             dist=dist,
             reward_hook=reward_hook,
+            distiller=distiller,
         )
         try:
             if cfg.warm_start.enabled and runner.resumed_from is None and runner.iteration == 0:
@@ -231,7 +266,7 @@ def train(
         finally:
             runner.close()
         if export and dist.is_main:
-            export_policy(runner.policy, env, run_dir / EXPORT_DIR, method=cfg.method)
+            export_policy(runner.policy, env, run_dir / EXPORT_DIR, method=cfg.method, extra=method_extra(cfg, env))
             try:
                 from g1stack.train.plots import plot_learning_curves
 
@@ -244,13 +279,15 @@ def train(
     return run_dir
 
 
-def export_policy(policy, env, out_dir: str | os.PathLike[str], *, method: str = "deepmimic") -> Path:
+def export_policy(
+    policy, env, out_dir: str | os.PathLike[str], *, method: str = "deepmimic", extra: dict[str, Any] | None = None
+) -> Path:
     """Write ``out_dir/policy.onnx`` (normaliser folded in, PolicySpec inside) and its reference motion beside it.
 
     Single-clip policies only (deploy reads one MotionRef), except with ``env.reference_input`` off: then no motion
     is written and any number of clips may have trained it (AMP's unstructured dataset). ``method`` is recorded in
-    the spec's ``extra``; the contract is the same for every method (an AMP/ADD discriminator is training-only).
-    Returns the ONNX path.
+    the spec's ``extra`` (with ``extra``'s entries, ``method_extra``); the contract is the same for every method (an
+    AMP/ADD discriminator and distillation's teachers are training-only). Returns the ONNX path.
     """
     from g1stack.train.env.observations import OBS_ANCHOR_BODY
     from g1stack.train.export import export_actor_critic, write_motion_for_policy
@@ -258,7 +295,7 @@ def export_policy(policy, env, out_dir: str | os.PathLike[str], *, method: str =
     out_dir = Path(out_dir)
     if not env.cfg.reference_input:  # nothing in the observation reads a reference: deploy needs no motion file
         names = [c.name for c in env.reference.clips]
-        spec = env.policy_spec(None, extra={"method": method, "motions": names})
+        spec = env.policy_spec(None, extra={"method": method, **(extra or {}), "motions": names})
         return export_actor_critic(policy, spec, out_dir / POLICY_FILE)
     if env.reference.num_clips != 1:
         raise ConfigError(
@@ -268,7 +305,7 @@ def export_policy(policy, env, out_dir: str | os.PathLike[str], *, method: str =
     clip_info = env.reference.clips[0]
     clip = env.source_clips[0]
     _, ref = write_motion_for_policy(clip, out_dir, clip_info.name, OBS_ANCHOR_BODY, overwrite=True)
-    spec = env.policy_spec(ref, extra={"method": method, "motion": clip_info.name})
+    spec = env.policy_spec(ref, extra={"method": method, **(extra or {}), "motion": clip_info.name})
     return export_actor_critic(policy, spec, out_dir / POLICY_FILE)
 
 
@@ -297,6 +334,6 @@ def export_run(
         policy.load_state_dict(payload["model"])
         policy.eval()
         out = Path(out_dir) if out_dir is not None else run_dir / EXPORT_DIR
-        return export_policy(policy, env, out, method=cfg.method)
+        return export_policy(policy, env, out, method=cfg.method, extra=method_extra(cfg, env))
     finally:
         env.close()

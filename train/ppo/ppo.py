@@ -12,6 +12,7 @@ In a data-parallel run (``distributed.py``) the update averages the KL estimate 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -136,6 +137,17 @@ def value_loss(
     return torch.maximum((values - returns).square(), (clipped - returns).square()).mean()
 
 
+def imitation_loss(mean: torch.Tensor, teacher_actions: torch.Tensor, kind: str = "l2") -> torch.Tensor:
+    """Distillation loss J (scalar): the mean over samples of ‖a_S − a_T‖₂ (``kind="l2"``, the notes) or of
+    ‖a_S − a_T‖₂² (``"squared"``, InterMimic's code), a_S the student's action mean. Shapes: (B, A), (B, A)."""
+    if kind == "squared":
+        return (mean - teacher_actions).square().sum(dim=-1).mean()
+    if kind == "l2":
+        # vector_norm's gradient at a zero difference is 0 (a subgradient), not NaN.
+        return torch.linalg.vector_norm(mean - teacher_actions, dim=-1).mean()
+    raise ValueError(f"imitation loss kind must be 'l2' or 'squared', got {kind!r}")
+
+
 def gaussian_kl(
     mean_old: torch.Tensor, log_std_old: torch.Tensor, mean_new: torch.Tensor, log_std_new: torch.Tensor
 ) -> torch.Tensor:
@@ -198,11 +210,26 @@ class PPO:
         self.optimizer.load_state_dict(state["optimizer"])  # type: ignore[arg-type]
         self._set_learning_rate(float(state["learning_rate"]))  # type: ignore[arg-type]
 
-    def update(self, storage: RolloutStorage, generator: torch.Generator | None = None) -> dict[str, float]:
+    def update(
+        self,
+        storage: RolloutStorage,
+        generator: torch.Generator | None = None,
+        *,
+        loss_weights: Callable[[int], tuple[float, float, float]] | None = None,
+        imitation_kind: str = "l2",
+    ) -> dict[str, float]:
         """Run num_learning_epochs × num_mini_batches gradient steps on ``storage`` (returns already computed).
 
         Per minibatch: evaluate the current policy, estimate KL(old || new) and (adaptive schedule) step the
         learning rate before the gradient step, as rsl_rl does. ``generator`` shuffles the minibatches.
+
+        Distillation (``loss_weights`` given, ``storage`` built with ``distill``): gradient step k of this update
+        minimises w_ppo·(L_clip − c_H·H) + w_value·c_V·L_V + w_J·J with ``(w_ppo, w_J, w_value) =
+        loss_weights(k)`` and J = ``imitation_loss(mean, teacher_actions, imitation_kind)`` over the whole
+        minibatch. L_clip (and H) average over the samples the STUDENT stepped only: a teacher's action was not
+        drawn from the behaviour policy, so its importance ratio estimates nothing (0 without such samples).
+        The critic regresses on every sample's TD(λ) return. Adds imitation_loss, student_frac and the mean
+        weights (w_ppo, w_imitation, w_value) to the returned figures.
 
         Returns means over minibatches of: surrogate_loss, value_loss, entropy, kl, clip_fraction (share of samples
         with |ratio - 1| > clip), plus learning_rate (after the update), action_std (mean sigma) and
@@ -213,7 +240,12 @@ class PPO:
         # log_std cannot change during collection, so its value now is the behaviour policy's.
         old_log_std = policy.log_std.detach().clone()
         value_clip = cfg.clip_param if cfg.use_clipped_value_loss else None
-        sums = dict.fromkeys(("surrogate_loss", "value_loss", "entropy", "kl", "clip_fraction"), 0.0)
+        names = ["surrogate_loss", "value_loss", "entropy", "kl", "clip_fraction"]
+        if loss_weights is not None:
+            if storage.teacher_actions is None:
+                raise ValueError("loss_weights need a storage built with distill=True (the teachers' actions)")
+            names += ["imitation_loss", "student_frac", "w_ppo", "w_imitation", "w_value"]
+        sums = dict.fromkeys(names, 0.0)
         count = 0
         for mb in storage.minibatches(cfg.num_mini_batches, cfg.num_learning_epochs, generator):
             log_prob, entropy, value, mean = policy.evaluate(mb.obs, mb.critic_obs, mb.actions)
@@ -226,10 +258,31 @@ class PPO:
                 self._set_learning_rate(adaptive_learning_rate(self.learning_rate, kl, cfg))
 
             ratio = torch.exp(log_prob - mb.old_log_probs)
-            surrogate = surrogate_loss(ratio, mb.advantages, cfg.clip_param)
             v_loss = value_loss(value, mb.old_values, mb.returns, value_clip)
-            entropy_mean = entropy.mean()
-            loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy_mean
+            if loss_weights is None:
+                surrogate = surrogate_loss(ratio, mb.advantages, cfg.clip_param)
+                entropy_mean = entropy.mean()
+                loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy_mean
+            else:
+                assert mb.teacher_actions is not None and mb.student_mask is not None
+                w_ppo, w_imitation, w_value = loss_weights(count)
+                mask = mb.student_mask
+                if bool(mask.any()):
+                    surrogate = surrogate_loss(ratio[mask], mb.advantages[mask], cfg.clip_param)
+                    entropy_mean = entropy[mask].mean()
+                else:
+                    surrogate = entropy_mean = torch.zeros((), device=ratio.device)
+                j_loss = imitation_loss(mean, mb.teacher_actions, imitation_kind)
+                loss = (
+                    w_ppo * (surrogate - cfg.entropy_coef * entropy_mean)
+                    + w_value * cfg.value_loss_coef * v_loss
+                    + w_imitation * j_loss
+                )
+                sums["imitation_loss"] += j_loss.item()
+                sums["student_frac"] += mask.float().mean().item()
+                sums["w_ppo"] += w_ppo
+                sums["w_imitation"] += w_imitation
+                sums["w_value"] += w_value
 
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()

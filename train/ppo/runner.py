@@ -19,6 +19,11 @@ collective (every rank calls them).
 An adversarial reward (``reward_hook``, AMP's style reward or ADD's, ``g1stack.train.adversarial``) adds its term to
 each step's env reward before the reward is stored, trains its discriminator after each PPO update (figures under
 ``disc/…``) and is saved in every checkpoint under ``"reward_hook"``.
+
+Distillation (``distiller``, InterMimic's teacher → student loop, ``g1stack.train.distill``) picks per step whether
+the student's or the teachers' action is stepped, stores the teachers' actions and which was stepped beside the
+rollout, weights the update's losses by its schedule (figures under ``distill/…``) and saves its RNG under
+``"distiller"``.
 """
 
 from __future__ import annotations
@@ -115,6 +120,8 @@ class OnPolicyRunner:
             (``DistributedContext.from_env``), a single process when WORLD_SIZE is unset or 1.
         reward_hook: an adversarial reward term (AMP, ADD): called after every env step (its reward is added to the
             env's), updated after every PPO update, saved in the checkpoint. Single-process only for now.
+        distiller: a ``g1stack.train.distill.distiller.Distiller`` (teacher → student distillation), or None.
+            Single-process only for now.
 
     Constructing seeds torch's and numpy's global RNGs with ``runner_cfg.seed`` (+ rank in a data-parallel run).
     """
@@ -132,6 +139,7 @@ class OnPolicyRunner:
         tensorboard: bool = True,
         dist: DistributedContext | None = None,
         reward_hook: AdversarialReward | None = None,
+        distiller: Any = None,
     ) -> None:
         if extra_payload is not None and not isinstance(extra_payload, dict):
             raise TypeError(f"extra_payload must be a dict or None, got {type(extra_payload).__name__}")
@@ -153,6 +161,10 @@ class OnPolicyRunner:
             )
         self.reward_hook = reward_hook
         """The adversarial reward term, or None (DeepMimic)."""
+        if distiller is not None and self.dist.enabled:
+            raise G1StackError("distillation runs in a single process for now; launch without torchrun")
+        self.distiller = distiller
+        """Teacher → student distillation, or None."""
         self.device = self.dist.resolve_device(runner_cfg.device)
         if runner_cfg.torch_threads is not None:
             torch.set_num_threads(runner_cfg.torch_threads)
@@ -172,7 +184,13 @@ class OnPolicyRunner:
         self.policy = ActorCritic(env.obs_dim, env.critic_obs_dim, env.num_actions, policy_cfg).to(self.device)
         self.ppo = PPO(self.policy, ppo_cfg, self.dist)
         self.storage = RolloutStorage(
-            ppo_cfg.num_steps_per_env, env.num_envs, env.obs_dim, env.critic_obs_dim, env.num_actions, self.device
+            ppo_cfg.num_steps_per_env,
+            env.num_envs,
+            env.obs_dim,
+            env.critic_obs_dim,
+            env.num_actions,
+            self.device,
+            distill=distiller is not None,
         )
         self.iteration = 0
         """Completed iterations."""
@@ -210,6 +228,7 @@ class OnPolicyRunner:
         tensorboard: bool = True,
         dist: DistributedContext | None = None,
         reward_hook: AdversarialReward | None = None,
+        distiller: Any = None,
     ) -> OnPolicyRunner:
         """A runner rebuilt from the configs stored in ``run_dir``'s latest checkpoint, restored from it.
 
@@ -238,6 +257,7 @@ class OnPolicyRunner:
             tensorboard=tensorboard,
             dist=dist,
             reward_hook=reward_hook,
+            distiller=distiller,
         )
         agreed = runner._agreed_checkpoint(path)
         assert agreed is not None
@@ -271,7 +291,18 @@ class OnPolicyRunner:
                 t0 = time.perf_counter()
                 rollout = self._collect()
                 t1 = time.perf_counter()
-                ppo_stats = self.ppo.update(self.storage, self.generator)
+                if self.distiller is None:
+                    ppo_stats = self.ppo.update(self.storage, self.generator)
+                else:
+                    steps = self.ppo_cfg.num_learning_epochs * self.ppo_cfg.num_mini_batches
+                    ppo_stats = self.ppo.update(
+                        self.storage,
+                        self.generator,
+                        loss_weights=self.distiller.loss_weights(self.iteration, steps),
+                        imitation_kind=self.distiller.cfg.imitation_loss,
+                    )
+                    distill_keys = ("imitation_loss", "student_frac", "w_ppo", "w_imitation", "w_value")
+                    ppo_stats.update({f"distill/{k}": ppo_stats.pop(k) for k in distill_keys})
                 disc_stats = self.reward_hook.update() if self.reward_hook is not None else {}
                 t2 = time.perf_counter()
 
@@ -287,7 +318,7 @@ class OnPolicyRunner:
                     "learn_s": t2 - t1,
                     "fps": steps_per_iter / max(t2 - t0, 1e-9),
                     **rollout,
-                    **{f"ppo/{k}": v for k, v in ppo_stats.items()},
+                    **{k if k.startswith("distill/") else f"ppo/{k}": v for k, v in ppo_stats.items()},
                     **{f"disc/{k}": v for k, v in disc_stats.items()},
                 }
                 rows.append(row)
@@ -324,6 +355,8 @@ class OnPolicyRunner:
         self._ep_length.zero_()
         if self.reward_hook is not None:
             self.reward_hook.reset(self.env)
+        if self.distiller is not None:
+            self.distiller.reset(self.env)
 
     def _tensor(self, array: np.ndarray, name: str, dim: int) -> torch.Tensor:
         """A float32 copy on the device (the env may reuse its buffers). Shape: (N, dim)."""
@@ -348,6 +381,11 @@ class OnPolicyRunner:
             # The statistics see each observation before it is used (all ranks' observations, when data-parallel).
             self.dist.update_normalizers(policy, obs, critic_obs)
             actions, log_probs, means = policy.act(obs, self.action_generator)
+            teacher = stepped = None
+            if self.distiller is not None:  # the student's action where u <= p(t), else the teachers'
+                teacher = torch.tensor(self.distiller.teacher_actions(), dtype=torch.float32, device=self.device)
+                actions, stepped = self.distiller.mix(actions, teacher, self.iteration)
+                log_probs = policy.log_prob(actions, means)  # of the action stepped, under the behaviour student
             values = policy.value(critic_obs)
             # A copy: on the CPU .numpy() shares memory, and an env clipping in place would corrupt the stored actions.
             result = env.step(actions.cpu().numpy().copy())
@@ -365,7 +403,12 @@ class OnPolicyRunner:
                 bootstrap = torch.where(timeout, policy.value(final), 0.0)
             else:
                 bootstrap = torch.zeros_like(reward)
-            storage.add(obs, critic_obs, actions, log_probs, means, values, reward, dones, bootstrap)
+            storage.add(
+                obs, critic_obs, actions, log_probs, means, values, reward, dones, bootstrap,
+                teacher_actions=teacher, student_mask=stepped,
+            )  # fmt: skip
+            if self.distiller is not None:
+                self.distiller.observe(env, (result.terminated | result.truncated))
 
             reward_sum += reward.sum()
             self._ep_return += reward
@@ -471,6 +514,7 @@ class OnPolicyRunner:
             },
             "extra": self.extra_payload,
             "reward_hook": self.reward_hook.state_dict() if self.reward_hook is not None else None,
+            "distiller": self.distiller.state_dict() if self.distiller is not None else None,
             "env": _to_tensors(self.env.state_dict()) if hasattr(self.env, "state_dict") else None,
         }
 
@@ -530,7 +574,14 @@ class OnPolicyRunner:
                 "resume it with the method it was trained with"
             )
 
+        distill_state = payload.get("distiller")
+        if self.distiller is not None and not isinstance(distill_state, dict):
+            raise CheckpointError(
+                f"checkpoint {path} holds no distillation state; resume it with the method it was trained with"
+            )
         self.policy.load_state_dict(payload["model"])
+        if self.distiller is not None:
+            self.distiller.load_state_dict(distill_state)
         self.ppo.load_state_dict({"optimizer": payload["optimizer"], "learning_rate": payload["learning_rate"]})
         if self.reward_hook is not None:
             self.reward_hook.load_state_dict(hook_state)

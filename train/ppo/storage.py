@@ -35,6 +35,10 @@ class Minibatch:
     """GAE advantages, normalised over the whole rollout when requested. Shape: (B,)."""
     returns: torch.Tensor
     """TD(lambda) targets of the critic. Shape: (B,)."""
+    teacher_actions: torch.Tensor | None = None
+    """Distillation: the teachers' actions (means) for ``obs``. Shape: (B, A). None without teachers."""
+    student_mask: torch.Tensor | None = None
+    """Distillation: True where the student's action was the one stepped. Shape: (B,) bool. None without teachers."""
 
 
 class RolloutStorage:
@@ -48,7 +52,11 @@ class RolloutStorage:
         critic_obs_dim: int,
         num_actions: int,
         device: torch.device | str = "cpu",
+        *,
+        distill: bool = False,
     ) -> None:
+        """``distill``: also hold the teachers' actions and which action was stepped (``teacher_actions``,
+        ``student_mask``), for teacher → student distillation."""
         if num_steps <= 0 or num_envs <= 0:
             raise ValueError(f"RolloutStorage needs num_steps > 0 and num_envs > 0, got {num_steps}, {num_envs}")
         self.num_steps = num_steps
@@ -81,6 +89,10 @@ class RolloutStorage:
         """GAE advantages (after compute_returns). Shape: (T, N)."""
         self.returns = zeros(t, n)
         """TD(lambda) returns (after compute_returns). Shape: (T, N)."""
+        self.teacher_actions = zeros(t, n, num_actions) if distill else None
+        """Distillation: the teachers' actions a_T. Shape: (T, N, A)."""
+        self.student_mask = zeros(t, n, dtype=torch.bool) if distill else None
+        """Distillation: the student's action was stepped (else the teachers'). Shape: (T, N)."""
         self.step = 0
         """Number of steps stored so far in this rollout."""
 
@@ -95,8 +107,13 @@ class RolloutStorage:
         rewards: torch.Tensor,
         dones: torch.Tensor,
         bootstrap: torch.Tensor,
+        *,
+        teacher_actions: torch.Tensor | None = None,
+        student_mask: torch.Tensor | None = None,
     ) -> None:
-        """Store one step for all envs (copied into the preallocated buffers). Shapes as the attributes, minus T."""
+        """Store one step for all envs (copied into the preallocated buffers). Shapes as the attributes, minus T.
+
+        ``teacher_actions`` and ``student_mask`` are given exactly when the storage was built with ``distill``."""
         if self.step >= self.num_steps:
             raise RuntimeError(f"RolloutStorage is full ({self.num_steps} steps); call clear() before adding more")
         t = self.step
@@ -109,6 +126,13 @@ class RolloutStorage:
         self.rewards[t].copy_(rewards)
         self.dones[t].copy_(dones)
         self.bootstrap[t].copy_(bootstrap)
+        if (teacher_actions is None) != (self.teacher_actions is None) or (student_mask is None) != (
+            self.student_mask is None
+        ):
+            raise ValueError("teacher_actions and student_mask are given exactly when the storage holds them (distill)")
+        if self.teacher_actions is not None and self.student_mask is not None:
+            self.teacher_actions[t].copy_(teacher_actions)
+            self.student_mask[t].copy_(student_mask)
         self.step += 1
 
     def clear(self) -> None:
@@ -150,6 +174,9 @@ class RolloutStorage:
             "advantages": self.advantages.flatten(),
             "returns": self.returns.flatten(),
         }
+        if self.teacher_actions is not None and self.student_mask is not None:
+            flat["teacher_actions"] = self.teacher_actions.flatten(0, 1)
+            flat["student_mask"] = self.student_mask.flatten()
         for _ in range(num_epochs):
             perm = torch.randperm(batch_size, generator=generator).to(self.device)
             for idx in perm.tensor_split(num_mini_batches):

@@ -1,0 +1,1 @@
+"""Teacher → student distillation (InterMimic): teachers act early, the student takes over, PPO + imitation loss."""
