@@ -28,6 +28,15 @@ RNG_OFFSET = 3
 """The mixing draws use ``np.random.default_rng(seed + RNG_OFFSET)`` (seed + 1: exploration, seed + 2: AMP tasks)."""
 
 
+def mix_actions(
+    student: torch.Tensor, teacher: torch.Tensor, u: np.ndarray, p: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Row i is the student's action where ``u[i] <= p``, else the teachers' (the notes: "if u ≤ t/β then step with
+    the student"). Shapes: (N, A), (N, A), (N,) → (N, A), (N,) bool."""
+    stepped = torch.from_numpy(np.asarray(u) <= p).to(student.device)
+    return torch.where(stepped[:, None], student, teacher), stepped
+
+
 class Distiller:
     """Teacher → student distillation for one env: the teachers, the per-step choice and the loss schedule."""
 
@@ -56,9 +65,7 @@ class Distiller:
     def mix(self, student: torch.Tensor, teacher: torch.Tensor, t: int) -> tuple[torch.Tensor, torch.Tensor]:
         """The actions to step at iteration ``t``: per env u ~ U(0, 1), the student's where u ≤ p(t) (p =
         ``student_probability``), else the teachers'. Returns (actions (N, A), student stepped (N,) bool)."""
-        u = self.rng.random(student.shape[0])
-        stepped = torch.from_numpy(u <= student_probability(self.cfg, t)).to(student.device)
-        return torch.where(stepped[:, None], student, teacher), stepped
+        return mix_actions(student, teacher, self.rng.random(student.shape[0]), student_probability(self.cfg, t))
 
     # -- the update -----------------------------------------------------------------------------------------------
 
