@@ -35,12 +35,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "(29 motors, 2 ports) and a Dynamixel sync write + read of 14 servos against their simulated\n"
             "devices. Each as median/p99 µs and as a fraction of the 2 ms period. buses_in_parallel: CAN on 4\n"
             "buses and RS-485 on 2 ports, one bus after the other vs one worker per bus, side by side, with and\n"
-            "without the wire time modelled in the devices (docs/hw/buses.md)."
+            "without the wire time modelled in the devices (docs/hw/buses.md). host_side: the reference\n"
+            "profiles (CAN 4 buses, RS-485 2 ports, Dynamixel 14 servos at 4 Mbaud) with their simulated devices\n"
+            "in this process and in their own process (CAN over socketcand on 127.0.0.1, serial over the device\n"
+            "process's ptys), side by side: the wire limit from the profile, median/p99 and their ratio to it,\n"
+            "this process's CPU per cycle, issue 19's goals."
         ),
     )
     hw.add_argument("--iterations", type=int, default=5000, help="timed calls per codec path (default 5000)")
     hw.add_argument("--cycles", type=int, default=500, help="timed bus exchanges per backend (default 500)")
     hw.add_argument("--json", action="store_true", help="print JSON (the default output is a short table)")
+    hw.add_argument(
+        "--no-device-process", action="store_true", help="skip host_side (the devices in their own process)"
+    )
     hw.set_defaults(handler=_hw)
 
     dep = areas.add_parser(
@@ -220,7 +227,7 @@ def _hw(args: argparse.Namespace) -> int:
 
     if args.iterations < 1 or args.cycles < 1:
         raise G1StackError("bench hw: --iterations and --cycles must be at least 1")
-    report = run(args.iterations, args.cycles)
+    report = run(args.iterations, args.cycles, device_process=not args.no_device_process)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -233,4 +240,15 @@ def _hw(args: argparse.Namespace) -> int:
             f"{setup}: parallel / sequential, median {rows['median_ratio_parallel_to_sequential']}, "
             f"p99 {rows['p99_ratio_parallel_to_sequential']}"
         )
+    host = report.get("host_side", {})
+    if host:
+        print(f"host side (load average {report['load_average_1min']} -> {report['load_average_1min_after']}):")
+        print(f"{'setup':<30}{'device':<30}{'wire µs':>9}{'median µs':>11}{'p99 µs':>9}{'median/wire':>13}"
+              f"{'p99/wire':>10}{'host CPU µs':>13}")  # fmt: skip
+    for setup, rows in host.items():
+        for mode, r in rows.items():
+            if isinstance(r, dict):
+                cpu = r["process_cpu"]["median_us"]
+                print(f"{setup:<30}{mode:<30}{r['wire_limit_us']:>9}{r['median_us']:>11}{r['p99_us']:>9}"
+                      f"{r['median_to_wire']:>13}{r['p99_to_wire']:>10}{cpu:>13}")  # fmt: skip
     return 0

@@ -19,6 +19,7 @@ wire time for one cycle (the sum of the ports' for sequential RS-485).
 
 from __future__ import annotations
 
+import os
 import platform
 import time
 from collections.abc import Callable
@@ -62,15 +63,19 @@ def _prepare(pair: SimPair) -> JointCommand:
     return cmd
 
 
-def _timed(pair: SimPair, cmd: JointCommand, cycles: int, samples: list[float]) -> int:
-    """``cycles`` timed write() + read(), physics outside the timed window; appends µs; returns unhealthy reads."""
+def _timed(pair: SimPair, cmd: JointCommand, cycles: int, samples: list[float], cpu: list[float] | None = None) -> int:
+    """``cycles`` timed write() + read(), physics outside the timed window; appends µs (and to ``cpu`` the CPU time
+    this process spent in the window, every thread, µs); returns unhealthy reads."""
     b, unhealthy = pair.backend, 0
     for _ in range(cycles):
         pair.advance(0.002)
+        c0 = time.process_time_ns()
         t0 = time.perf_counter_ns()
         b.write(cmd)
         state = b.read()
         samples.append((time.perf_counter_ns() - t0) / 1000.0)
+        if cpu is not None:
+            cpu.append((time.process_time_ns() - c0) / 1000.0)
         unhealthy += not state.healthy
     return unhealthy
 
@@ -90,25 +95,36 @@ def exchange_timing(backend: str, cycles: int) -> dict[str, Any]:
         pair.close()
 
 
-def side_by_side(setups: dict[str, Callable[[], SimPair]], cycles: int, block: int = BLOCK) -> dict[str, Any]:
+def side_by_side(
+    setups: dict[str, Callable[[], SimPair]], cycles: int, block: int = BLOCK, cpu: bool = False
+) -> dict[str, Any]:
     """Median/p99 of each setup's write() + read(), the setups open together and taking turns ``block`` cycles at a
-    time (``cycles`` each), so load from elsewhere falls on all of them alike."""
+    time (``cycles`` each), so load from elsewhere falls on all of them alike. ``cpu``: also this process's CPU
+    time per cycle (``process_cpu``: median/p99 µs, every thread of this process, none of a device process)."""
     pairs: dict[str, SimPair] = {}
     try:
         for name, make in setups.items():
             pairs[name] = make()
         cmds = {name: _prepare(pair) for name, pair in pairs.items()}
+        apart = {name: pair.device.cpu_ns() for name, pair in pairs.items() if hasattr(pair.device, "cpu_ns")}
         samples: dict[str, list[float]] = {name: [] for name in pairs}
+        cpu_samples: dict[str, list[float]] = {name: [] for name in pairs}
         unhealthy = dict.fromkeys(pairs, 0)
         done = 0
         while done < cycles:
             n = min(block, cycles - done)
             for name, pair in pairs.items():
-                unhealthy[name] += _timed(pair, cmds[name], n, samples[name])
+                unhealthy[name] += _timed(pair, cmds[name], n, samples[name], cpu_samples[name] if cpu else None)
             done += n
         out = {}
         for name, pair in pairs.items():
             row = median_p99(samples[name])
+            if cpu:
+                c = median_p99(cpu_samples[name])
+                row["process_cpu"] = {"median_us": c["median_us"], "p99_us": c["p99_us"]}
+            if name in apart:  # the device process's CPU time per cycle, its physics steps excluded (a mean)
+                (total0, plant0), (total1, plant1) = apart[name], pair.device.cpu_ns()
+                row["device_process_cpu_us_per_cycle"] = round((total1 - total0 - (plant1 - plant0)) / 1e3 / cycles, 1)
             row["joints"] = len(pair.backend.joint_names)
             row["buses"] = [len(joints) for _, joints in pair.backend.buses()]
             row["unhealthy_reads"] = unhealthy[name]
@@ -175,7 +191,87 @@ def buses_in_parallel(cycles: int) -> dict[str, Any]:
     return out
 
 
-def run(iterations: int = 5000, cycles: int = 500) -> dict[str, Any]:
+GOAL_MEDIAN_FRACTION, GOAL_P99_FRACTION, GOAL_WIRE_RATIO = 0.8, 1.0, 1.5
+"""Issue 19's goals: median within 0.8 of the 2 ms period, p99 within 1 period, cycle / wire limit <= 1.5 (the
+last for RS-485 and Dynamixel only: on CAN the limit is the busiest bus's, which the host's frames share)."""
+
+
+def _host_side_setups() -> dict[str, tuple[str, dict[str, Any], dict[str, Any], bool]]:
+    """The reference profiles of the goals: setup -> (kind, simulated_pair options, the device's wire model options,
+    whether the wire-ratio goal applies)."""
+    from g1stack.hw_drivers.backends.composite import g1_can_buses
+
+    return {
+        "can_29_motors_4_buses": ("composite", {"parts": g1_can_buses(4), "parallel": True},
+                                  {"part_options": {"can": {"wire_bitrate": CAN_BITRATE}}}, False),
+        "rs485_29_motors_2_ports": ("serial", {}, {"wire_baud": RS485_BAUD}, True),
+        "dynamixel_14_servos": ("dynamixel", {"baudrate": DXL_BAUD}, {}, True),
+    }  # fmt: skip
+
+
+DXL_BAUD = 4_000_000
+"""Baud of the Dynamixel reference profile (the goal's 1 port at 4 Mbaud)."""
+
+
+def host_side(cycles: int, wire_modelled: bool = True) -> dict[str, Any]:
+    """Each reference profile with its simulated device in this process (``in_process``) and in its own process
+    (``device_process``: hw_drivers/devices/device_process.py; ``device_process_wire_modelled``: the device also
+    holding each reply for its wire time, where it models one), side by side. Every row: ``wire_limit_us`` (from the
+    backend's profile: hw_drivers/wire_time.py), median/p99, ``median_to_wire`` / ``p99_to_wire``, this process's
+    CPU time per cycle (``process_cpu``; in process it includes the device's threads) and the goals; device-process
+    rows also ``device_process_cpu_us_per_cycle``. Per setup, in-process minus device-process: of the medians (what
+    the device sharing this process costs the cycle, less what the process hop's wake-ups cost) and of this
+    process's CPU per cycle (the device's own CPU)."""
+    from g1stack.hw_drivers.backends import composite
+    from g1stack.hw_drivers.devices.device_process import device_process_pair
+    from g1stack.hw_drivers.wire_time import bus_wire_times_us, cycle_wire_time_us
+
+    def in_process(kind: str, opts: dict[str, Any]) -> Callable[[], SimPair]:
+        if kind == "composite":
+            return lambda: composite.simulated_pair(**opts)
+        return lambda: registry.simulated_pair(kind, **opts)
+
+    def apart(kind: str, opts: dict[str, Any]) -> Callable[[], SimPair]:
+        return lambda: device_process_pair(kind, **opts)
+
+    out: dict[str, Any] = {}
+    for setup, (kind, opts, wire_opts, wire_goal) in _host_side_setups().items():
+        setups = {"in_process": in_process(kind, opts), "device_process": apart(kind, opts)}
+        if wire_modelled and wire_opts:
+            setups["device_process_wire_modelled"] = apart(kind, {**opts, **wire_opts})
+        limits: dict[str, Any] = {}
+
+        def with_limit(
+            name: str, make: Callable[[], SimPair], limits: dict[str, Any] = limits
+        ) -> Callable[[], SimPair]:
+            def build() -> SimPair:
+                pair = make()
+                limits[name] = (cycle_wire_time_us(pair.backend), bus_wire_times_us(pair.backend))
+                return pair
+
+            return build
+
+        rows = side_by_side({n: with_limit(n, m) for n, m in setups.items()}, cycles, cpu=True)
+        for name, row in rows.items():
+            wire, buses = limits[name]
+            row["wire_limit_us"] = round(wire, 1)
+            row["bus_wire_us"] = {label: round(t, 1) for label, _, t in buses}
+            row["median_to_wire"] = round(row["median_us"] / wire, 3)
+            row["p99_to_wire"] = round(row["p99_us"] / wire, 3)
+            goals = {"median_within_0.8_period": row["median_fraction_of_period"] <= GOAL_MEDIAN_FRACTION,
+                     "p99_within_1_period": row["p99_fraction_of_period"] <= GOAL_P99_FRACTION}  # fmt: skip
+            if wire_goal:
+                goals["median_to_wire_within_1.5"] = row["median_to_wire"] <= GOAL_WIRE_RATIO
+            row["goals_met"] = goals
+        local, remote = rows["in_process"], rows["device_process"]
+        out[setup] = {**rows,
+                      "in_process_minus_device_process_median_us": round(local["median_us"] - remote["median_us"], 1),
+                      "in_process_minus_device_process_cpu_median_us":
+                          round(local["process_cpu"]["median_us"] - remote["process_cpu"]["median_us"], 1)}  # fmt: skip
+    return out
+
+
+def run(iterations: int = 5000, cycles: int = 500, device_process: bool = True) -> dict[str, Any]:
     codecs = codec_bench.run(iterations)["results"]
     results = {
         "lowcmd_encode_crc": codecs["lowcmd_encode_crc"],
@@ -188,6 +284,11 @@ def run(iterations: int = 5000, cycles: int = 500) -> dict[str, Any]:
         for mode in ("one_bus", "sequential", "parallel"):
             if mode in rows:
                 results[f"{setup}_{mode}"] = rows[mode]
-    return {"period_us": PERIOD_US, "iterations": iterations, "cycles": cycles, "python": platform.python_version(),
-            "numpy": np.__version__, "machine": platform.machine(), "results": results,
-            "buses_in_parallel": parallel}  # fmt: skip
+    report = {"period_us": PERIOD_US, "iterations": iterations, "cycles": cycles, "python": platform.python_version(),
+              "numpy": np.__version__, "machine": platform.machine(), "cpus": os.cpu_count(),
+              "load_average_1min": round(os.getloadavg()[0], 2), "results": results,
+              "buses_in_parallel": parallel}  # fmt: skip
+    if device_process:
+        report["host_side"] = host_side(cycles)
+        report["load_average_1min_after"] = round(os.getloadavg()[0], 2)
+    return report

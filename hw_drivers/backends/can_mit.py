@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import can
@@ -114,6 +114,10 @@ class MotorConfig:
             raise ValueError(f"{who}: reply_layout must be one of {REPLY_LAYOUTS}, got {self.reply_layout!r}")
 
 
+_BUS_KEYS = frozenset({"interface", "channel", "bitrate", "can_filters", "receive_own_messages"})
+"""``can.Bus`` keywords the backend sets itself (not allowed in ``bus_options``)."""
+
+
 @dataclass(frozen=True)
 class CanMitConfig:
     """The ``options`` of a ``backend: can`` profile."""
@@ -126,6 +130,10 @@ class CanMitConfig:
     """python-can channel: the SocketCAN device (``can0``, ``vcan0``) or any name for ``virtual``."""
     bitrate: int = 1_000_000
     """bit/s, handed to python-can. SocketCAN ignores it: set it with ``ip link set can0 type can bitrate 1000000``."""
+    bus_options: dict[str, Any] = field(default_factory=dict)
+    """Further keyword arguments of ``can.Bus`` for the interface, e.g. ``{host: 127.0.0.1, port: 29536, tcp_tune:
+    true}`` for ``interface: socketcand`` (a socketcand daemon serving the bus over TCP; the simulated motors of
+    ``bench hw``'s device process are served so)."""
     host_id: int = 0
     """Arbitration id replies come back on unless a motor has its own ``reply_id`` (bgkatz CAN_MASTER = 0)."""
     enable_timeout_s: float = 0.1
@@ -156,6 +164,9 @@ class CanMitConfig:
                 raise ValueError(f"{name} must be > 0 s")
         if self.enable_attempts < 1 or self.bitrate <= 0 or not self.position_margin >= 0.0:
             raise ValueError("enable_attempts must be >= 1, bitrate > 0 and position_margin >= 0")
+        taken = sorted(set(self.bus_options) & _BUS_KEYS)
+        if taken:
+            raise ValueError(f"bus_options: {taken} are the backend's (interface, channel and bitrate have own keys)")
 
 
 def joint_to_motor(
@@ -280,6 +291,7 @@ class CanMitBackend(HardwareBackend):
                 bitrate=cfg.bitrate,
                 can_filters=filters,
                 receive_own_messages=False,
+                **cfg.bus_options,
             )
         except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
             hint = (

@@ -57,6 +57,7 @@ from g1stack.hw_drivers.devices.pair import SimPair
 from g1stack.hw_drivers.plant import JointSpacePlant, Plant
 from g1stack.hw_drivers.profile import parse_options
 from g1stack.hw_drivers.types import HardwareError, JointLimits
+from g1stack.hw_drivers.wire_time import frame_bits
 
 DAMIAO_OVER_CURRENT = 0xA
 """ERR nibble the simulated Damiao reports for ``motor_error_joints``."""
@@ -109,13 +110,6 @@ def g1_motor_table(joint_names: tuple[str, ...] | None = None) -> tuple[MotorCon
             )
         )
     return tuple(motors)
-
-
-def frame_bits(dlc: int) -> int:
-    """Bits one classic-CAN data frame with an 11-bit id and ``dlc`` data bytes occupies on the wire, interframe
-    space included, stuff bits not (a lower bound: stuffing adds up to ~20 %): SOF 1 + id 11 + RTR/IDE/r0 3 +
-    DLC 4 + data 8·dlc + CRC 15 + delimiters/ACK/EOF 1+2+7 + IFS 3 = 47 + 8·dlc."""
-    return 47 + 8 * dlc
 
 
 class CanMotorDevice:
