@@ -26,8 +26,10 @@ Holding the robot (``hold``):
   collide with each other, so a bus test's command moves each joint by what it asks: with the soft 10 Hz
   hardware gains gravity alone leaves 0.05–0.1 rad of sag on a hanging arm, and an arm stepped inward stops on
   the hip. ``gravity_compensation`` / ``self_collision`` turn either back on.
-- ``"band"``: an elastic band, as in Unitree's simulator: a spring-damper force on the pelvis toward a point above
-  the standing position, ``F = k·(p* − p) − c·v`` (translation only, applied at the pelvis centre of mass).
+- ``"band"``: an elastic band, as in Unitree's simulator: a spring-damper force on the pelvis (or ``band.body``:
+  ``torso_link`` is where Unitree's simulator hooks the G1) toward a point above its standing position,
+  ``F = k·(p* − p) − c·v`` (translation only, applied at that body's centre of mass). :meth:`MuJoCoPlant.set_band`
+  releases or re-attaches it; ``band.release_after_s`` releases it by itself after the first command with a gain.
 - ``"none"``: free; the robot stands on the floor in the default pose and falls unless controlled.
 
 Model perturbation (``perturbation``, a :class:`ModelPerturbation`): a robot that differs from the nominal model

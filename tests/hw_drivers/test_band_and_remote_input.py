@@ -80,6 +80,13 @@ def test_band_options_are_checked() -> None:
         make_g1_plant(hold="none").set_band(False)
 
 
+def test_the_dds_peer_names_the_same_holds_as_the_plant() -> None:
+    from g1stack.hw_drivers.devices import dds_g1
+    from g1stack.hw_drivers.mujoco_plant import HOLDS
+
+    assert set(dds_g1.HOLDS) == set(HOLDS)  # the peer lists them without importing mujoco
+
+
 def test_the_sim_backend_takes_the_band_hook_and_release() -> None:
     from g1stack.hw_drivers.backends.sim import SimBackendConfig
 
