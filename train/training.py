@@ -157,17 +157,28 @@ def save_config(cfg: TrainConfig, run_dir: Path) -> Path:
     return path
 
 
-def build_env(cfg: TrainConfig):
+def build_env(cfg: TrainConfig, run_dir: str | os.PathLike[str] | None = None):
     """The TrackingEnv of ``cfg`` (imports MuJoCo; seconds to build).
 
     For amp/add the env's imitation reward is off (``imitation_weight = 0``) and its task slot, weighted 1, is
     left to the method (``build_reward_hook`` seats its pre-reset observer there, which returns w_G · r_G).
+    For intermimic with ``student_reference: teacher`` the env tracks the teachers' rollouts of ``env.motions``
+    (``g1stack.train.distill.references``), kept in ``run_dir/teacher_references`` when ``run_dir`` is given.
     """
-    from g1stack.train.env.tracking_env import TrackingEnv
+    from g1stack.train.env.tracking_env import TrackingEnv, load_clips
 
     env_cfg = dataclasses.replace(cfg.env, seed=cfg.runner.seed)
     if cfg.method not in ENV_REWARD_METHODS:
         env_cfg = dataclasses.replace(env_cfg, imitation_weight=0.0, task_weight=1.0)
+    if cfg.method == "intermimic" and cfg.intermimic.student_reference == "teacher":
+        from g1stack.train.distill.references import REFERENCES_DIR, student_references
+        from g1stack.train.distill.teachers import load_teacher
+
+        clips, names = load_clips(cfg.env.motions)
+        teachers = [load_teacher(t) for t in cfg.intermimic.teachers]
+        folder = None if run_dir is None else Path(run_dir) / REFERENCES_DIR
+        refs = student_references(teachers, clips, names, env_cfg, folder)
+        return TrackingEnv(env_cfg, clips=refs, clip_names=names)
     return TrackingEnv(env_cfg)
 
 
@@ -189,7 +200,17 @@ def build_distiller(cfg: TrainConfig, env):
     from g1stack.train.distill.teachers import load_teacher
 
     teachers = [load_teacher(t) for t in cfg.intermimic.teachers]
-    return Distiller(cfg.intermimic, env, teachers, seed=cfg.runner.seed)
+    mocap = None
+    if cfg.intermimic.student_reference == "teacher":  # the env tracks rollouts; the teachers observe the mocap
+        from g1stack.train.env.reference import ReferenceMotions
+        from g1stack.train.env.tracking_env import load_clips
+
+        clips, names = load_clips(cfg.env.motions)
+        mocap = ReferenceMotions(
+            clips, names, env.robot.joint_names, env.tracking.body_names, env.cfg.control_dt, env.base_model,
+            env.idx.root_qpos_adr, env.idx.qpos_adr, weights=env.cfg.motion_weights,
+        )  # fmt: skip
+    return Distiller(cfg.intermimic, env, teachers, seed=cfg.runner.seed, mocap=mocap)
 
 
 def method_extra(cfg: TrainConfig, env) -> dict[str, Any]:
@@ -232,7 +253,7 @@ def train(
     dist = DistributedContext.from_env(cfg.runner.device)
     if dist.is_main:
         save_config(cfg, run_dir)
-    env = build_env(cfg)
+    env = build_env(cfg, run_dir)
     try:
         reward_hook = build_reward_hook(cfg, env)
         distiller = build_distiller(cfg, env)
@@ -327,7 +348,7 @@ def export_run(
         have = ", ".join(str(it) for it, _ in list_checkpoints(run_dir))
         raise ConfigError(f"{run_dir}: no checkpoint of iteration {iteration} (it has: {have or 'none'})")
     cfg = load_config(run_dir / CONFIG_FILE)
-    env = build_env(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=1)))
+    env = build_env(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=1)), run_dir)
     try:
         payload = load_checkpoint(path)
         policy = ActorCritic(env.obs_dim, env.critic_obs_dim, env.num_actions, cfg.policy)

@@ -19,7 +19,7 @@ from g1stack.cli import main
 from g1stack.contract.metadata import policy_spec_to_metadata
 from g1stack.train.distill.config import DistillConfig
 from g1stack.train.distill.distiller import RNG_OFFSET, Distiller
-from g1stack.train.distill.teachers import TeacherError, TeacherSet, load_teacher
+from g1stack.train.distill.teachers import TeacherError, TeacherSet, check_teacher, load_teacher
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.env.randomization import dr_preset
 from g1stack.train.env.tracking_env import TrackingEnv
@@ -100,11 +100,16 @@ def test_smoke_run_with_the_shipped_teacher_checkpoints_resumes_and_a_checkpoint
     assert rows[2]["distill/w_ppo"] == 1.0  # t = 2 = β
     assert load_checkpoint(latest_checkpoint(run))["distiller"]["rng"] != payload["distiller"]["rng"]
 
-    # The student's run folder (a checkpoint, no export) is itself a teacher of the squat.
+    # The student's run folder (a checkpoint, no export) is itself a teacher: of the clip it tracked, its teacher's
+    # rollout of the squat (not the mocap squat, so it is no teacher for an env on the mocap).
+    from g1stack.contract.motion import load_motion
+
     teacher = load_teacher(run)
     assert teacher.source.suffix == ".pt"
-    assert teacher.motions == load_teacher(SQUAT_POLICY).motions
-    TeacherSet([teacher], env)  # fits the env: same robot, action layout, rates, clip
+    assert teacher.motions == (("squat", load_motion(run / "teacher_references" / "squat.npz").sha256),)
+    with pytest.raises(TeacherError, match=r"clip squat of env\.motions has no teacher"):
+        TeacherSet([teacher], env)
+    check_teacher(teacher, env)  # but it fits the env: same robot, action layout, rates, observable terms
 
 
 def _doctored_teacher(tmp_path: Path, **changes) -> Path:
@@ -155,3 +160,48 @@ def test_bad_teachers_are_refused_with_a_clear_message(
     (tmp_path / "empty").mkdir()
     with pytest.raises(TeacherError, match=r"holds no policy\.onnx"):
         load_teacher(tmp_path / "empty")
+
+
+def test_the_students_references_are_the_teachers_simulated_states(tmp_path: Path, monkeypatch) -> None:
+    from g1stack.contract.motion import load_motion
+    from g1stack.train import training
+    from g1stack.train.distill import references
+
+    overrides = {
+        "method": "intermimic",
+        "intermimic": {"teachers": [str(SQUAT_POLICY)]},  # student_reference: teacher (the default, the notes)
+        "env": {"motions": [str(SQUAT_CLIP)], "num_envs": 2},
+    }
+    cfg = training.load_config(SMOKE, [overrides])
+    env = training.build_env(cfg, tmp_path)
+    try:
+        mocap = load_motion(SQUAT_CLIP)
+        rollout = env.source_clips[0]
+        assert (tmp_path / "teacher_references" / "squat.npz").is_file()
+        assert "teacher rollout" in rollout.source and rollout.sha256 != mocap.sha256
+        assert rollout.num_frames == mocap.num_frames and rollout.fps == mocap.fps  # 50 Hz, tick for tick
+        joints = mocap.with_joint_order(rollout.joint_names).joint_pos
+        np.testing.assert_allclose(rollout.joint_pos[0], joints[0], atol=1e-9)  # frame 0: the reference start
+        assert 0.0 < np.abs(rollout.joint_pos - joints).max() < 0.5  # the teacher's own states, close to the mocap
+
+        # The student observes the rollout; the teacher still observes the mocap, at the same ticks.
+        distiller = training.build_distiller(cfg, env)
+        env.reset(seed=0)
+        distiller.reset(env)
+        ref = distiller.teachers.mocap.state(env.clip_ids, env.ticks)
+        teacher_obs = distiller.teachers.obs[0]
+        np.testing.assert_allclose(teacher_obs[:, :29], ref.joint_pos.astype(np.float32))  # motion_joint_pos
+        np.testing.assert_allclose(env.inputs.motion_joint_pos, env.reference.state(env.clip_ids, env.ticks).joint_pos)
+    finally:
+        env.close()
+
+    # Resume and export read the run's clip back instead of rolling the teacher out again.
+    def no_rollout(*args, **kwargs):
+        raise AssertionError("the cached teacher reference should have been read")
+
+    monkeypatch.setattr(references, "teacher_rollout", no_rollout)
+    again = training.build_env(cfg, tmp_path)
+    try:
+        assert again.source_clips[0].sha256 == rollout.sha256
+    finally:
+        again.close()

@@ -28,6 +28,10 @@ SCHEDULES = ("notes", "intermimic")
 IMITATION_LOSSES = ("l2", "squared")
 """J per sample: ``l2`` = ‖a_S − a_T‖₂ (the notes), ``squared`` = ‖a_S − a_T‖₂² (InterMimic's code); batch mean."""
 
+REFERENCES = ("teacher", "mocap")
+"""What the student's reference clips are (``DistillConfig.student_reference``): the teachers' simulated states (the
+notes; ``references.py``) or the mocap clips the teachers tracked."""
+
 INTERMIMIC_TIME_SCALE = 0.1
 """Our iterations per InterMimic epoch in the defaults: their ~10k-epoch student runs, our ~1k-iteration budget."""
 
@@ -42,6 +46,9 @@ class DistillConfig:
     clip or per group of clips; every clip of ``env.motions`` needs exactly one teacher."""
     schedule: str = "notes"
     """One of SCHEDULES."""
+    student_reference: str = "teacher"
+    """One of REFERENCES: ``teacher`` — the student tracks each teacher's simulated rollout of its clip (the notes),
+    written to ``<run>/teacher_references/``; ``mocap`` — the student tracks the mocap clips, as the teachers did."""
     imitation_loss: str = "l2"
     """One of IMITATION_LOSSES (the notes: l2; InterMimic's code: squared)."""
     imitation_coef: float = 1.0
@@ -73,6 +80,10 @@ class DistillConfig:
         object.__setattr__(self, "teachers", tuple(teachers))
         if self.schedule not in SCHEDULES:
             raise SpecError("schedule", f"must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
+        if self.student_reference not in REFERENCES:
+            raise SpecError(
+                "student_reference", f"must be one of {', '.join(REFERENCES)}, got {self.student_reference!r}"
+            )
         if self.imitation_loss not in IMITATION_LOSSES:
             raise SpecError(
                 "imitation_loss", f"must be one of {', '.join(IMITATION_LOSSES)}, got {self.imitation_loss!r}"

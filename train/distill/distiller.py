@@ -42,9 +42,12 @@ class Distiller:
 
     name = "intermimic"
 
-    def __init__(self, cfg: DistillConfig, env: Any, teachers: Sequence[Teacher], *, seed: int = 0) -> None:
+    def __init__(
+        self, cfg: DistillConfig, env: Any, teachers: Sequence[Teacher], *, seed: int = 0, mocap: Any = None
+    ) -> None:
+        """``mocap``: the teachers' own reference clips when the env tracks their rollouts (``TeacherSet``)."""
         self.cfg = cfg
-        self.teachers = TeacherSet(teachers, env)
+        self.teachers = TeacherSet(teachers, env, mocap=mocap)
         self.rng = np.random.default_rng(seed + RNG_OFFSET)
         """Source of the per-step draws u ~ U(0, 1) (its state is checkpointed)."""
         self.last_student_frac = 0.0

@@ -180,6 +180,13 @@ def _load_checkpoint(path: Path) -> Teacher:
     if policy.obs_dim != obs.dim:
         raise TeacherError(f"teacher {path}: its network reads {policy.obs_dim} values, its contract {obs.dim}")
     clips, names = load_clips(cfg.env.motions)
+    if cfg.method == "intermimic" and cfg.intermimic.student_reference == "teacher":
+        # A distilled student tracked its teachers' rollouts, kept in its run folder: those are its clips.
+        from g1stack.train.distill.references import REFERENCES_DIR
+
+        folder = path.parent.parent / REFERENCES_DIR
+        clips = [load_motion(folder / f"{name}.npz") if (folder / f"{name}.npz").is_file() else c
+                 for c, name in zip(clips, names, strict=True)]  # fmt: skip
 
     def act(x: np.ndarray) -> np.ndarray:
         with torch.no_grad():
@@ -229,9 +236,13 @@ class TeacherSet:
 
     Call :meth:`reset` after ``env.reset`` and :meth:`observe` after every ``env.step`` (with the step's done mask);
     :meth:`actions` then gives the teachers' actions for the env's current state. Shape: (N, A).
+
+    ``mocap``: when the env tracks the teachers' rollouts instead of the mocap (``references.py``), the mocap clips
+    in the env's clip order (a ``ReferenceMotions`` of the same tick counts): the teachers are matched to these and
+    observe their reference from them, at the env's own ticks, as they were trained to.
     """
 
-    def __init__(self, teachers: Sequence[Teacher], env: Any) -> None:
+    def __init__(self, teachers: Sequence[Teacher], env: Any, *, mocap: Any = None) -> None:
         if not teachers:
             raise TeacherError("distillation needs at least one teacher (--teachers)")
         for teacher in teachers:
@@ -243,8 +254,16 @@ class TeacherSet:
                     other = teachers[by_hash[digest]].name
                     raise TeacherError(f"clip {clip_id} has two teachers: {other} and {teacher.name}")
                 by_hash[digest] = k
+        reference = env.reference if mocap is None else mocap
+        if mocap is not None and not np.array_equal(mocap.num_ticks, env.reference.num_ticks):
+            raise TeacherError(
+                f"the mocap clips have {mocap.num_ticks.tolist()} ticks, the env's references "
+                f"{env.reference.num_ticks.tolist()}: the teachers' rollouts must be as long as their clips"
+            )
+        self.mocap = mocap
+        """The teachers' own references when the env tracks other clips, else None."""
         clip_teacher = []
-        for info in env.reference.clips:
+        for info in reference.clips:
             if info.sha256 not in by_hash:
                 names = ", ".join(t.name for t in teachers)
                 raise TeacherError(f"clip {info.name} of env.motions has no teacher (teachers: {names})")
@@ -276,10 +295,26 @@ class TeacherSet:
                 builder.reset(np.flatnonzero(done))
         self._observe(env)
 
+    def _inputs(self, env: Any) -> Any:
+        """The env's ObsInputs, with the mocap's reference rows in place of the env's when ``mocap`` is set."""
+        if self.mocap is None:
+            return env.inputs
+        from g1stack.train.env.observations import OBS_ANCHOR_BODY
+
+        ref = self.mocap.state(env.clip_ids, env.ticks)
+        anchor = self.mocap.body_names.index(OBS_ANCHOR_BODY)
+        return dataclasses.replace(
+            env.inputs,
+            motion_joint_pos=ref.joint_pos,
+            motion_joint_vel=ref.joint_vel,
+            motion_anchor_quat_w=ref.body_quat[:, anchor],
+        )
+
     def _observe(self, env: Any) -> None:
         owner = self.clip_teacher[env.clip_ids]
+        inputs = self._inputs(env)
         for k, (teacher, builder) in enumerate(zip(self.teachers, self._builders, strict=True)):
-            obs = builder.compute(env.inputs)  # every env, so each history stays continuous
+            obs = builder.compute(inputs)  # every env, so each history stays continuous
             np.copyto(self.obs[k], obs)
             rows = np.flatnonzero(owner == k)
             if rows.size:
