@@ -186,7 +186,7 @@ def test_merge_merges_mappings_and_replaces_everything_else() -> None:
 # -- the presets ----------------------------------------------------------------------------------------------------
 
 
-def test_the_presets_are_the_documented_eight() -> None:
+def test_the_presets_are_the_documented_ten() -> None:
     assert sorted(p.name for p in PRESETS.glob("*.yaml")) == [
         "amp_steering.yaml",
         "anchor_tracking.yaml",
@@ -194,6 +194,8 @@ def test_the_presets_are_the_documented_eight() -> None:
         "deepmimic_cmu_walk.yaml",
         "deepmimic_squat.yaml",
         "deepmimic_squat_psi.yaml",
+        "intermimic_squat.yaml",
+        "intermimic_squat_code_schedule.yaml",
         "no_actuator_latency_dr.yaml",
         "smoke.yaml",
     ]
@@ -237,6 +239,30 @@ def test_the_psi_preset_is_the_squat_recipe_with_physical_state_initialisation()
     assert psi.env.psi.ticks(psi.env.control_dt) == (500, 50, 17)
     same_env = dataclasses.replace(psi.env, start_mode="adaptive", psi=squat.env.psi)
     assert dataclasses.replace(psi, env=same_env) == squat
+
+
+def test_the_intermimic_presets_are_the_squat_recipe_distilled_and_differ_only_in_the_schedule() -> None:
+    squat = load_config(PRESETS / "deepmimic_squat.yaml")
+    notes = load_config(PRESETS / "intermimic_squat.yaml")
+    code = load_config(PRESETS / "intermimic_squat_code_schedule.yaml")
+    assert (notes.method, notes.intermimic.teachers, notes.intermimic.schedule) == (
+        "intermimic",
+        ("g1_squat_deepmimic",),
+        "notes",
+    )
+    assert (code.intermimic.schedule, code.intermimic.imitation_loss) == ("intermimic", "squared")
+    # Equal budgets: the same env, networks, PPO and iterations; the notes' β where InterMimic's teacher lets go.
+    assert notes.intermimic.beta == code.intermimic.teacher_release == 550.0
+    assert dataclasses.replace(code, intermimic=notes.intermimic) == notes
+    # From the squat recipe: the method, the teacher's own clip and no reference-action warm start.
+    back = dataclasses.replace(
+        notes,
+        method="deepmimic",
+        intermimic=squat.intermimic,
+        env=dataclasses.replace(notes.env, motions=squat.env.motions),
+        warm_start=squat.warm_start,
+    )
+    assert back == squat
 
 
 def test_the_squat_and_anchor_presets_differ_where_their_names_say() -> None:

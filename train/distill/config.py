@@ -42,7 +42,8 @@ class DistillConfig:
 
     teachers: tuple[str, ...] = ()
     """Teacher policies: exported ONNX files (or folders holding ``policy.onnx``, such as
-    ``policies/g1_squat_deepmimic`` or a run's ``export/``), or run folders / ``.pt`` runner checkpoints. One per
+    ``policies/g1_squat_deepmimic`` or a run's ``export/``), run folders / ``.pt`` runner checkpoints, or a shipped
+    policy's name (``g1_squat_deepmimic``). One per
     clip or per group of clips; every clip of ``env.motions`` needs exactly one teacher."""
     schedule: str = "notes"
     """One of SCHEDULES."""

@@ -55,10 +55,17 @@ class Teacher:
 
 def resolve_teacher_path(spec: str | os.PathLike[str]) -> Path:
     """The file a ``--teachers`` entry names: an ONNX file or ``.pt`` checkpoint as is; a folder holding
-    ``policy.onnx``, ``export/policy.onnx`` or ``checkpoints/`` (its latest checkpoint). TeacherError otherwise."""
+    ``policy.onnx``, ``export/policy.onnx`` or ``checkpoints/`` (its latest checkpoint); the name of a shipped policy
+    (``g1_squat_deepmimic``: policies/g1_squat_deepmimic/). TeacherError otherwise."""
     from g1stack.train.ppo.checkpoint import latest_checkpoint
 
     path = Path(spec)
+    if not path.exists() and path.parent == Path("."):  # a shipped policy by name, e.g. g1_squat_deepmimic
+        from g1stack.presets import policies_root
+
+        shipped = policies_root() / path.name
+        if shipped.is_dir():
+            path = shipped
     if path.is_file():
         if path.suffix not in (".onnx", ".pt"):
             raise TeacherError(f"teacher {path}: not a policy (expected an exported .onnx or a runner checkpoint .pt)")
