@@ -197,13 +197,14 @@ last for RS-485 and Dynamixel only: on CAN the limit is the busiest bus's, which
 
 
 def _host_side_setups() -> dict[str, tuple[str, dict[str, Any], dict[str, Any], bool]]:
-    """The reference profiles of the goals: setup -> (kind, simulated_pair options, the device's wire model options,
-    whether the wire-ratio goal applies)."""
+    """The reference profiles of the goals (and CAN's 29 motors on one bus): setup -> (kind, simulated_pair options,
+    the device's wire model options, whether the wire-ratio goal applies)."""
     from g1stack.hw_drivers.backends.composite import g1_can_buses
 
     return {
         "can_29_motors_4_buses": ("composite", {"parts": g1_can_buses(4), "parallel": True},
                                   {"part_options": {"can": {"wire_bitrate": CAN_BITRATE}}}, False),
+        "can_29_motors_1_bus": ("can", {}, {}, False),  # for reference: the same motors without the workers
         "rs485_29_motors_2_ports": ("serial", {}, {"wire_baud": RS485_BAUD}, True),
         "dynamixel_14_servos": ("dynamixel", {"baudrate": DXL_BAUD}, {}, True),
     }  # fmt: skip

@@ -172,11 +172,11 @@ def test_device_process_faults_reach_the_child() -> None:
 
 def test_host_side_json_fields() -> None:
     report = bench.host_side(cycles=20, wire_modelled=True)
-    assert set(report) == {"can_29_motors_4_buses", "rs485_29_motors_2_ports", "dynamixel_14_servos"}
+    setups = {"can_29_motors_4_buses", "can_29_motors_1_bus", "rs485_29_motors_2_ports", "dynamixel_14_servos"}
+    assert set(report) == setups
     for setup, rows in report.items():
-        modes = {"in_process", "device_process"} | (
-            {"device_process_wire_modelled"} if "dynamixel" not in setup else set()
-        )
+        wire_row = setup in ("can_29_motors_4_buses", "rs485_29_motors_2_ports")
+        modes = {"in_process", "device_process"} | ({"device_process_wire_modelled"} if wire_row else set())
         assert modes <= set(rows)
         for mode in modes:
             row = rows[mode]
@@ -195,6 +195,7 @@ def test_host_side_json_fields() -> None:
     # The wire limits from the profiles: 8 MIT motors on the busiest CAN bus, 8-byte command and reply frames of 111
     # bits at 1 Mbit/s; 15 GO-M8010 exchanges of 33 bytes at 4 Mbaud 8N1; 14 Dynamixel servos at 4 Mbaud.
     assert report["can_29_motors_4_buses"]["device_process"]["wire_limit_us"] == pytest.approx(8 * 222.0)
+    assert report["can_29_motors_1_bus"]["device_process"]["wire_limit_us"] == pytest.approx(29 * 222.0)
     assert report["rs485_29_motors_2_ports"]["device_process"]["wire_limit_us"] == pytest.approx(15 * 82.5)
     dxl = (14 + 5 * 14) + (14 + 14) + 14 * (11 + 16)  # sync write, sync read, 14 status packets, bytes
     assert report["dynamixel_14_servos"]["device_process"]["wire_limit_us"] == pytest.approx(dxl * 10 / 4.0)

@@ -89,7 +89,12 @@ def test_bench_hw_json(capsys: pytest.CaptureFixture[str]) -> None:
         assert rows["parallel"]["buses"] == ([7, 7, 8, 7] if setup.startswith("can") else [15, 14])
         assert rows["parallel"]["wire_limit_us"] > 0
     host = report["host_side"]  # the devices in their own process: sim_tests/hw/test_device_process.py
-    assert set(host) == {"can_29_motors_4_buses", "rs485_29_motors_2_ports", "dynamixel_14_servos"}
+    assert set(host) == {
+        "can_29_motors_4_buses",
+        "can_29_motors_1_bus",
+        "rs485_29_motors_2_ports",
+        "dynamixel_14_servos",
+    }
     for rows in host.values():
         for mode in ("in_process", "device_process"):
             assert {"wire_limit_us", "median_us", "p99_us", "median_to_wire", "p99_to_wire"} <= set(rows[mode])
