@@ -21,7 +21,17 @@ def _parse(*argv: str) -> argparse.Namespace:
 
 
 def test_cli_method_choices_mirror_the_training_methods() -> None:
-    assert METHOD_CHOICES == METHODS == ("deepmimic", "amp", "add")
+    assert METHOD_CHOICES == METHODS == ("deepmimic", "amp", "add", "intermimic")
+
+
+def test_teachers_flag_sets_intermimic_and_its_teachers() -> None:
+    overrides = flag_overrides(_parse("--teachers", "a.onnx", "b.onnx", "--motion", "squat"))
+    assert overrides["method"] == "intermimic"
+    assert overrides["intermimic"] == {"teachers": ["a.onnx", "b.onnx"]}
+    cfg = load_config(SMOKE, [overrides])
+    assert (cfg.method, cfg.intermimic.teachers, cfg.env.motions) == ("intermimic", ("a.onnx", "b.onnx"), ("squat",))
+    with pytest.raises(ConfigError, match=r"intermimic\.teachers: method intermimic distils teacher policies"):
+        load_config(SMOKE, [{"method": "intermimic"}])
 
 
 def test_method_flag_sets_the_method_and_sections_take_overrides() -> None:
