@@ -200,3 +200,18 @@ def test_update_without_weights_refuses_nothing_and_with_weights_needs_teacher_a
         plain.add(*(torch.zeros(2, 5),) * 2, torch.zeros(2, 2), torch.zeros(2), torch.zeros(2, 2), torch.zeros(2),
                   torch.zeros(2), torch.zeros(2, dtype=torch.bool), torch.zeros(2), teacher_actions=torch.zeros(2, 2),
                   student_mask=torch.zeros(2, dtype=torch.bool))  # fmt: skip
+
+
+def test_the_ppo_term_averages_over_the_samples_the_student_stepped_only() -> None:
+    torch.manual_seed(0)
+    cfg = PolicyConfig(actor_hidden=(16,), critic_hidden=(16,), normalize_obs=False)
+    policy = ActorCritic(5, 5, 2, cfg)
+    stepped = torch.tensor([True, False, True])  # envs 0 and 2 stepped the student's action, env 1 the teacher's
+    storage = _filled_storage(policy, torch.tensor([[0.5, 0.5]] * 3), stepped)
+    ppo = PPO(policy, PPOConfig(num_learning_epochs=1, num_mini_batches=1, schedule="fixed"))
+    stats = ppo.update(storage, torch.Generator().manual_seed(1), loss_weights=lambda k: (1.0, 0.0, 1.0))
+    # One gradient step, taken at the behaviour policy: ratio = 1, so L_clip = −mean(A) over the student's samples
+    # (8 of the 12: envs 0 and 2 at each of the 4 steps), the teacher's 4 left out.
+    student_adv = storage.advantages[:, stepped]
+    assert stats["surrogate_loss"] == pytest.approx(-student_adv.mean().item(), abs=1e-6)
+    assert stats["student_frac"] == pytest.approx(8 / 12)
