@@ -359,6 +359,9 @@ def _print_plan(cfg: TrainConfig, run_dir: Path, *, resume: bool) -> None:
     reward = env.reward if cfg.method in ("deepmimic", "intermimic") else cfg.method
     print(f"  method: {cfg.method}   motions: {', '.join(env.motions)}   reward: {reward}   start: {env.start_mode}")
     print(f"  envs: {env.num_envs}   iterations: {runner.num_iterations}   samples/iteration: {samples}")
+    if cfg.method == "intermimic":
+        d = cfg.intermimic
+        print(f"  teachers: {', '.join(d.teachers)}   schedule: {d.schedule}   references: {d.student_reference}")
     print(f"  randomisation: {', '.join(terms) if terms else 'off'}")
     if cfg.warm_start.enabled and not resume:
         print(f"  warm start: {cfg.warm_start.steps_per_env} steps/env of reference actions before PPO")

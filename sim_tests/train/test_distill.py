@@ -85,7 +85,8 @@ def test_smoke_run_with_the_shipped_teacher_checkpoints_resumes_and_a_checkpoint
     common = ["--run", str(run), "--no-tensorboard", "--no-progress", "--no-export"]
     args = ["train", "--config", SMOKE, "--method", "intermimic", "--teachers", str(SQUAT_POLICY), *common]
     assert main([*args, "--set", "intermimic.beta=2"]) == 0
-    assert "method: intermimic" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "method: intermimic" in out and f"teachers: {SQUAT_POLICY}   schedule: notes   references: teacher" in out
     payload = load_checkpoint(latest_checkpoint(run))
     assert payload["iteration"] == 2 and payload["distiller"]["name"] == "intermimic"
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
