@@ -15,6 +15,13 @@ twice: with the simulated devices answering at once (the host's and the simulati
 time modelled in the devices (``*_wire_modelled``: 1 Mbit/s CAN, every exchange taking its turn on its bus; 4 Mbaud
 RS-485, every exchange 82.5 µs), where the waits on the buses can overlap. ``wire_limit_us`` is the busiest bus's
 wire time for one cycle (the sum of the ports' for sequential RS-485).
+
+The host side apart (``host_side``): the reference profiles (CAN on four buses, and on one for reference; RS-485 on
+two ports; Dynamixel, 14 servos at 4 Mbaud) with their simulated devices in this process and in a process of their
+own (``devices/device_process.py``: CAN through python-can's socketcand interface on 127.0.0.1, serial through the
+device process's ptys), side by side. Each row gives the wire limit computed from the backend's profile
+(``wire_time.py``), median/p99 and their ratios to it, this process's CPU time per cycle (in the device-process rows:
+the host side alone), the device process's CPU per cycle, and issue 19's goals. docs/hw/buses.md has the figures.
 """
 
 from __future__ import annotations
