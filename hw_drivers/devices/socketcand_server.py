@@ -19,6 +19,7 @@ Nagle's algorithm either.
 from __future__ import annotations
 
 import contextlib
+import select
 import socket
 import threading
 import time
@@ -40,10 +41,13 @@ def parse_send(body: str) -> can.Message | None:
     parts = body.split()
     if len(parts) < 3 or parts[0] != "send":
         return None
-    can_id, length, data = parts[1], int(parts[2], 16), bytes(int(b, 16) for b in parts[3:])
+    try:
+        can_id, length, data = int(parts[1], 16), int(parts[2], 16), bytes(int(b, 16) for b in parts[3:])
+    except ValueError:
+        return None
     if length != len(data):
         return None
-    return can.Message(arbitration_id=int(can_id, 16), is_extended_id=len(can_id) == 8, data=data)
+    return can.Message(arbitration_id=can_id, is_extended_id=len(parts[1]) == 8, data=data)
 
 
 class SocketcandServer:
@@ -95,7 +99,7 @@ class SocketcandServer:
 
     def _serve(self, conn: socket.socket) -> None:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        conn.settimeout(0.05)
+        conn.settimeout(None)  # blocking: a reply waits for room rather than being lost (reads poll, below)
         conn.sendall(b"< hi >")
         bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
         forwarder: threading.Thread | None = None
@@ -103,10 +107,9 @@ class SocketcandServer:
         try:
             buffer = ""
             while not self._stop.is_set():
-                try:
-                    chunk = conn.recv(65536)
-                except TimeoutError:
+                if not select.select([conn], [], [], 0.05)[0]:  # bounds how long stop() waits
                     continue
+                chunk = conn.recv(65536)
                 if not chunk:
                     break  # the client closed
                 buffer += chunk.decode("ascii")
