@@ -5,7 +5,10 @@ The bus is ``os.openpty()`` with the slave in raw mode (``tty.setraw``): the bac
 instruction packets (codecs.dynamixel) and answers with status packets. Implemented instructions: Ping (also
 broadcast), Read, Write, Sync Read, Sync Write (no reply) and Reboot; anything else addressed to a servo gets an
 Instruction error. Each servo has a 256-byte X-series control table with the real access rules (read-only items,
-EEPROM locked while Torque_Enable is 1, Goal_Position within the position limits).
+EEPROM locked while Torque_Enable is 1, Goal_Position within the position limits, ID ≤ 252, Baud_Rate a known
+code). A Write to the ID register (7) is answered from the old ID and the servo answers to the new one from then
+on; with ``baud_check`` a servo hears only packets sent at the rate of its Baud_Rate register (8), so a Write
+there moves it to another rate, as on a real bus (the setup tools' tests use both).
 
 Physics: each servo's firmware position loop is modelled as a PD on its plant joint, saturating at the model's
 stall torque ``SERVO_SATURATION_RAD`` from the goal and critically damped for ``SERVO_LINK_INERTIA``; torque off
@@ -24,6 +27,7 @@ from __future__ import annotations
 import collections
 import os
 import select
+import termios
 import threading
 import time
 import tty
@@ -114,7 +118,8 @@ class SimServo:
 
     @property
     def id(self) -> int:
-        return self.config.id
+        """The ID the servo answers to: its ID register (7), which a Write may change (EEPROM, torque off)."""
+        return self.table[dxl.ADDR_ID]
 
     def u8(self, address: int) -> int:
         return self.table[address]
@@ -133,7 +138,7 @@ class SimServo:
         m = self.model
         self.put(dxl.ADDR_MODEL_NUMBER, m.model_number, 2)
         self.put(dxl.ADDR_FIRMWARE_VERSION, FIRMWARE_VERSION, 1)
-        self.put(dxl.ADDR_ID, self.id, 1)
+        self.put(dxl.ADDR_ID, self.config.id, 1)
         self.put(dxl.ADDR_BAUD_RATE, BAUD_CODES.get(baudrate, 3), 1)
         self.put(dxl.ADDR_RETURN_DELAY_TIME, 0, 1)  # 0, as a deployment should set it (factory: 250 = 500 µs)
         self.put(dxl.ADDR_OPERATING_MODE, dxl.OPERATING_MODE_POSITION, 1)
@@ -168,8 +173,12 @@ class DynamixelBus:
         joint_names: tuple[str, ...],
         baudrate: int = 1_000_000,
         seed: int = 0,
+        baud_check: bool = False,
     ) -> None:
         self.joint_names = tuple(joint_names)
+        self.baud_check = baud_check
+        """True: a servo hears only packets sent at the rate of its Baud_Rate register (the rate the host set on
+        the pty, read back with termios), as a real servo hears only its own rate; False: every rate reaches it."""
         self.plant = plant
         self.faults = FaultConfig(seed=seed)
         self.received = CommandLog(self.joint_names)
@@ -309,7 +318,24 @@ class DynamixelBus:
         for servo in self.servos:
             servo.table[dxl.ADDR_HARDWARE_ERROR_STATUS] = dxl.HW_ERROR_OVERLOAD if servo.config.joint in failing else 0
 
-    def _reply(self, servo: SimServo, error: int = 0, params: bytes = b"") -> None:
+    def _line_baud(self) -> int | None:
+        """The rate the host set on the pty (termios output speed of the slave), baud; None if not a known rate."""
+        speed = termios.tcgetattr(self._slave)[5]
+        return next((b for b in BAUD_CODES if getattr(termios, f"B{b}", None) == speed), None)
+
+    def _listening(self) -> list[SimServo]:
+        """The servos that hear the host now (all of them unless ``baud_check``)."""
+        if not self.baud_check:
+            return self.servos
+        code = BAUD_CODES.get(self._line_baud() or 0)
+        return [s for s in self.servos if s.u8(dxl.ADDR_BAUD_RATE) == code]
+
+    def _rekey(self) -> None:
+        """An ID register changed: the servo answers to its new ID from the next packet on."""
+        self._by_id = {s.id: s for s in self.servos}
+        self._slot = {s.id: k for k, s in enumerate(self.servos)}
+
+    def _reply(self, servo: SimServo, error: int = 0, params: bytes = b"", *, reply_id: int | None = None) -> None:
         faults = self.faults
         if faults.drop():
             self.stats["dropped"] += 1
@@ -318,7 +344,7 @@ class DynamixelBus:
             error |= proto.ALERT_BIT
         corrupt = faults.corrupt()
         self.stats["corrupted"] += corrupt
-        frame = proto.encode_status(servo.id, error, params, corrupt_crc=corrupt)
+        frame = proto.encode_status(servo.id if reply_id is None else reply_id, error, params, corrupt_crc=corrupt)
         self.stats["status"] += 1
         if faults.delay_s > 0 or self._pending:
             last = self._pending[-1][0] if self._pending else 0.0
@@ -336,33 +362,39 @@ class DynamixelBus:
             return
         self.stats["instructions"] += 1
         inst, pid = packet.instruction, packet.id
+        listening = self._listening()
         servo = self._by_id.get(pid)
+        if servo is not None and servo not in listening:
+            return  # sent at another rate: to this servo it is line noise
         if servo is None and pid != proto.BROADCAST_ID:
             return  # another servo's packet (not on this simulated bus)
         try:
             if inst == proto.Instruction.PING:
-                for s in [servo] if servo else self.servos:
+                for s in [servo] if servo else listening:
                     self._reply(s, 0, s.table[0:2] + bytes([s.table[dxl.ADDR_FIRMWARE_VERSION]]))
             elif inst == proto.Instruction.READ and servo:
                 address, length = proto.parse_read(packet.params)
                 self._read_reply(servo, address, length)
             elif inst == proto.Instruction.WRITE:
                 address, data = proto.parse_write(packet.params)
-                targets = [servo] if servo else self.servos
+                targets = [servo] if servo else listening
                 errors = self._apply_writes(address, [(s, data) for s in targets])
                 if servo:
-                    self._reply(servo, errors[0])
+                    # The status packet leaves from the ID the Write was addressed to, even when it changed the ID
+                    # (the SDK's txRxPacket waits for a status from the ID it sent to).
+                    self._reply(servo, errors[0], reply_id=pid)
             elif inst == proto.Instruction.SYNC_READ and pid == proto.BROADCAST_ID:
                 address, length, ids = proto.parse_sync_read(packet.params)
                 self._refresh(address, length)
                 for sid in ids:
-                    if sid in self._by_id:
+                    if sid in self._by_id and self._by_id[sid] in listening:
                         self._read_reply(self._by_id[sid], address, length, refresh=False)
             elif inst == proto.Instruction.SYNC_WRITE and pid == proto.BROADCAST_ID:
                 address, _, items = proto.parse_sync_write(packet.params)
-                self._apply_writes(address, [(self._by_id[i], d) for i, d in items if i in self._by_id])
+                heard = [(self._by_id[i], d) for i, d in items if i in self._by_id and self._by_id[i] in listening]
+                self._apply_writes(address, heard)
             elif inst == proto.Instruction.REBOOT:
-                for s in [servo] if servo else self.servos:
+                for s in [servo] if servo else listening:
                     self._apply_writes(dxl.ADDR_TORQUE_ENABLE, [(s, b"\x00")])
                 if servo:
                     self._reply(servo)
@@ -425,7 +457,10 @@ class DynamixelBus:
             errors.append(error)
             if error == proto.StatusError.NONE:
                 was_on = servo.torque_on
+                slot = self._slot[servo.id]
                 servo.table[address:end] = data
+                if address <= dxl.ADDR_ID < end:
+                    self._rekey()
                 self._mirror(servo)
                 if servo.torque_on != was_on:
                     self.received.set_enabled(np.array([servo.log_index]), servo.torque_on)
@@ -433,7 +468,7 @@ class DynamixelBus:
                         k = self._slot[servo.id]
                         goal = self._gain[k] * (self._goal[k] - dxl.CENTRE_TICK) * dxl.RAD_PER_TICK + self._zero[k]
                         self.torque_on_goals.append((servo.config.joint, float(goal)))
-                touched.append(self._slot[servo.id])
+                touched.append(slot)
         torque = address <= dxl.ADDR_TORQUE_ENABLE < end
         goal = address < dxl.ADDR_GOAL_POSITION + 4 and end > dxl.ADDR_GOAL_POSITION
         if touched and (torque or goal):
@@ -478,6 +513,10 @@ class DynamixelBus:
         def touches(item: int, size: int) -> bool:
             return address < item + size and end > item
 
+        if touches(dxl.ADDR_ID, 1) and after(dxl.ADDR_ID, 1) > proto.MAX_ID:
+            return proto.StatusError.DATA_RANGE
+        if touches(dxl.ADDR_BAUD_RATE, 1) and after(dxl.ADDR_BAUD_RATE, 1) not in BAUD_CODES.values():
+            return proto.StatusError.DATA_RANGE
         if touches(dxl.ADDR_TORQUE_ENABLE, 1) and after(dxl.ADDR_TORQUE_ENABLE, 1) not in (0, 1):
             return proto.StatusError.DATA_RANGE
         if touches(dxl.ADDR_OPERATING_MODE, 1) and after(dxl.ADDR_OPERATING_MODE, 1) not in OPERATING_MODES:
@@ -501,7 +540,7 @@ class DynamixelBus:
 
 # -- the pair ----------------------------------------------------------------------------------------------------
 
-_OPTIONS = {"baudrate", "servos", "timing", "inertia", "friction", "extra_joints", "backend_options"}
+_OPTIONS = {"baudrate", "servos", "timing", "inertia", "friction", "extra_joints", "backend_options", "baud_check"}
 
 
 def simulated_pair(
@@ -516,7 +555,7 @@ def simulated_pair(
     Options: ``baudrate``, ``servos`` (the profile's servo list, replacing the defaults), ``timing`` (profile
     timing keys; read_timeout_s defaults to SIM_READ_TIMEOUT_S), ``extra_joints`` (limits of joints that are
     neither Dex3-style nor G1 joints), ``inertia`` and ``friction`` (of the default plant), ``backend_options``
-    (other keys of the profile's ``options``, e.g. ``slow_poll_s``).
+    (other keys of the profile's ``options``, e.g. ``slow_poll_s``), ``baud_check`` (see DynamixelBus).
     """
     unknown = sorted(set(options) - _OPTIONS)
     if unknown:
@@ -553,7 +592,9 @@ def simulated_pair(
             q0=np.clip(0.0, lower, upper),
         )
     baudrate = int(options.get("baudrate", 4_000_000))
-    device = DynamixelBus(servos, plant, joint_names=names, baudrate=baudrate, seed=seed)
+    device = DynamixelBus(
+        servos, plant, joint_names=names, baudrate=baudrate, seed=seed, baud_check=bool(options.get("baud_check"))
+    )
     device.start()
     try:
         profile = load_profile({
