@@ -1,4 +1,4 @@
-"""``g1stack hw list|selftest|monitor``: the hardware abstraction layer from the command line."""
+"""``g1stack hw list|selftest|monitor`` (and the set-up tools of hw_drivers/setup/): the HAL from the command line."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     hw = subparsers.add_parser(
         "hw",
-        help="hardware backends: list them, self-test against simulated devices, monitor joints",
+        help="hardware backends: list, self-test, monitor; set-up tools: find-port, scan, set-id/baud, calibrate",
         formatter_class=HelpFormatter,
         description=(
             "Backends drive the robot's buses: sim (MuJoCo), unitree_dds (the G1's rt/lowcmd + rt/lowstate),\n"
@@ -23,7 +23,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "  g1stack hw list\n"
             "  g1stack hw selftest --backend can --json\n"
             "  g1stack hw monitor --profile configs/hw/can_g1.yaml\n"
-            "  g1stack hw monitor --simulated serial --duration 5"
+            "  g1stack hw monitor --simulated serial --duration 5\n"
+            "  g1stack hw find-port\n"
+            "  g1stack hw scan --bus dynamixel --port /dev/ttyUSB0 --baud 57600\n"
+            "  g1stack hw calibrate --profile my_hands.yaml --dry-run"
         ),
     )
     actions = hw.add_subparsers(dest="action", metavar="ACTION", required=True)
@@ -67,6 +70,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     mon.add_argument("--rate", type=float, default=5.0, help="table refreshes per second (default 5)")
     mon.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     mon.set_defaults(handler=_monitor)
+
+    from g1stack.hw_drivers.setup.cli import register_actions
+
+    register_actions(actions)  # find-port, scan, set-id, set-baud, calibrate
 
 
 def _list(args: argparse.Namespace) -> int:
