@@ -1,0 +1,412 @@
+"""The motor-bus set-up tools (`g1stack hw scan|set-id|set-baud|calibrate`) against the simulated devices.
+
+Dynamixel: the simulated X-series bus on a pty, with ``baud_check`` (a servo hears only its Baud_Rate register's
+rate) so that scans across rates and set-baud behave as on a real bus. GO-M8010-6: simulated motors on ptys. CAN:
+simulated MIT motors on python-can's virtual bus. Every refusal's message is asserted, and that nothing was
+written (servo registers, the profile's bytes) or sent.
+"""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
+
+from g1stack.cli import main
+from g1stack.hw_drivers.backends import dynamixel as dxl
+from g1stack.hw_drivers.backends.serial_gom8010 import MotorConfig
+from g1stack.hw_drivers.devices.can_motors import simulated_pair as can_pair
+from g1stack.hw_drivers.devices.dynamixel_bus import DynamixelBus
+from g1stack.hw_drivers.devices.dynamixel_bus import simulated_pair as dynamixel_pair
+from g1stack.hw_drivers.devices.gom8010_bus import GoM8010Bus
+from g1stack.hw_drivers.devices.pair import SimPair
+from g1stack.hw_drivers.plant import JointSpacePlant
+from g1stack.hw_drivers.profile import load_profile
+from g1stack.hw_drivers.setup import scan
+from g1stack.hw_drivers.setup.calibrate import PlantHand, calibrate_profile
+from g1stack.hw_drivers.types import HardwareError
+
+DXL_IDS = (1, 2, 3, 4, 5, 6, 7, 11, 12, 13, 14, 15, 16, 17)
+FAST = 4_000_000
+
+
+def error_of(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
+    """Run the CLI, expect the one-line refusal (exit 2), return its message."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "g1stack: error: " in err, err
+    return err.split("g1stack: error: ", 1)[1].strip()
+
+
+# -- Dynamixel ----------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def dxl_bus() -> Iterator[DynamixelBus]:
+    pair = dynamixel_pair(baud_check=True)
+    try:
+        yield pair.device
+    finally:
+        pair.close()
+    assert pair.device.stats["handler_errors"] == 0, pair.device.last_error
+
+
+def registers(bus: DynamixelBus, address: int) -> dict[str, int]:
+    return {s.config.joint: s.u8(address) for s in bus.servos}
+
+
+def sdk_write1(bus: DynamixelBus, servo_id: int, address: int, value: int) -> None:
+    port = PortHandler(bus.port)
+    assert port.setBaudRate(FAST)
+    try:
+        assert PacketHandler(2.0).write1ByteTxRx(port, servo_id, address, value)[0] == COMM_SUCCESS
+    finally:
+        port.closePort()
+
+
+def test_scan_dynamixel_finds_every_servo_at_its_rate_only(dxl_bus, capsys) -> None:
+    argv = ["hw", "scan", "--bus", "dynamixel", "--port", dxl_bus.port, "--baud", "57600", "--baud", "4000000"]
+    assert main([*argv, "--json"]) == 0
+    captured = capsys.readouterr()
+    found = json.loads(captured.out)["found"]
+    assert [f["id"] for f in found] == list(DXL_IDS)
+    assert {(f["model"], f["baudrate"]) for f in found} == {("xl330-m288", FAST)}
+    assert "[1/2]" in captured.err and "0 servo(s) at 57600 baud" in captured.err  # the progress lines
+
+
+def test_scan_dynamixel_where_nothing_answers_is_refused(dxl_bus, capsys) -> None:
+    message = error_of(capsys, ["hw", "scan", "--bus", "dynamixel", "--port", dxl_bus.port, "--baud", "57600"])
+    assert message.startswith(f"dynamixel: no servo answered a broadcast ping on {dxl_bus.port} at 57600 baud")
+
+
+def test_set_id_moves_the_servo_to_its_new_id(dxl_bus, capsys) -> None:
+    sdk_write1(dxl_bus, 3, dxl.ADDR_TORQUE_ENABLE, 1)  # torque on: set-id must turn it off before the EEPROM write
+    argv = ["hw", "set-id", "--bus", "dynamixel", "--port", dxl_bus.port, "--baud", str(FAST), "--id", "3"]
+    assert main([*argv, "--new-id", "30"]) == 0
+    assert capsys.readouterr().out.strip() == f"{dxl_bus.port}: xl330-m288 id 3 → id 30 (confirmed by ping)"
+    servo = next(s for s in dxl_bus.servos if s.config.joint == "left_hand_thumb_2_joint")
+    assert servo.u8(dxl.ADDR_ID) == 30 and not servo.torque_on
+    assert [f.id for f in scan.scan_dynamixel(dxl_bus.port, [FAST])] == sorted({*DXL_IDS} - {3} | {30})
+
+
+def test_set_id_refusals_write_nothing(dxl_bus, capsys) -> None:
+    sdk_write1(dxl_bus, 3, dxl.ADDR_TORQUE_ENABLE, 1)
+    before_ids, before_torque = registers(dxl_bus, dxl.ADDR_ID), registers(dxl_bus, dxl.ADDR_TORQUE_ENABLE)
+    base = ["hw", "set-id", "--bus", "dynamixel", "--port", dxl_bus.port, "--baud", str(FAST)]
+    assert error_of(capsys, [*base, "--id", "3", "--new-id", "1"]) == (
+        f"dynamixel: id 1 is already taken on {dxl_bus.port} by a xl330-m288; nothing was written (two servos with "
+        "one id garble each other's replies: choose a free id)"
+    )
+    assert error_of(capsys, [*base, "--id", "9", "--new-id", "20"]) == (
+        f"dynamixel: no servo answers at id 9 on {dxl_bus.port} at {FAST} baud; nothing was written "
+        "(`g1stack hw scan --bus dynamixel` lists the ids and rates that answer)"
+    )
+    assert error_of(capsys, [*base, "--id", "3", "--new-id", "253"]) == (
+        "dynamixel: id 253 outside 0–252 (253–255 are reserved; 254 is broadcast)"
+    )
+    assert error_of(capsys, [*base.copy()[:-2], "--baud", "57600", "--id", "3", "--new-id", "20"]).startswith(
+        f"dynamixel: no servo answers at id 3 on {dxl_bus.port} at 57600 baud"
+    )
+    assert registers(dxl_bus, dxl.ADDR_ID) == before_ids
+    assert registers(dxl_bus, dxl.ADDR_TORQUE_ENABLE) == before_torque  # not even the torque was touched
+
+
+def test_set_baud_moves_the_servo_to_its_new_rate(dxl_bus, capsys) -> None:
+    argv = ["hw", "set-baud", "--bus", "dynamixel", "--port", dxl_bus.port, "--baud", str(FAST), "--id", "5"]
+    assert main([*argv, "--new-baud", "1000000"]) == 0
+    assert (
+        capsys.readouterr().out.strip() == f"{dxl_bus.port}: xl330-m288 4000000 baud → 1000000 baud (confirmed by ping)"
+    )
+    assert [(f.id, f.baudrate) for f in scan.scan_dynamixel(dxl_bus.port, [1_000_000])] == [(5, 1_000_000)]
+    assert 5 not in [f.id for f in scan.scan_dynamixel(dxl_bus.port, [FAST])]
+
+
+def test_set_baud_refusals_write_nothing(dxl_bus, capsys) -> None:
+    before = registers(dxl_bus, dxl.ADDR_BAUD_RATE)
+    base = ["hw", "set-baud", "--bus", "dynamixel", "--port", dxl_bus.port, "--baud", str(FAST)]
+    assert error_of(capsys, [*base, "--id", "5", "--new-baud", "250000"]) == (
+        "dynamixel: 250000 baud has no Baud_Rate code; X-series rates: 9600, 57600, 115200, 1000000, 2000000, "
+        "3000000, 4000000"
+    )
+    assert error_of(capsys, [*base, "--id", "8", "--new-baud", "57600"]).startswith(
+        f"dynamixel: no servo answers at id 8 on {dxl_bus.port} at {FAST} baud; nothing was written"
+    )
+    assert registers(dxl_bus, dxl.ADDR_BAUD_RATE) == before
+
+
+# -- GO-M8010-6 ---------------------------------------------------------------------------------------------------
+
+GO_JOINTS = ("left_hip_pitch_joint", "left_hip_roll_joint", "left_knee_joint")
+
+
+@pytest.fixture
+def go_bus() -> Iterator[GoM8010Bus]:
+    plant = JointSpacePlant(GO_JOINTS)
+    bus = GoM8010Bus(plant, [[MotorConfig(joint=n, id=k * 2, zero_offset=0.0) for k, n in enumerate(GO_JOINTS)]],
+                     record_raw=64)  # fmt: skip
+    bus.start()
+    try:
+        yield bus
+    finally:
+        bus.stop()
+    assert bus.errors == []
+
+
+def test_scan_gom8010_finds_the_motors_and_leaves_them_braked(go_bus, capsys) -> None:
+    argv = ["hw", "scan", "--bus", "gom8010", "--port", go_bus.paths[0], "--ids", "0-6", "--json"]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    found = json.loads(captured.out)["found"]
+    assert [(f["id"], f["model"]) for f in found] == [(0, "GO-M8010-6"), (2, "GO-M8010-6"), (4, "GO-M8010-6")]
+    assert all(f["detail"].startswith("mode BRAKE, 35 °C") for f in found)
+    assert "[7/7]" in captured.err
+    assert not go_bus.received.enabled.any()  # BRAKE only: no motor was driven
+
+
+def test_scan_gom8010_where_nothing_answers_is_refused(go_bus, capsys) -> None:
+    go_bus.faults.disconnected = True
+    message = error_of(capsys, ["hw", "scan", "--bus", "gom8010", "--port", go_bus.paths[0], "--ids", "0-2"])
+    assert message == (
+        f"gom8010: no motor answered on {go_bus.paths[0]} (ids 0–2, 4000000 baud). Check the motors' power, the "
+        "RS-485 A/B wiring and that the adapter is the one on this bus"
+    )
+
+
+@pytest.mark.parametrize(("command", "extra", "expected"), [
+    ("set-id", ["--new-id", "3"], "gom8010: set-id cannot be done over the bus: its RS-485 protocol (17-byte "
+     "command: id, mode, setpoints, gains; 16-byte reply) has no frame that changes the id. Set it with Unitree's "
+     "own motor tool (unitree_actuator_sdk), one motor on the bus at a time, then check it with `g1stack hw scan "
+     "--bus gom8010`; nothing was sent"),
+    ("set-baud", ["--new-baud", "1000000"], "gom8010: set-baud cannot be done over the bus: its link runs at a fixed "
+     "4,000,000 baud (8N1) and no frame of its protocol changes that; nothing was sent"),
+])  # fmt: skip
+def test_gom8010_set_id_and_baud_are_refused_without_sending(go_bus, capsys, command, extra, expected) -> None:
+    argv = ["hw", command, "--bus", "gom8010", "--port", go_bus.paths[0], "--id", "0", *extra]
+    assert error_of(capsys, argv) == expected
+    assert list(go_bus.raw_rx) == []  # not one frame reached the bus
+
+
+# -- CAN ----------------------------------------------------------------------------------------------------------
+
+CAN_JOINTS = ("left_knee_joint", "left_ankle_pitch_joint", "left_wrist_pitch_joint")  # AK10-9, DM8009, DM4310
+
+
+@pytest.fixture
+def can_motors() -> Iterator[SimPair]:
+    pair = can_pair(joint_names=CAN_JOINTS, plant=JointSpacePlant(CAN_JOINTS))
+    try:
+        yield pair
+    finally:
+        pair.close()
+    assert pair.device.errors == []
+
+
+def test_scan_can_finds_the_motors_without_enabling_them(can_motors, capsys) -> None:
+    channel = can_motors.notes["channel"]
+    argv = ["hw", "scan", "--bus", "can", "--interface", "virtual", "--port", channel, "--ids", "1-24", "--json"]
+    assert main(argv) == 0
+    found = json.loads(capsys.readouterr().out)["found"]
+    # can_id = G1 joint index + 1: knee 4, ankle pitch 5, wrist pitch 21; AK replies on the host id, Damiao on 0x80+id
+    assert [(f["id"], f["detail"]) for f in found] == [
+        (4, "replies on id 0x000"), (5, "replies on id 0x085"), (21, "replies on id 0x095")]  # fmt: skip
+    assert found[2]["model"] == "Damiao (ERR|ID byte)"  # id 21's reply byte 0 is ERR<<4 | (21 & 0xF)
+    assert not can_motors.device.enabled.any()
+
+
+def test_scan_can_where_nothing_answers_is_refused(can_motors, capsys) -> None:
+    channel = can_motors.notes["channel"]
+    argv = ["hw", "scan", "--bus", "can", "--interface", "virtual", "--port", channel, "--ids", "40-42"]
+    assert error_of(capsys, argv) == (
+        f"can: no motor answered on virtual channel {channel!r} (ids 40–42). Check the motors' power, the bitrate "
+        "(`ip -details link show`), the 120 Ω termination and CAN-H/CAN-L wiring"
+    )
+
+
+def test_scan_ids_must_parse(capsys) -> None:
+    argv = ["hw", "scan", "--bus", "can", "--interface", "virtual", "--port", "x", "--ids", "5-1"]
+    assert error_of(capsys, argv) == "--ids '5-1': expected ids and ranges like 1-7,11,0x20"
+    with pytest.raises(HardwareError, match=r"ids \[15\] outside 0–14"):
+        scan.scan_gom8010("/dev/null", [15])
+
+
+# -- calibrate ----------------------------------------------------------------------------------------------------
+
+HAND = ("left_hand_thumb_1_joint", "left_hand_index_0_joint")
+MOUNTED = {HAND[0]: 0.3, HAND[1]: -0.2}
+"""Where the simulated servos really sit: the zero offsets calibration must find."""
+
+
+@pytest.fixture
+def hand_bus() -> Iterator[SimPair]:
+    servos = [
+        {"joint": HAND[0], "id": 1, "model": "xl330-m288", "zero_offset": MOUNTED[HAND[0]]},
+        {"joint": HAND[1], "id": 2, "model": "xl330-m288", "direction": -1, "zero_offset": MOUNTED[HAND[1]]},
+    ]
+    pair = dynamixel_pair(joint_names=HAND, servos=servos)
+    try:
+        yield pair
+    finally:
+        pair.close()
+
+
+def hand_profile(tmp_path: Path, port: str) -> Path:
+    path = tmp_path / "hands.yaml"
+    path.write_text(
+        textwrap.dedent(f"""\
+        # two fingers of a hand (a comment the calibration must keep)
+        backend: dynamixel
+        joints: [{HAND[0]}, {HAND[1]}]
+        extra_joints:
+          {HAND[0]}: {{lower: -0.7243, upper: 1.0472, velocity: 10.8, effort: 0.52}}   # from the URDF
+          {HAND[1]}: {{lower: -1.5708, upper: 0.0, velocity: 10.8, effort: 0.52}}
+        timing: {{read_timeout_s: 0.02}}
+        options:
+          device: {port}
+          baudrate: 4000000
+          servos:
+            - {{joint: {HAND[0]}, id: 1, model: xl330-m288, direction: 1, zero_offset: 0.0}}
+            - {{joint: {HAND[1]}, id: 2, model: xl330-m288, direction: -1, zero_offset: 0.0}}
+        """)
+    )
+    return path
+
+
+def sweeping_hand(pair: SimPair, lo_hi: dict[str, tuple[float, float]] | None = None) -> PlantHand:
+    return PlantHand(pair.plant, zero=dict.fromkeys(HAND, 0.0),
+                     sweep_to=lo_hi or {HAND[0]: (-0.6, 0.9), HAND[1]: (-1.4, -0.1)})  # fmt: skip
+
+
+def test_calibrate_writes_zero_offsets_and_ranges_in_place(hand_bus, tmp_path) -> None:
+    path = hand_profile(tmp_path, hand_bus.notes["port"])
+    before = path.read_text()
+    result = calibrate_profile(path, sweeping_hand(hand_bus))
+    tick = dxl.RAD_PER_TICK
+    by_joint = {r.joint: r for r in result.joints}
+    for joint, offset in MOUNTED.items():
+        assert by_joint[joint].new_offset == pytest.approx(offset, abs=tick)
+    assert by_joint[HAND[0]].lower == pytest.approx(-0.6, abs=tick) and by_joint[HAND[0]].upper == pytest.approx(
+        0.9, abs=tick
+    )
+    assert by_joint[HAND[1]].lower == pytest.approx(-1.4, abs=tick) and by_joint[HAND[1]].upper == pytest.approx(
+        0.0, abs=tick
+    )
+    assert result.written and result.kept_layout
+    after = path.read_text()
+    assert "# two fingers of a hand" in after and "# from the URDF" in after  # comments kept
+    changed = [line for line in result.diff.splitlines() if line.startswith(("-", "+")) and line[1:2] not in "-+"]
+    assert len(changed) == 8  # 2 extra_joints lines and 2 servo lines, each - and +
+    profile = load_profile(path)
+    assert profile.limits.lower[0] == pytest.approx(-0.6, abs=tick)
+    servos = {s["joint"]: s for s in profile.options["servos"]}
+    assert servos[HAND[0]]["zero_offset"] == pytest.approx(0.3, abs=tick)
+    assert before != after
+
+
+def test_calibrated_profile_reads_the_true_angle(hand_bus, tmp_path) -> None:
+    """After calibration the backend reports the plant's angle (the joint's true position)."""
+    from g1stack.hw_drivers.registry import open_backend
+
+    path = hand_profile(tmp_path, hand_bus.notes["port"])
+    calibrate_profile(path, sweeping_hand(hand_bus))
+    hand = sweeping_hand(hand_bus)
+    hand._set(HAND[0], 0.5)
+    hand._set(HAND[1], -0.7)
+    backend = open_backend(str(path))
+    try:
+        backend.configure()
+        assert backend.read().q == pytest.approx([0.5, -0.7], abs=2 * dxl.RAD_PER_TICK)
+    finally:
+        backend.close()
+
+
+def test_calibrate_dry_run_shows_the_diff_and_writes_nothing(hand_bus, tmp_path) -> None:
+    path = hand_profile(tmp_path, hand_bus.notes["port"])
+    before = path.read_bytes()
+    result = calibrate_profile(path, sweeping_hand(hand_bus), dry_run=True)
+    assert not result.written and path.read_bytes() == before
+    assert f"--- {path} (now)" in result.diff and "+    - {joint: left_hand_thumb_1_joint" in result.diff
+    assert calibrate_profile(path, sweeping_hand(hand_bus), confirm=lambda diff: False).written is False
+    assert path.read_bytes() == before
+
+
+def test_calibrate_refuses_a_joint_that_barely_moved(hand_bus, tmp_path) -> None:
+    path = hand_profile(tmp_path, hand_bus.notes["port"])
+    before = path.read_bytes()
+    still = sweeping_hand(hand_bus, {HAND[0]: (0.0, 0.01), HAND[1]: (-1.4, -0.1)})
+    with pytest.raises(HardwareError) as info:
+        calibrate_profile(path, still)
+    assert str(info.value).startswith(f"calibrate: nothing was written: {HAND[0]} barely moved (range 0.01") and str(
+        info.value
+    ).endswith("rad < 0.05): move it to both ends of its range")
+    assert path.read_bytes() == before
+
+
+def test_calibrate_refuses_a_profile_that_does_not_parse(tmp_path, capsys) -> None:
+    path = tmp_path / "broken.yaml"
+    path.write_text("backend: dynamixel\noptions: {servos: [\n")
+    before = path.read_bytes()
+    message = error_of(capsys, ["hw", "calibrate", "--profile", str(path), "--yes"])
+    assert message.startswith(f"profile {path} is not valid YAML: ")
+    assert path.read_bytes() == before
+    sim = tmp_path / "sim.yaml"
+    sim.write_text("backend: sim\n")
+    assert error_of(capsys, ["hw", "calibrate", "--profile", str(sim)]) == (
+        f"calibrate: {sim} is a 'sim' profile; calibrate edits the motor table of a dynamixel, serial, can profile"
+    )
+
+
+def test_calibrate_refuses_a_bus_that_does_not_answer(hand_bus, tmp_path, capsys) -> None:
+    path = hand_profile(tmp_path, hand_bus.notes["port"])
+    before = path.read_bytes()
+    hand_bus.device.faults.disconnected = True
+    message = error_of(capsys, ["hw", "calibrate", "--profile", str(path), "--yes"])
+    assert message.startswith(
+        f"dynamixel: on {hand_bus.notes['port']} at 4000000 baud: servo id 1 ({HAND[0]}) does not answer a ping"
+    ), message
+    assert path.read_bytes() == before
+
+
+# GO-M8010-6 profile with G1 joints: the robot model's limits stay, the sweep is checked against them.
+
+
+def go_profile(tmp_path: Path, bus: GoM8010Bus) -> Path:
+    motors = "\n".join(f"        - {{joint: {n}, id: {2 * k}, direction: 1, zero_offset: 0.0, gear_ratio: 6.33}}"
+                       for k, n in enumerate(GO_JOINTS))  # fmt: skip
+    path = tmp_path / "legs.yaml"
+    path.write_text(
+        f"backend: serial\njoints: [{', '.join(GO_JOINTS)}]\ntiming: {{read_timeout_s: 0.05}}\noptions:\n"
+        f"  reply_timeout_s: 0.02\n  ports:\n    - device: {bus.paths[0]}\n      motors:\n{motors}\n"
+    )
+    return path
+
+
+def test_calibrate_gom8010_offsets_and_the_model_limit_refusal(go_bus, tmp_path) -> None:
+    path = go_profile(tmp_path, go_bus)
+    # The motors are mounted at zero_offset 0 in the simulation; the user's zero pose is the plant at +0.2 rad on
+    # every joint (a joint 0.2 rad off), so the calibrated offsets are -0.2 (rotor side quantum ~3e-5 rad).
+    zero = dict.fromkeys(GO_JOINTS, 0.2)
+    sweep = {"left_hip_pitch_joint": (-0.5, 0.8), "left_hip_roll_joint": (-0.3, 0.4), "left_knee_joint": (0.2, 2.0)}
+    result = calibrate_profile(path, PlantHand(go_bus.plant, zero=zero, sweep_to=sweep, steps=5))
+    assert [r.new_offset for r in result.joints] == pytest.approx([-0.2] * 3, abs=1e-3)
+    assert result.joints[2].lower == pytest.approx(0.0, abs=1e-3) and result.joints[2].upper == pytest.approx(
+        1.8, abs=1e-3
+    )
+    assert "extra_joints" not in path.read_text()  # G1 joints keep the model's limits
+    assert "zero_offset: -0.2," in path.read_text()
+    # The knee (limits -0.087…2.88 rad) taken to -0.4: past its limit, refused, the profile stays as it was.
+    before = path.read_bytes()
+    sweep["left_knee_joint"] = (-0.2, 1.0)
+    with pytest.raises(HardwareError) as info:
+        calibrate_profile(
+            path, PlantHand(go_bus.plant, zero=zero, sweep_to=sweep, steps=5), joints=("left_knee_joint",)
+        )
+    assert str(info.value).startswith(
+        "calibrate: nothing was written: left_knee_joint moved past its limit: measured [-0.4000, +0.8000] rad, the "
+        "robot model allows [-0.0873, +2.8798] (± 0.05); check the motor's direction and the zero pose"
+    ), info.value
+    assert path.read_bytes() == before
+    assert not go_bus.received.enabled.any()  # calibrate never enables a motor
