@@ -66,7 +66,7 @@ class Hand(Protocol):
 class KeyboardHand:
     """A person at the terminal: prompts on ``say``, Enter on ``ask``; the sweep runs until Enter."""
 
-    ask: Callable[[str], str] = input
+    ask: Callable[[str], str] = field(default=lambda prompt: input(prompt))  # looked up when called
     say: Callable[[str], None] = print
     period_s: float = 0.02
     """Time between readings during a sweep, s."""

@@ -93,6 +93,28 @@ def test_set_id_moves_the_servo_to_its_new_id(dxl_bus, capsys) -> None:
     assert [f.id for f in scan.scan_dynamixel(dxl_bus.port, [FAST])] == sorted({*DXL_IDS} - {3} | {30})
 
 
+def test_an_id_write_is_answered_from_the_old_id_byte_for_byte(dxl_bus) -> None:
+    """Write(ID = 30) to servo 3: the status packet comes from id 3; the servo answers to 30 from then on; at another
+    rate (baud_check) it hears nothing."""
+    import serial
+
+    from g1stack.hw_drivers.codecs import dynamixel as proto
+
+    def exchange(packet: bytes, baudrate: int = FAST) -> bytes:
+        with serial.Serial(dxl_bus.port, baudrate=baudrate, timeout=0.2) as ser:
+            ser.write(packet)
+            return ser.read(11 if packet[7] == proto.Instruction.WRITE else 14)
+
+    write = proto.encode_instruction(3, proto.Instruction.WRITE, bytes([dxl.ADDR_ID, 0, 30]))
+    assert write == bytes.fromhex("ff ff fd 00 03 06 00 03 07 00 1e") + write[-2:]
+    assert exchange(write) == proto.encode_status(3, proto.StatusError.NONE)
+    ping_30 = proto.encode_instruction(30, proto.Instruction.PING)
+    assert exchange(ping_30) == proto.encode_status(30, 0, bytes([0xB0, 0x04, 46]))  # model 1200, firmware 46
+    assert exchange(ping_30, 57600) == b""
+    bad = proto.encode_instruction(30, proto.Instruction.WRITE, bytes([dxl.ADDR_ID, 0, 253]))
+    assert exchange(bad) == proto.encode_status(30, proto.StatusError.DATA_RANGE)
+
+
 def test_set_id_refusals_write_nothing(dxl_bus, capsys) -> None:
     sdk_write1(dxl_bus, 3, dxl.ADDR_TORQUE_ENABLE, 1)
     before_ids, before_torque = registers(dxl_bus, dxl.ADDR_ID), registers(dxl_bus, dxl.ADDR_TORQUE_ENABLE)
@@ -368,6 +390,40 @@ def test_calibrate_refuses_a_bus_that_does_not_answer(hand_bus, tmp_path, capsys
         f"dynamixel: on {hand_bus.notes['port']} at 4000000 baud: servo id 1 ({HAND[0]}) does not answer a ping"
     ), message
     assert path.read_bytes() == before
+
+
+def test_calibrate_from_the_command_line_with_a_person_at_the_keyboard(hand_bus, tmp_path, capsys, monkeypatch) -> None:
+    """The interactive path: each prompt is answered by moving the simulated joints, as a person would."""
+    import time
+
+    hand = sweeping_hand(hand_bus)
+    prompts = []
+
+    def person(prompt: str) -> str:
+        prompts.append(prompt)
+        joint = prompt.split(":", 1)[0]
+        if "zero pose" in prompt:
+            hand._set(joint, 0.0)
+        elif "both ends" in prompt:  # runs while the tool reads every 20 ms
+            for q in (*hand.sweep_to[joint], 0.0):
+                hand._set(joint, q)
+                time.sleep(0.25)
+        return "y"
+
+    monkeypatch.setattr("builtins.input", person)
+    path = hand_profile(tmp_path, hand_bus.notes["port"])
+    assert main(["hw", "calibrate", "--profile", str(path), "--joints", HAND[0]]) == 0
+    out = capsys.readouterr().out
+    assert prompts == [
+        f"{HAND[0]}: hold it at its zero pose (+0.000 rad in the robot model), then press Enter. ",
+        f"{HAND[0]}: move it slowly to both ends of its range, then press Enter. ",
+        f"Write these changes to {path}? [y/N] ",
+    ]
+    assert f"--- {path} (now)" in out and out.rstrip().endswith(f"{path}: written")
+    servos = {s["joint"]: s for s in load_profile(path).options["servos"]}
+    assert servos[HAND[0]]["zero_offset"] == pytest.approx(0.3, abs=dxl.RAD_PER_TICK)
+    assert servos[HAND[1]]["zero_offset"] == 0.0  # not asked for
+    assert load_profile(path).limits.upper[0] == pytest.approx(0.9, abs=dxl.RAD_PER_TICK)
 
 
 # GO-M8010-6 profile with G1 joints: the robot model's limits stay, the sweep is checked against them.
