@@ -363,8 +363,9 @@ class DynamixelBus:
         self.stats["instructions"] += 1
         inst, pid = packet.instruction, packet.id
         listening = self._listening()
+        heard = set(listening) if self.baud_check else None  # None: every servo hears the packet
         servo = self._by_id.get(pid)
-        if servo is not None and servo not in listening:
+        if servo is not None and heard is not None and servo not in heard:
             return  # sent at another rate: to this servo it is line noise
         if servo is None and pid != proto.BROADCAST_ID:
             return  # another servo's packet (not on this simulated bus)
@@ -387,12 +388,12 @@ class DynamixelBus:
                 address, length, ids = proto.parse_sync_read(packet.params)
                 self._refresh(address, length)
                 for sid in ids:
-                    if sid in self._by_id and self._by_id[sid] in listening:
+                    if sid in self._by_id and (heard is None or self._by_id[sid] in heard):
                         self._read_reply(self._by_id[sid], address, length, refresh=False)
             elif inst == proto.Instruction.SYNC_WRITE and pid == proto.BROADCAST_ID:
                 address, _, items = proto.parse_sync_write(packet.params)
-                heard = [(self._by_id[i], d) for i, d in items if i in self._by_id and self._by_id[i] in listening]
-                self._apply_writes(address, heard)
+                ours = [(self._by_id[i], d) for i, d in items if i in self._by_id]
+                self._apply_writes(address, [(s, d) for s, d in ours if heard is None or s in heard])
             elif inst == proto.Instruction.REBOOT:
                 for s in [servo] if servo else listening:
                     self._apply_writes(dxl.ADDR_TORQUE_ENABLE, [(s, b"\x00")])
