@@ -466,3 +466,29 @@ def test_calibrate_gom8010_offsets_and_the_model_limit_refusal(go_bus, tmp_path)
     ), info.value
     assert path.read_bytes() == before
     assert not go_bus.received.enabled.any()  # calibrate never enables a motor
+
+
+def test_calibrate_can_motor_offsets(can_motors, tmp_path) -> None:
+    """A CAN profile's options.motors entries get their zero_offset; the model joints' ranges are checked only."""
+    rows = "\n".join(
+        f"    - {{joint: {m.joint}, can_id: {m.can_id}, model: {m.model}, direction: {m.direction:+d}, "
+        f"zero_offset: 0.0, gear_ratio: {m.gear_ratio}, reply_id: {m.reply_id if m.reply_id is not None else 'null'}}}"
+        for m in can_motors.notes["motors"]
+    )
+    path = tmp_path / "can.yaml"
+    path.write_text(
+        f"backend: can\njoints: [{', '.join(CAN_JOINTS)}]\ntiming: {{read_timeout_s: 0.015}}\noptions:\n"
+        f"  interface: virtual\n  channel: {can_motors.notes['channel']}\n  motors:\n{rows}\n"
+    )
+    zero = {"left_knee_joint": 0.5, "left_ankle_pitch_joint": -0.1, "left_wrist_pitch_joint": 0.05}
+    sweep = {
+        "left_knee_joint": (0.4, 2.0),
+        "left_ankle_pitch_joint": (-0.5, 0.3),
+        "left_wrist_pitch_joint": (-1.0, 1.0),
+    }
+    result = calibrate_profile(path, PlantHand(can_motors.plant, zero=zero, sweep_to=sweep, steps=5))
+    assert [r.new_offset for r in result.joints] == pytest.approx([-z for z in zero.values()], abs=2e-3)
+    assert [m["zero_offset"] for m in load_profile(path).options["motors"]] == pytest.approx(
+        [-z for z in zero.values()], abs=2e-3
+    )
+    assert not can_motors.device.enabled.any()  # configured, polled, never in motor mode
