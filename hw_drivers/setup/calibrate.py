@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+import yaml
 
 from g1stack.hw_drivers.profile import load_profile
 from g1stack.hw_drivers.setup.profile_edit import Edit, apply_edits, motor_entries, unified_diff
@@ -183,8 +184,6 @@ def calibrate_profile(
             f"{', '.join(CALIBRATABLE)} profile"
         )
     text = path.read_text()
-    import yaml
-
     raw = yaml.safe_load(text)
     entries = motor_entries(raw)
     extra = set((raw.get("extra_joints") or {}).keys())
