@@ -354,6 +354,19 @@ def measure_env_throughput(
     }  # fmt: skip
 
 
+def _settle_heap() -> None:
+    """Collect garbage and return free heap pages to the system (glibc's malloc_trim, where there is one), so a
+    resident-memory baseline taken next does not still hold a freed env's pages (which made a later figure
+    negative)."""
+    import contextlib
+    import ctypes
+    import gc
+
+    gc.collect()
+    with contextlib.suppress(OSError, AttributeError):  # not glibc: the baseline is only collected
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+
+
 def _rss_mb() -> float:
     """Resident memory of this process, MB (Linux /proc; 0 elsewhere)."""
     try:
@@ -389,6 +402,7 @@ def measure_scaling(
 
     rows = []
     for n in env_counts:
+        _settle_heap()  # the previous count's env freed and its pages handed back before the baseline
         before = _rss_mb()
         env = TrackingEnv(TrackingEnvConfig(motions=(motion,), num_envs=int(n), num_threads=nthread, seed=seed,
                                             physics_backend=physics))  # fmt: skip

@@ -174,7 +174,8 @@ def test_rollout_env_and_scaling_rows(capsys: pytest.CaptureFixture[str]) -> Non
     assert [r["num_envs"] for r in rows] == [2, 4]
     for r in rows:
         assert r["policy_steps_per_s"] == pytest.approx(r["num_envs"] / (r["median_ms"] / 1e3))
-        assert 0.0 < r["physics_share"] <= 1.0 and r["mb_per_env"] >= 0.0
+        # Resident memory moves with the allocator by tens of kB either way: at 2-4 envs the figure is that noise.
+        assert 0.0 < r["physics_share"] <= 1.0 and r["mb_per_env"] > -0.1
     assert main(["bench", "train", "--physics", "nope"]) == 2
     assert "registered: batch, rollout, serial" in capsys.readouterr().err
 
