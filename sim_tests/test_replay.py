@@ -257,6 +257,18 @@ def test_render_trajectory_writes_distinct_frames_a_contact_sheet_and_a_gif(
     assert np.count_nonzero(greener) > 30, "the green ghost is drawn"
 
 
+def test_render_trajectory_writes_an_mp4_with_the_bundled_ffmpeg(
+    gl: None, g1_model: mujoco.MjModel, robot: RobotSpec, tmp_path: Path
+) -> None:
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="the sim extra brings imageio-ffmpeg")
+    qpos = _walking_pelvis(g1_model, robot)
+    result = render_trajectory(qpos, tmp_path, width=96, height=72, follow=False, model=g1_model)
+    mp4 = Path(result["mp4"])
+    assert mp4.name == "run.mp4" and mp4.stat().st_size > 0
+    frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(mp4))
+    assert frames == 10 and seconds == pytest.approx(1.0, abs=0.05)  # 10 frames at 10 fps
+
+
 def test_render_trajectory_refuses_a_trajectory_of_another_model(g1_model: mujoco.MjModel, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=rf"expected \(T, {g1_model.nq}\)"):
         render_trajectory(np.zeros((3, 5)), tmp_path, model=g1_model)
