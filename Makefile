@@ -64,7 +64,7 @@ demo: install
 	@echo "demo: joint table above; render out/g1_default_pose.png; DDS selftest above;"
 	@echo "      sim2sim of the standing policy through the deploy daemon: out/sim2sim/report.json and plots/;"
 	@echo "      the shipped squat policy: out/squat_eval/eval.json (+ plots), the daemon tracking the squat:"
-	@echo "      out/squat_sim2sim/report.json, plots/ and render/ (contact_sheet.png, run.gif)"
+	@echo "      out/squat_sim2sim/report.json, plots/ and render/ (contact_sheet.png, run.gif, run.mp4)"
 
 test: install lint
 	$(BIN)/pytest
