@@ -37,6 +37,7 @@ import math
 import os
 import shutil
 import subprocess
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -274,7 +275,8 @@ def render_trajectory(
         model: the model to draw (default ``build_g1_model(robot, mjcf)``); its offscreen buffer is enlarged to
             the image size when smaller.
 
-    Returns a JSON-ready dict: ``frames`` (count), ``frames_dir``, ``fps``, ``size`` [w, h], ``t_s`` [first, last]
+    Returns a JSON-ready dict: ``frames`` (count), ``frames_dir``, ``fps``, ``size`` [w, h], ``t_s`` [first, last],
+    ``gl_backend`` (MUJOCO_GL in effect), ``render_s`` and ``render_frames_per_s`` (drawing and PNG writing)
     (s), ``contact_sheet``, ``gif`` and ``gif_frames``, ``mp4`` (a path or None) and ``notes`` (what was left
     out and why, e.g. no ffmpeg). Raises RenderError (with the MUJOCO_GL hint) when no OpenGL context can be made.
     """
@@ -315,6 +317,7 @@ def render_trajectory(
         renderer = mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # the GL backends raise a variety of types (ImportError, RuntimeError, GLError…)
         raise RenderError(f"cannot create an offscreen OpenGL context ({exc}). {_gl_hint()}") from exc
+    started = time.perf_counter()
     try:
         for k, i in enumerate(indices):
             data.qpos[:] = q[i]
@@ -333,6 +336,7 @@ def render_trajectory(
                 sheet.append((float(frame_times[k]), rgb.copy()))
     finally:
         renderer.close()  # frees the GL context now: left to the interpreter's exit, it prints an error
+    render_s = time.perf_counter() - started
 
     frame_paths = [frames_dir / f"frame_{k:04d}.png" for k in range(indices.size)]
     result: dict[str, Any] = {
@@ -342,6 +346,11 @@ def render_trajectory(
         "size": [int(width), int(height)],
         "t_s": [float(frame_times[0]), float(frame_times[-1])],
         "reference": ref is not None,
+        # Which OpenGL backend drew the frames (MUJOCO_GL: egl, osmesa, or "" = the default GLFW) and how fast,
+        # frames per second of wall time for the drawing and PNG writing (software osmesa is ~1-3 frames/s).
+        "gl_backend": os.environ.get("MUJOCO_GL", ""),
+        "render_s": render_s,
+        "render_frames_per_s": indices.size / render_s if render_s > 0 else None,
     }
     result["contact_sheet"] = str(write_contact_sheet(sheet, out / CONTACT_SHEET, notes))
     gif, gif_frames = write_gif(frame_paths, out / GIF_FILE, fps_out, notes)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import time
 from pathlib import Path
 
@@ -228,6 +229,8 @@ def test_render_trajectory_writes_distinct_frames_a_contact_sheet_and_a_gif(
 
     assert result["frames"] == 10 and result["size"] == [96, 72]
     assert result["t_s"] == [0.0, 0.9]  # no times: row k at k / 10 fps
+    assert result["gl_backend"] == os.environ.get("MUJOCO_GL", "") and result["gl_backend"] in ("egl", "osmesa")
+    assert result["render_frames_per_s"] == pytest.approx(10 / result["render_s"])
     frames = sorted((tmp_path / "frames").glob("frame_*.png"))
     assert [p.name for p in frames] == [f"frame_{k:04d}.png" for k in range(10)]  # the stale frame is gone
     images = []
