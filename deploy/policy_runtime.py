@@ -307,7 +307,8 @@ _TIME_STEP_DTYPES = {"tensor(float)": np.float32, "tensor(double)": np.float64, 
 """Graph input types a time step can be fed as, and the numpy dtype fed."""
 
 
-def _time_step_dtype(session: ort.InferenceSession, name: str) -> type | None:
+def time_step_dtype(session: ort.InferenceSession, name: str) -> type | None:
+    """The numpy dtype to feed graph input ``name`` a time step as; None for a type a time step cannot be."""
     for value in session.get_inputs():
         if value.name == name:
             return _TIME_STEP_DTYPES.get(value.type)
@@ -325,7 +326,7 @@ def graph_reference(session: ort.InferenceSession, spec: PolicySpec, path: Path,
     """
     ref = spec.onnx_reference
     assert ref is not None
-    dtype = _time_step_dtype(session, ref.time_step_input)
+    dtype = time_step_dtype(session, ref.time_step_input)
     if dtype is None:
         raise ContractMismatch(
             "onnx_reference.time_step_input",
@@ -769,7 +770,7 @@ class PolicyRuntime:
         """A graph-reference policy's reference outputs of the latest call, by output name (empty otherwise)."""
         ref = spec.onnx_reference
         if ref is not None:
-            self._time_step = np.full((1, 1), ref.start_step, dtype=_time_step_dtype(session, ref.time_step_input))
+            self._time_step = np.full((1, 1), ref.start_step, dtype=time_step_dtype(session, ref.time_step_input))
             self._time_step_base = ref.time_step_fed(0)
             self._binding.bind_ortvalue_input(ref.time_step_input, ort.OrtValue.ortvalue_from_numpy(self._time_step))
             b = len(ref.body_names)

@@ -154,10 +154,7 @@ def _eval_commanded(args: argparse.Namespace, onnx_path: Path, out: Path, pertur
     config = sim2sim_config(onnx_path, perturbation)
     report = evaluate_commands(config, report_dir=out / SIM2SIM_DIR, schedule=schedule, duration_s=args.duration)
     report["perturbation"] = perturbation
-    path = out / EVAL_JSON
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=2, default=str) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    path = _write_report(out / EVAL_JSON, report, default=str)
     if args.json:
         print(json.dumps(report, indent=2, default=str))
     else:
@@ -175,10 +172,7 @@ def _eval_graph_reference(args: argparse.Namespace, onnx_path: Path, out: Path, 
         onnx_path, duration_s=args.duration, report_dir=out / SIM2SIM_DIR, perturbation=perturbation, render=args.render
     )
     report = {"policy": str(onnx_path), "sim2sim": _sim2sim_summary(sim, out / SIM2SIM_DIR / "report.json")}
-    path = out / EVAL_JSON
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=2, default=str) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    path = _write_report(out / EVAL_JSON, report, default=str)
     if args.json:
         print(json.dumps(report, indent=2, default=str))
     else:
@@ -192,6 +186,14 @@ def _eval_graph_reference(args: argparse.Namespace, onnx_path: Path, out: Path, 
         )
         print(f"report: {path}")
     return 0 if sim.get("ok") else 1
+
+
+def _write_report(path: Path, report: dict[str, Any], default: Any = None) -> Path:
+    """Write ``report`` as indented JSON to ``path`` atomically (a hidden temp file, then a rename); returns path."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(report, indent=2, default=default) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    return path
 
 
 def _requires(term: str) -> tuple[str, ...]:
@@ -287,10 +289,7 @@ def _eval(args: argparse.Namespace) -> int:
         if render and "error" in render:
             print(f"g1stack: warning: rendering failed (the report is kept): {render['error']}", file=sys.stderr)
     report["plots"] = _plots(report, out)
-    path = out / EVAL_JSON
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    path = _write_report(out / EVAL_JSON, report)
     if args.json:
         print(json.dumps(report, indent=2))
     else:

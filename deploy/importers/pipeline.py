@@ -183,7 +183,7 @@ def _check_graph(source: SourcePolicy, spec: PolicySpec) -> None:
     session = ort.InferenceSession(source.model.SerializeToString(), providers=["CPUExecutionProvider"])
     if reference is not None:
         from g1stack.contract.errors import ContractMismatch
-        from g1stack.deploy.policy_runtime import graph_reference
+        from g1stack.deploy.policy_runtime import graph_reference, time_step_dtype
 
         # The whole clip read back as deploy will read it: refuses a wrong frame count or a bad anchor pose now.
         try:
@@ -192,8 +192,8 @@ def _check_graph(source: SourcePolicy, spec: PolicySpec) -> None:
             raise PolicyImportError(str(exc)) from None
     feed = {want_in: np.zeros((1, spec.obs.dim), dtype=np.float32)}
     if reference is not None:
-        kind = next(i.type for i in session.get_inputs() if i.name == reference.time_step_input)
-        feed[reference.time_step_input] = np.zeros((1, 1), dtype=np.int64 if kind == "tensor(int64)" else np.float32)
+        # graph_reference above refused a time step of any other type
+        feed[reference.time_step_input] = np.zeros((1, 1), dtype=time_step_dtype(session, reference.time_step_input))
     (raw,) = session.run([want_out], feed)
     if not np.all(np.isfinite(raw)):
         raise PolicyImportError("the graph returns non-finite actions for a zero observation")
