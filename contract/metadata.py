@@ -18,7 +18,7 @@ import json
 import math
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 from g1stack.contract.errors import MetadataError, SpecError
 from g1stack.contract.gait_clock import GaitClockSpec
@@ -58,127 +58,107 @@ def _newer(version: int) -> MetadataError:
 # -- writing -------------------------------------------------------------------------------------------------------
 
 
+# Each section's fields in document order, with how each is read (the _Obj accessor of that name) and written (a
+# sequence as a JSON array); one table serves writing and reading, so the two cannot drift apart.
+_Kind = Literal["text", "integer", "number", "optional_number", "numbers", "names", "number_or_numbers"]
+_Fields = tuple[tuple[str, _Kind], ...]
+
+_ROBOT_FIELDS: _Fields = (
+    ("variant", "text"),
+    ("mode_machine", "integer"),
+    ("joint_names", "names"),
+    ("default_pos", "numbers"),
+    ("kp", "numbers"),
+    ("kd", "numbers"),
+    ("effort", "numbers"),
+    ("lower", "numbers"),
+    ("upper", "numbers"),
+)
+_TERM_FIELDS: _Fields = (
+    ("name", "text"),
+    ("size", "integer"),
+    ("scale", "number_or_numbers"),
+    ("clip", "optional_number"),
+    ("noise", "number"),
+    ("history_length", "integer"),
+)
+_ACTION_FIELDS: _Fields = (
+    ("target_type", "text"),
+    ("joint_names", "names"),
+    ("scale", "numbers"),
+    ("offset", "numbers"),
+    ("clip", "optional_number"),
+    ("kp", "numbers"),
+    ("kd", "numbers"),
+)
+_MOTION_FIELDS: _Fields = (
+    ("id", "text"),
+    ("sha256", "text"),
+    ("fps", "number"),
+    ("num_frames", "integer"),
+    ("anchor_body", "text"),
+    ("source", "text"),
+)
+_ONNX_REFERENCE_FIELDS: _Fields = (
+    ("time_step_input", "text"),
+    ("joint_pos_output", "text"),
+    ("joint_vel_output", "text"),
+    ("body_pos_output", "text"),
+    ("body_quat_output", "text"),
+    ("body_names", "names"),
+    ("anchor_body", "text"),
+    ("num_frames", "integer"),
+    ("start_step", "integer"),
+    ("pairing", "text"),
+    ("past_end", "text"),
+    ("heading", "text"),
+)
+_GAIT_CLOCK_FIELDS: _Fields = (
+    ("period_s", "number"),
+    ("start_phase", "numbers"),
+    ("stand_phase", "numbers"),
+    ("stand_below", "number"),
+)
+
+
+def _written(value: Any, kind: _Kind) -> Any:
+    if kind in ("numbers", "names") or (kind == "number_or_numbers" and isinstance(value, tuple)):
+        return list(value)
+    return value
+
+
+def _fields_to_dict(section: Any, fields: _Fields) -> dict[str, Any]:
+    """The JSON object of one section (a dataclass instance) by its field table."""
+    return {name: _written(getattr(section, name), kind) for name, kind in fields}
+
+
 def _robot_to_dict(r: RobotContract) -> dict[str, Any]:
-    return {
-        "variant": r.variant,
-        "mode_machine": r.mode_machine,
-        "joint_names": list(r.joint_names),
-        "default_pos": list(r.default_pos),
-        "kp": list(r.kp),
-        "kd": list(r.kd),
-        "effort": list(r.effort),
-        "lower": list(r.lower),
-        "upper": list(r.upper),
-    } | ({} if r.control_figures == "variant" else {"control_figures": r.control_figures})
-
-
-def _term_to_dict(t: ObsTermSpec) -> dict[str, Any]:
-    return {
-        "name": t.name,
-        "size": t.size,
-        "scale": list(t.scale) if isinstance(t.scale, tuple) else t.scale,
-        "clip": t.clip,
-        "noise": t.noise,
-        "history_length": t.history_length,
-    }
-
-
-def _action_to_dict(a: ActionSpec) -> dict[str, Any]:
-    return {
-        "target_type": a.target_type,
-        "joint_names": list(a.joint_names),
-        "scale": list(a.scale),
-        "offset": list(a.offset),
-        "clip": a.clip,
-        "kp": list(a.kp),
-        "kd": list(a.kd),
-    }
-
-
-def _motion_to_dict(m: MotionRef) -> dict[str, Any]:
-    return {
-        "id": m.id,
-        "sha256": m.sha256,
-        "fps": m.fps,
-        "num_frames": m.num_frames,
-        "anchor_body": m.anchor_body,
-        "source": m.source,
-    }
+    control_figures = {} if r.control_figures == "variant" else {"control_figures": r.control_figures}
+    return _fields_to_dict(r, _ROBOT_FIELDS) | control_figures
 
 
 def policy_spec_to_dict(spec: PolicySpec) -> dict[str, Any]:
     """The JSON document of ``spec`` as plain Python values (contract_version first; a v1 spec, read from an older
     policy, is written back as v1: without ``gait_clock``)."""
+    terms = [_fields_to_dict(t, _TERM_FIELDS) for t in spec.obs.terms]
     doc = {
         "contract_version": spec.contract_version,
         "g1stack_version": spec.g1stack_version,
         "control_dt": spec.control_dt,
         "physics_dt": spec.physics_dt,
         "robot": _robot_to_dict(spec.robot),
-        "obs": {"history_layout": spec.obs.history_layout, "terms": [_term_to_dict(t) for t in spec.obs.terms]},
-        "action": _action_to_dict(spec.action),
-        "motion": None if spec.motion is None else _motion_to_dict(spec.motion),
+        "obs": {"history_layout": spec.obs.history_layout, "terms": terms},
+        "action": _fields_to_dict(spec.action, _ACTION_FIELDS),
+        "motion": None if spec.motion is None else _fields_to_dict(spec.motion, _MOTION_FIELDS),
         "onnx_input_name": spec.onnx_input_name,
         "onnx_output_name": spec.onnx_output_name,
         "extra": spec.extra,
     }
     if spec.contract_version >= 2:
-        doc["gait_clock"] = None if spec.gait_clock is None else _gait_clock_to_dict(spec.gait_clock)
+        doc["gait_clock"] = None if spec.gait_clock is None else _fields_to_dict(spec.gait_clock, _GAIT_CLOCK_FIELDS)
         reference = spec.onnx_reference
-        doc["onnx_reference"] = None if reference is None else _onnx_reference_to_dict(reference)
+        doc["onnx_reference"] = None if reference is None else _fields_to_dict(reference, _ONNX_REFERENCE_FIELDS)
     return doc
-
-
-def _onnx_reference_to_dict(r: OnnxReferenceSpec) -> dict[str, Any]:
-    return {
-        "time_step_input": r.time_step_input,
-        "joint_pos_output": r.joint_pos_output,
-        "joint_vel_output": r.joint_vel_output,
-        "body_pos_output": r.body_pos_output,
-        "body_quat_output": r.body_quat_output,
-        "body_names": list(r.body_names),
-        "anchor_body": r.anchor_body,
-        "num_frames": r.num_frames,
-        "start_step": r.start_step,
-        "pairing": r.pairing,
-        "past_end": r.past_end,
-        "heading": r.heading,
-    }
-
-
-def _onnx_reference(o: _Obj) -> OnnxReferenceSpec:
-    return OnnxReferenceSpec(
-        time_step_input=o.text("time_step_input"),
-        joint_pos_output=o.text("joint_pos_output"),
-        joint_vel_output=o.text("joint_vel_output"),
-        body_pos_output=o.text("body_pos_output"),
-        body_quat_output=o.text("body_quat_output"),
-        body_names=o.names("body_names"),
-        anchor_body=o.text("anchor_body"),
-        num_frames=o.integer("num_frames"),
-        start_step=o.integer("start_step"),
-        pairing=o.text("pairing"),
-        past_end=o.text("past_end"),
-        heading=o.text("heading"),
-    )
-
-
-def _gait_clock_to_dict(g: GaitClockSpec) -> dict[str, Any]:
-    return {
-        "period_s": g.period_s,
-        "start_phase": list(g.start_phase),
-        "stand_phase": list(g.stand_phase),
-        "stand_below": g.stand_below,
-    }
-
-
-def _gait_clock(o: _Obj) -> GaitClockSpec:
-    return GaitClockSpec(
-        period_s=o.number("period_s"),
-        start_phase=o.numbers("start_phase"),
-        stand_phase=o.numbers("stand_phase"),
-        stand_below=o.number("stand_below"),
-    )
 
 
 def _check_finite(value: Any, path: str) -> None:
@@ -320,30 +300,28 @@ def _section(obj: _Obj, read: Callable[[_Obj], T]) -> T:
     return value
 
 
+def _read_fields(o: _Obj, fields: _Fields) -> dict[str, Any]:
+    """One section's keyword arguments, each field read by its accessor in document order."""
+    readers: dict[_Kind, Callable[[str], Any]] = {
+        "text": o.text,
+        "integer": o.integer,
+        "number": o.number,
+        "optional_number": o.optional_number,
+        "numbers": o.numbers,
+        "names": o.names,
+        "number_or_numbers": o.number_or_numbers,
+    }
+    return {name: readers[kind](name) for name, kind in fields}
+
+
 def _robot(o: _Obj) -> RobotContract:
-    return RobotContract(
-        variant=o.text("variant"),
-        mode_machine=o.integer("mode_machine"),
-        joint_names=o.names("joint_names"),
-        default_pos=o.numbers("default_pos"),
-        kp=o.numbers("kp"),
-        kd=o.numbers("kd"),
-        effort=o.numbers("effort"),
-        lower=o.numbers("lower"),
-        upper=o.numbers("upper"),
-        control_figures=o.get("control_figures", "variant"),  # written only when not the variant's
-    )
+    fields = _read_fields(o, _ROBOT_FIELDS)
+    # control_figures is written only when not the variant's
+    return RobotContract(**fields, control_figures=o.get("control_figures", "variant"))
 
 
 def _term(o: _Obj) -> ObsTermSpec:
-    return ObsTermSpec(
-        name=o.text("name"),
-        size=o.integer("size"),
-        scale=o.number_or_numbers("scale"),
-        clip=o.optional_number("clip"),
-        noise=o.number("noise"),
-        history_length=o.integer("history_length"),
-    )
+    return ObsTermSpec(**_read_fields(o, _TERM_FIELDS))
 
 
 def _obs(o: _Obj) -> ObsSpec:
@@ -353,26 +331,19 @@ def _obs(o: _Obj) -> ObsSpec:
 
 
 def _action(o: _Obj) -> ActionSpec:
-    return ActionSpec(
-        target_type=o.text("target_type"),
-        joint_names=o.names("joint_names"),
-        scale=o.numbers("scale"),
-        offset=o.numbers("offset"),
-        clip=o.optional_number("clip"),
-        kp=o.numbers("kp"),
-        kd=o.numbers("kd"),
-    )
+    return ActionSpec(**_read_fields(o, _ACTION_FIELDS))
 
 
 def _motion(o: _Obj) -> MotionRef:
-    return MotionRef(
-        id=o.text("id"),
-        sha256=o.text("sha256"),
-        fps=o.number("fps"),
-        num_frames=o.integer("num_frames"),
-        anchor_body=o.text("anchor_body"),
-        source=o.text("source"),
-    )
+    return MotionRef(**_read_fields(o, _MOTION_FIELDS))
+
+
+def _onnx_reference(o: _Obj) -> OnnxReferenceSpec:
+    return OnnxReferenceSpec(**_read_fields(o, _ONNX_REFERENCE_FIELDS))
+
+
+def _gait_clock(o: _Obj) -> GaitClockSpec:
+    return GaitClockSpec(**_read_fields(o, _GAIT_CLOCK_FIELDS))
 
 
 def policy_spec_from_dict(doc: Any) -> PolicySpec:
