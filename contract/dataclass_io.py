@@ -42,12 +42,11 @@ numpy + stdlib only, like the rest of contract/: the YAML file reader that uses 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import types
 import typing
 from collections.abc import Callable, Mapping
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, Literal, TypeVar, overload
 
 import numpy as np
 
@@ -113,7 +112,7 @@ class Range:
             return f"must be a finite number{' ' + bounds if bounds else _in(self.unit)}, got {value!r}"
         return None if self.admits(value) else f"must be {bounds}, got {value!r}"
 
-    def admits(self, value: float) -> bool:
+    def admits(self, value: float | np.integer[Any] | np.floating[Any]) -> bool:
         """True when the number ``value`` is within the bounds (NaN never is)."""
         return not (
             (self.ge is not None and not value >= self.ge)
@@ -139,9 +138,21 @@ def _value_error(field: str, message: str) -> Exception:
     return ValueError(f"{field}: {message}" if field else message)
 
 
+@overload
+def check_number(
+    value: Any, rule: Range, field: str, error: FieldErrorType | None = None, *, integer: Literal[False] = False
+) -> float: ...
+@overload
+def check_number(
+    value: Any, rule: Range, field: str, error: FieldErrorType | None = None, *, integer: Literal[True]
+) -> int: ...
+@overload
+def check_number(
+    value: Any, rule: Range, field: str, error: FieldErrorType | None = None, *, integer: bool
+) -> float | int: ...
 def check_number(
     value: Any, rule: Range, field: str, error: FieldErrorType | None = None, *, integer: bool = False
-) -> Any:
+) -> float | int:
     """``value`` checked against ``rule``: the float (or, with ``integer``, the int) it stands for; else
     ``error(field, message)`` raised (a ValueError ``"field: message"`` without ``error``). For a number that is
     not a dataclass field (a command-line value, a document's entry)."""
@@ -160,9 +171,15 @@ class _Declared:
     as_tuple: bool
 
 
-@functools.cache
+_DECLARED: dict[type, tuple[_Declared, ...]] = {}
+"""_declared's answers by class (a dict, not functools.cache: mypy does not take a class as Hashable there)."""
+
+
 def _declared(cls: type) -> tuple[_Declared, ...]:
     """The Range-annotated fields of dataclass ``cls``, read once per class."""
+    known = _DECLARED.get(cls)
+    if known is not None:
+        return known
     hints = typing.get_type_hints(cls, include_extras=True)
     out = []
     for f in dataclasses.fields(cls):
@@ -184,10 +201,11 @@ def _declared(cls: type) -> tuple[_Declared, ...]:
         else:
             raise TypeError(f"{cls.__name__}.{f.name}: Range applies to float, int, or a tuple, list or dict of them")
         out.append(_Declared(f.name, rules[0], shape, item is int, origin is tuple))
-    return tuple(out)
+    declared = _DECLARED[cls] = tuple(out)
+    return declared
 
 
-def check_fields(obj: Any, error: FieldErrorType | None = None, prefix: str = "") -> None:
+def check_fields(obj: object, error: FieldErrorType | None = None, prefix: str = "") -> None:
     """Check every ``Annotated[..., Range(...)]`` field of dataclass instance ``obj`` (see the module text), in
     field order; the first misfit raises ``error(path, message)`` with ``path`` = ``prefix.name`` (a ValueError
     ``"path: message"`` without ``error``). A float field's int is stored as its float, a tuple field's list as a

@@ -237,7 +237,7 @@ class DeclaredContract:
     gait_clock: DeclaredGaitClock | None
     motion: DeclaredMotion | None
     reference: DeclaredReference | None
-    commands: dict
+    commands: dict[str, Any]
 
     def __post_init__(self) -> None:
         if self.format != FORMAT:
@@ -266,7 +266,7 @@ class DeclaredContract:
                     "motion: a policy reads its clip from a file (motion) or its graph (reference)"
                 )
 
-    def policy_spec(self, robot: RobotSpec, *, g1stack_version: str, extra: dict | None = None) -> PolicySpec:
+    def policy_spec(self, robot: RobotSpec, *, g1stack_version: str, extra: dict[str, Any] | None = None) -> PolicySpec:
         """The PolicySpec this declaration describes, checked; ``robot`` is the declared variant's RobotSpec."""
         r = self.robot
         if robot.variant != r.variant:
@@ -354,7 +354,8 @@ def declared_contract_from_mapping(data: Any, where: str = "") -> DeclaredContra
 
 def declared_contract_to_mapping(contract: DeclaredContract) -> dict[str, Any]:
     """Plain values of a declaration, in schema order, ready for ``yaml.safe_dump(sort_keys=False)``."""
-    return to_plain(contract)
+    plain: dict[str, Any] = to_plain(contract)  # a dataclass's plain form is a dict
+    return plain
 
 
 def declare_from_policy_spec(spec: PolicySpec, *, source: str) -> DeclaredContract:

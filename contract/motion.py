@@ -72,7 +72,8 @@ class MotionError(SpecError):
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """``q / |q|``. Shape: ``(..., 4)`` → ``(..., 4)``."""
     q = np.asarray(q, dtype=np.float64)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    unit: np.ndarray = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return unit
 
 
 def quat_log(q: np.ndarray) -> np.ndarray:
@@ -131,7 +132,8 @@ def finite_difference(values: np.ndarray, dt: float) -> np.ndarray:
     values = np.asarray(values, dtype=np.float64)
     if values.shape[0] < 2:
         raise MotionError("num_frames", f"finite differences need at least 2 frames, got {values.shape[0]}")
-    return np.gradient(values, dt, axis=0, edge_order=1)
+    rate: np.ndarray = np.gradient(values, dt, axis=0, edge_order=1)
+    return rate
 
 
 def angular_velocity(quat: np.ndarray, dt: float, frame: Literal["world", "body"] = "world") -> np.ndarray:
@@ -155,13 +157,14 @@ def angular_velocity(quat: np.ndarray, dt: float, frame: Literal["world", "body"
         raise ValueError(f"frame must be 'world' or 'body', got {frame!r}")
     span = np.full(q.shape[0], 2.0 * dt)
     span[0] = span[-1] = dt  # the ends span one frame
-    return quat_log(delta) / span.reshape(-1, *([1] * (q.ndim - 1)))
+    omega: np.ndarray = quat_log(delta) / span.reshape(-1, *([1] * (q.ndim - 1)))
+    return omega
 
 
 # -- the clip ------------------------------------------------------------------------------------------------------
 
 
-_ARRAY_FIELDS: tuple[tuple[str, tuple[str, ...]], ...] = (
+_ARRAY_FIELDS: tuple[tuple[str, tuple[str | int, ...]], ...] = (
     # name, symbolic shape (T frames, J joints, B bodies); the order is also the content-hash order
     ("joint_pos", ("T", "J")),
     ("joint_vel", ("T", "J")),
@@ -218,11 +221,11 @@ class MotionClip:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        fps = self.fps
-        if isinstance(fps, np.ndarray):
-            fps = fps.reshape(-1)[0] if fps.size == 1 else fps
+        given_fps: object = self.fps  # whatever the caller passed: checked here
+        if isinstance(given_fps, np.ndarray):
+            given_fps = given_fps.reshape(-1)[0] if given_fps.size == 1 else given_fps
         try:
-            fps = float(fps)  # type: ignore[arg-type]
+            fps = float(given_fps)  # type: ignore[arg-type]  # untrusted input: float() decides, its TypeError is caught
         except (TypeError, ValueError):
             raise MotionError("fps", f"must be a number, got {self.fps!r}") from None
         if not math.isfinite(fps) or fps <= 0.0:
@@ -257,6 +260,7 @@ class MotionClip:
             _check_finite(name, a, self.joint_names, self.body_names)
             set_(self, name, a)
         _check_unit("root_quat", self.root_quat, self.body_names)
+        assert self.body_quat_w is not None  # set above
         _check_unit("body_quat_w", self.body_quat_w, self.body_names)
         set_(self, "sha256", _content_hash(self))
 
@@ -319,7 +323,7 @@ class MotionClip:
         """A copy with ``changes`` applied (validated and hashed again)."""
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}
         values.update(changes)
-        return MotionClip(**values)  # type: ignore[arg-type]
+        return MotionClip(**values)
 
     def with_joint_order(self, joint_names: Sequence[str]) -> MotionClip:
         """The same clip with its joint columns in ``joint_names`` order (same set of joints; JointMapError else)."""
@@ -514,7 +518,8 @@ def resample_times(num_frames: int, fps: float, new_fps: float) -> np.ndarray:
     rounded = np.round(position)
     # exact frames stay exact (an fps ratio such as 30 → 50 gives 0.6·k, not always representable)
     position = np.where(np.abs(position - rounded) < 1e-9, rounded, position)
-    return np.minimum(position, num_frames - 1)
+    clamped: np.ndarray = np.minimum(position, num_frames - 1)
+    return clamped
 
 
 @dataclass(frozen=True)
@@ -532,7 +537,8 @@ class FrameBlend:
     def lerp(self, values: np.ndarray) -> np.ndarray:
         """Linear interpolation of ``values`` (T, …) at the output frames. Shape: (K, …)."""
         w = self.w.reshape(-1, *([1] * (values.ndim - 1)))
-        return values[self.i0] * (1.0 - w) + values[self.i1] * w
+        blended: np.ndarray = values[self.i0] * (1.0 - w) + values[self.i1] * w
+        return blended
 
     def slerp(self, quats: np.ndarray) -> np.ndarray:
         """Spherical interpolation of (w, x, y, z) quaternions (T, …, 4) at the output frames. Shape: (K, …, 4)."""

@@ -24,6 +24,8 @@ fresh episode never sees zeros or another episode's frames.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from g1stack.contract.compat import obs_term_mismatches
@@ -32,12 +34,13 @@ from g1stack.contract.policy_spec import ObsSpec, PolicySpec
 
 # The ufunc np.clip dispatches to (np._core.umath in numpy 2, np.core.umath in 1.x): calling it directly gives
 # np.clip's exact result without its ~2 µs of Python wrapper. np.clip itself if neither exists.
-_clip = getattr(getattr(getattr(np, "_core", None), "umath", None), "clip", None)
-if _clip is None:
+_umath_clip = getattr(getattr(getattr(np, "_core", None), "umath", None), "clip", None)
+if _umath_clip is None:
     try:
-        _clip = np.core.umath.clip  # type: ignore[attr-defined]
+        _umath_clip = np.core.umath.clip  # type: ignore[attr-defined]
     except AttributeError:
-        _clip = np.clip
+        _umath_clip = np.clip
+_clip: Callable[..., np.ndarray] = _umath_clip
 
 
 class ObsBuilder:

@@ -173,6 +173,9 @@ def _single_f64_quat(q: np.ndarray) -> bool:
 
 # Plain copies are written ``out[...] = value``: the same cast and broadcast as np.copyto, at a third of its call
 # overhead (~0.1 against ~0.35 µs), which is most of a copy term's cost at N = 1.
+#
+# A term runs only after ObsBuilder checked that every input it declares is set (check_inputs), so the asserts below
+# never fire: they narrow ``np.ndarray | None`` to ``np.ndarray`` for the type checker (one compare each, ~15 ns).
 
 
 def _base_ang_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
@@ -185,6 +188,7 @@ def _base_lin_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
 
 def _projected_gravity(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
     q = inputs.base_quat_wxyz
+    assert q is not None
     if _single_f64_quat(q):
         # N = 1: the same float64 arithmetic on Python floats (bit-identical, see rotations), ~8× cheaper.
         out[0] = projected_gravity_floats(q.tolist()[0])
@@ -193,6 +197,7 @@ def _projected_gravity(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> 
 
 
 def _joint_pos_rel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    assert inputs.joint_pos is not None
     np.subtract(inputs.joint_pos, ctx._default_pos_row, out=out)
 
 
@@ -210,24 +215,29 @@ def _velocity_command(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> N
 
 def _phase(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
     # out[:, 1] holds the angle 2πφ first, so no temporary is needed.
+    assert inputs.phase is not None
     np.multiply(inputs.phase, 2.0 * math.pi, out=out[:, 1])
     np.sin(out[:, 1], out=out[:, 0])
     np.cos(out[:, 1], out=out[:, 1])
 
 
 def _lin_vel_command(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    assert inputs.velocity_command is not None
     out[...] = inputs.velocity_command[:, :2]
 
 
 def _yaw_rate_command(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    assert inputs.velocity_command is not None
     out[...] = inputs.velocity_command[:, 2:3]
 
 
 def _gait_phase_sin(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    assert inputs.gait_phase is not None
     np.sin(inputs.gait_phase, out=out)
 
 
 def _gait_phase_cos(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
+    assert inputs.gait_phase is not None
     np.cos(inputs.gait_phase, out=out)
 
 
@@ -242,6 +252,7 @@ def _motion_joint_vel(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> N
 def _motion_anchor_pos_b(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -> None:
     # Reference anchor position in the robot anchor frame: R_robotᵀ (p_ref − p_robot).
     ref, robot, quat = inputs.motion_anchor_pos_w, inputs.robot_anchor_pos_w, inputs.robot_anchor_quat_w
+    assert ref is not None and robot is not None and quat is not None
     if _single_f64_quat(quat) and ref.dtype is _F64 and robot.dtype is _F64 and ref.shape == robot.shape == _VEC_1:
         # N = 1: the same float64 operations on Python floats (bit-identical), without np.cross's ~10 µs.
         (rx, ry, rz), (px, py, pz) = ref.tolist()[0], robot.tolist()[0]
@@ -284,6 +295,7 @@ def _motion_anchor_ori_b(inputs: ObsInputs, ctx: TermContext, out: np.ndarray) -
     # matrix_from_quat does, so a quaternion that is not exactly unit (float32 IMU readings and clips: |q|² − 1 up to
     # ~1e-7) gives the rotation's matrix, not one scaled off it by that much.
     robot, ref = inputs.robot_anchor_quat_w, inputs.motion_anchor_quat_w
+    assert robot is not None and ref is not None
     if _single_f64_quat(robot) and _single_f64_quat(ref):
         # N = 1: the same float64 operations in the same order on Python floats (bit-identical to the batched
         # path below); the numpy version costs ~35 µs per tick in 1-element temporaries.

@@ -238,10 +238,11 @@ class ObsTermSpec:
         try:
             set_(self, "name", _str("name", self.name))
             set_(self, "size", _int("size", self.size, minimum=1))
-            if isinstance(self.scale, (Sequence, np.ndarray)) and not isinstance(self.scale, str):
-                set_(self, "scale", _floats("scale", self.scale, self.size))
+            scale: object = self.scale  # as given: a list, an array or a string arrive here too
+            if isinstance(scale, (Sequence, np.ndarray)) and not isinstance(scale, str):
+                set_(self, "scale", _floats("scale", scale, self.size))
             else:
-                set_(self, "scale", _float("scale", self.scale))
+                set_(self, "scale", _float("scale", scale))
             set_(self, "clip", _optional_clip("clip", self.clip))
             set_(self, "noise", _float("noise", self.noise, nonnegative=True))
             set_(self, "history_length", _int("history_length", self.history_length, minimum=1))
@@ -289,9 +290,10 @@ class ObsSpec:
     """``"term_major"`` or ``"frame_major"``; irrelevant when every history length is 1."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.terms, (str, bytes)) or not isinstance(self.terms, Sequence):
-            raise SpecError("terms", f"must be a sequence of ObsTermSpec, got {type(self.terms).__name__}")
-        terms = tuple(self.terms)
+        given: object = self.terms  # as given: a list, or anything a document held
+        if isinstance(given, (str, bytes)) or not isinstance(given, Sequence):
+            raise SpecError("terms", f"must be a sequence of ObsTermSpec, got {type(given).__name__}")
+        terms = tuple(given)
         if not terms:
             raise SpecError("terms", "must hold at least one term")
         for i, t in enumerate(terms):

@@ -140,13 +140,15 @@ class RobotSpec:
     def soft_lower(self) -> np.ndarray:
         """Soft lower limit, rad: centre − factor · half-range."""
         centre, half = 0.5 * (self.upper + self.lower), 0.5 * (self.upper - self.lower)
-        return centre - self.soft_limit_factor * half
+        limit: np.ndarray = centre - self.soft_limit_factor * half
+        return limit
 
     @property
     def soft_upper(self) -> np.ndarray:
         """Soft upper limit, rad: centre + factor · half-range."""
         centre, half = 0.5 * (self.upper + self.lower), 0.5 * (self.upper - self.lower)
-        return centre + self.soft_limit_factor * half
+        limit: np.ndarray = centre + self.soft_limit_factor * half
+        return limit
 
     @property
     def effort(self) -> np.ndarray:

@@ -45,6 +45,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -132,7 +133,8 @@ _ROLL_LINK_X, _ROLL_LINK_Y, _ROLL_LINK_Z = TORSO_CHAIN[1].pos  # m, in the waist
 
 # -- the arithmetic, shared by the batched and the float forms ---------------------------------------------------
 
-_Num = float | np.ndarray  # a Python float (float form) or a float64 column of shape (N,) (batched form)
+# a Python float (float form) or a float64 column of shape (N,) (batched form); one or the other in a call
+_Num = TypeVar("_Num", float, np.ndarray)
 
 
 def _compose_quat(
@@ -151,7 +153,7 @@ def _compose_quat(
     return w * cp - y * sp, x * cp - z * sp, w * sp + y * cp, z * cp + x * sp
 
 
-def _compose_pos(c: _Num, s: _Num) -> tuple[_Num, _Num, _Num]:
+def _compose_pos(c: _Num, s: _Num) -> tuple[_Num, _Num, float]:
     """Torso origin in the pelvis frame from ``c, s = cos yaw, sin yaw``: rot_z(yaw) · waist_roll_link offset.
 
     Roll and pitch turn frames about the torso origin itself (waist_roll_link and torso_link share it), so only the
@@ -207,7 +209,8 @@ def torso_quat_w(pelvis_quat_wxyz: np.ndarray, waist_q: np.ndarray, out: np.ndar
     res = _out(out, (n, 4))
     half = 0.5 * waist
     c, s = _libm(math.cos, half), _libm(math.sin, half)
-    w, x, y, z = _compose_quat(*pelvis.T, c[:, 0], s[:, 0], c[:, 1], s[:, 1], c[:, 2], s[:, 2])
+    pw, px, py, pz = pelvis[:, 0], pelvis[:, 1], pelvis[:, 2], pelvis[:, 3]
+    w, x, y, z = _compose_quat(pw, px, py, pz, c[:, 0], s[:, 0], c[:, 1], s[:, 1], c[:, 2], s[:, 2])
     # Assigned after all four are formed, so out may alias pelvis_quat_wxyz.
     res[:, 0], res[:, 1], res[:, 2], res[:, 3] = w, x, y, z
     return res
