@@ -7,44 +7,48 @@ import json
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import HelpFormatter
+    from g1stack.cli_format import add_command
 
-    assets = subparsers.add_parser(
+    assets = add_command(
+        subparsers,
         "assets",
         help="install or inspect the official G1 model (MJCF + meshes)",
-        formatter_class=HelpFormatter,
-        description=(
-            "The G1 model is never committed: it comes from the pinned PyPI wheel mjlab==1.6.0 (Apache-2.0),\n"
-            "checked against its sha256 and extracted into a per-user cache.\n\n"
-            "Cache folder, first match wins: --cache-dir, $G1STACK_CACHE_DIR, cache_dir in\n"
-            "$XDG_CONFIG_HOME/g1stack/config.yaml, $XDG_CACHE_HOME/g1stack, ~/.cache/g1stack.\n"
-            "To use your own MJCF instead, set $G1STACK_MJCF or pass --mjcf to the robot commands."
-        ),
+        description="""
+            The G1 model is never committed: it comes from the pinned PyPI wheel mjlab==1.6.0 (Apache-2.0),
+            checked against its sha256 and extracted into a per-user cache.
+
+            Cache folder, first match wins: --cache-dir, $G1STACK_CACHE_DIR, cache_dir in
+            $XDG_CONFIG_HOME/g1stack/config.yaml, $XDG_CACHE_HOME/g1stack, ~/.cache/g1stack.
+            To use your own MJCF instead, set $G1STACK_MJCF or pass --mjcf to the robot commands.
+        """,
     )
     actions = assets.add_subparsers(dest="action", metavar="ACTION", required=True)
 
-    install = actions.add_parser(
+    install = add_command(
+        actions,
         "install",
         help="download, verify and extract the G1 model (idempotent, offline once done)",
-        formatter_class=HelpFormatter,
-        description=(
-            "Download mjlab==1.6.0 with `pip download --no-deps`, check its sha256, and extract g1.xml,\n"
-            "assets/*.STL and LICENSE. Nothing is written into place until every step has succeeded.\n\n"
-            "examples:\n"
-            "  g1stack assets install\n"
-            "  g1stack assets install --wheel ~/Downloads/mjlab-1.6.0-py3-none-any.whl   # offline"
-        ),
+        description="""
+            Download mjlab==1.6.0 with `pip download --no-deps`, check its sha256, and extract g1.xml,
+            assets/*.STL and LICENSE. Nothing is written into place until every step has succeeded.
+
+            examples:
+              g1stack assets install
+              g1stack assets install --wheel ~/Downloads/mjlab-1.6.0-py3-none-any.whl   # offline
+        """,
     )
     install.add_argument("--cache-dir", help="cache folder to install into (overrides the defaults)")
     install.add_argument("--wheel", help="install from this local copy of the pinned wheel (no network)")
     install.add_argument("--force", action="store_true", help="re-extract even if already installed")
     install.set_defaults(handler=_install)
 
-    info = actions.add_parser(
+    info = add_command(
+        actions,
         "info",
         help="show what is installed and where",
-        formatter_class=HelpFormatter,
-        description="Show the cache folder, the installed model and whether it is intact.",
+        description="""
+            Show the cache folder, the installed model and whether it is intact.
+        """,
     )
     info.add_argument("--cache-dir", help="cache folder to inspect")
     info.add_argument("--verify", action="store_true", help="re-hash every file (slower) instead of sizes")

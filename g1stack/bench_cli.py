@@ -15,37 +15,38 @@ SHIPPED_POLICY = "g1_squat_deepmimic"  # by name: g1stack.presets
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import HelpFormatter
+    from g1stack.cli_format import add_command
 
-    bench = subparsers.add_parser(
+    bench = add_command(
+        subparsers,
         "bench",
         help="benchmarks: medians, p99s, ratios to the period they must fit in (a table, or --json)",
-        formatter_class=HelpFormatter,
-        description=(
-            "Benchmarks report medians and p99s as ratios measured in one run, never a single absolute time:\n"
-            "these machines are shared and noisy.\n\n"
-            "examples:\n"
-            "  g1stack bench hw --json > bench_hw.json\n"
-            "  g1stack bench deploy --json > bench_deploy.json\n"
-            "  g1stack bench train --json > bench_train.json"
-        ),
+        description="""
+            Benchmarks report medians and p99s as ratios measured in one run, never a single absolute time:
+            these machines are shared and noisy.
+
+            examples:
+              g1stack bench hw --json > bench_hw.json
+              g1stack bench deploy --json > bench_deploy.json
+              g1stack bench train --json > bench_train.json
+        """,
     )
     areas = bench.add_subparsers(dest="bench_area", metavar="AREA", required=True)
-    hw = areas.add_parser(
+    hw = add_command(
+        areas,
         "hw",
         help="codec and bus-exchange timings vs the 2 ms period at 500 Hz",
-        formatter_class=HelpFormatter,
-        description=(
-            "LowCmd_ encode + CRC and LowState_ decode + check; one 29-motor CAN exchange, one RS-485 bus cycle\n"
-            "(29 motors, 2 ports) and a Dynamixel sync write + read of 14 servos against their simulated\n"
-            "devices. Each as median/p99 µs and as a fraction of the 2 ms period. buses_in_parallel: CAN on 4\n"
-            "buses and RS-485 on 2 ports, one bus after the other vs one worker per bus, side by side, with and\n"
-            "without the wire time modelled in the devices (docs/hw/buses.md). host_side: the reference\n"
-            "profiles (CAN 4 buses, RS-485 2 ports, Dynamixel 14 servos at 4 Mbaud) with their simulated devices\n"
-            "in this process and in their own process (CAN over socketcand on 127.0.0.1, serial over the device\n"
-            "process's ptys), side by side: the wire limit from the profile, median/p99 and their ratio to it,\n"
-            "this process's CPU per cycle, issue 19's goals."
-        ),
+        description="""
+            LowCmd_ encode + CRC and LowState_ decode + check; one 29-motor CAN exchange, one RS-485 bus cycle
+            (29 motors, 2 ports) and a Dynamixel sync write + read of 14 servos against their simulated
+            devices. Each as median/p99 µs and as a fraction of the 2 ms period. buses_in_parallel: CAN on 4
+            buses and RS-485 on 2 ports, one bus after the other vs one worker per bus, side by side, with and
+            without the wire time modelled in the devices (docs/hw/buses.md). host_side: the reference
+            profiles (CAN 4 buses, RS-485 2 ports, Dynamixel 14 servos at 4 Mbaud) with their simulated devices
+            in this process and in their own process (CAN over socketcand on 127.0.0.1, serial over the device
+            process's ptys), side by side: the wire limit from the profile, median/p99 and their ratio to it,
+            this process's CPU per cycle, issue 19's goals.
+        """,
     )
     hw.add_argument("--iterations", type=int, default=5000, help="timed calls per codec path (default 5000)")
     hw.add_argument("--cycles", type=int, default=500, help="timed bus exchanges per backend (default 500)")
@@ -55,17 +56,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     hw.set_defaults(handler=_hw)
 
-    dep = areas.add_parser(
+    dep = add_command(
+        areas,
         "deploy",
         help="per-tick compute vs bare inference, writer period error, fault-to-damping time",
-        formatter_class=HelpFormatter,
-        description=(
-            "1. per-tick compute (observation + inference + decode + safety + encode) and the whole daemon tick\n"
-            "   of the shipped squat policy, the standing policy and a BeyondMimic-sized MLP, each as a ratio to a\n"
-            "   bare onnxruntime call of the same model (goal <= 2.0) and as a fraction of the 20 ms period;\n"
-            "2. the 500 Hz command writer's period error (median, p99) while the policy loop runs (sim daemon);\n"
-            "3. time from an injected fault (NaN action, disconnected device, stale state) to the damping command."
-        ),
+        description="""
+            1. per-tick compute (observation + inference + decode + safety + encode) and the whole daemon tick
+               of the shipped squat policy, the standing policy and a BeyondMimic-sized MLP, each as a ratio to a
+               bare onnxruntime call of the same model (goal <= 2.0) and as a fraction of the 20 ms period;
+            2. the 500 Hz command writer's period error (median, p99) while the policy loop runs (sim daemon);
+            3. time from an injected fault (NaN action, disconnected device, stale state) to the damping command.
+        """,
     )
     dep.add_argument("--iterations", type=int, default=2000, help="timed ticks per model (default 2000)")
     dep.add_argument("--seconds", type=float, default=3.0, help="writer timing window, measured s (default 3)")
@@ -84,26 +85,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     dep.add_argument("--json", action="store_true", help="print the whole report as JSON (default: a short table)")
     dep.set_defaults(handler=_deploy)
 
-    tr = areas.add_parser(
+    tr = add_command(
+        areas,
         "train",
         help="training env steps/s vs bare physics; time to a tracking criterion; sim2sim figures of two runs",
-        formatter_class=HelpFormatter,
-        description=(
-            "1. env throughput: full TrackingEnv policy steps (physics, randomisation, observations, rewards,\n"
-            "   resets; small random actions, then the shipped policy) vs bare mujoco.rollout stepping of the\n"
-            "   same models (ratio_of_medians) and vs the physics-only G1 on mujoco.batch, standing with warm\n"
-            "   starts kept (ratio_to_physics_only, goal >= 0.6 and >= 9k steps/s on 2 idle cores) and replaying\n"
-            "   the env's states; interleaved blocks; median and p99 per-step time; the env step's time shares;\n"
-            "   --scaling N...: the env's rate and MB per env at each env count;\n"
-            "2. --run DIR: from DIR/eval.jsonl, the env steps and seconds until success_rate >= 0.9 and\n"
-            "   body_pos_error_m <= 0.05 (null, with the best figures so far, if never reached);\n"
-            "3. --compare RUN_A RUN_B: the sim2sim and evaluation JSON figures of two runs side by side\n"
-            "   (e.g. with and without the actuator + latency randomisation terms). docs/train.md.\n\n"
-            "examples:\n"
-            "  g1stack bench train --json > bench_train.json\n"
-            "  g1stack bench train --num-envs 256 --threads 16 --seconds 10\n"
-            "  g1stack bench train --no-throughput --run runs/arm_wave --compare runs/arm_wave runs/arm_wave_no_act"
-        ),
+        description="""
+            1. env throughput: full TrackingEnv policy steps (physics, randomisation, observations, rewards,
+               resets; small random actions, then the shipped policy) vs bare mujoco.rollout stepping of the
+               same models (ratio_of_medians) and vs the physics-only G1 on mujoco.batch, standing with warm
+               starts kept (ratio_to_physics_only, goal >= 0.6 and >= 9k steps/s on 2 idle cores) and replaying
+               the env's states; interleaved blocks; median and p99 per-step time; the env step's time shares;
+               --scaling N...: the env's rate and MB per env at each env count;
+            2. --run DIR: from DIR/eval.jsonl, the env steps and seconds until success_rate >= 0.9 and
+               body_pos_error_m <= 0.05 (null, with the best figures so far, if never reached);
+            3. --compare RUN_A RUN_B: the sim2sim and evaluation JSON figures of two runs side by side
+               (e.g. with and without the actuator + latency randomisation terms). docs/train.md.
+
+            examples:
+              g1stack bench train --json > bench_train.json
+              g1stack bench train --num-envs 256 --threads 16 --seconds 10
+              g1stack bench train --no-throughput --run runs/arm_wave --compare runs/arm_wave runs/arm_wave_no_act
+        """,
     )
     tr.add_argument("--num-envs", type=int, default=64, help="parallel envs (default 64)")
     tr.add_argument("--threads", type=int, default=None, help="physics threads, both sides (default: all cores)")
@@ -128,23 +130,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tr.add_argument("--json", action="store_true", help="print the whole report as JSON (default: a short table)")
     tr.set_defaults(handler=_train)
 
-    me = areas.add_parser(
+    me = add_command(
+        areas,
         "methods",
         help="DeepMimic vs AMP vs ADD: one preset trained per method on the same budget, evaluated alike",
-        formatter_class=HelpFormatter,
-        description=(
-            "Trains the preset once per method (only `method` changes; the budget sets runner.num_iterations)\n"
-            "into DIR/<method>/, then evaluates each exported policy on the same frame-0 episodes and seed:\n"
-            "success rate, falls, body-position / root / joint error, env steps until success >= 0.9 and\n"
-            "body error <= 5 cm, and for AMP / ADD the discriminator's figures (D on data vs policy, gradient\n"
-            "penalty, reward) at the start and end. A finished run in DIR/<method>/ is reused and a partial one\n"
-            "resumed. Writes DIR/methods.json and DIR/methods.png and prints a Markdown table (or --json).\n"
-            "On 2 CPU cores the default budget takes about 10-15 minutes per method. docs/train.md.\n\n"
-            "examples:\n"
-            "  g1stack bench methods --json > bench_methods.json\n"
-            "  g1stack bench methods --iterations 100 --methods deepmimic add -o runs/quick_methods\n"
-            "  g1stack bench methods --config configs/train/deepmimic_arm_wave.yaml --set env.num_envs=64"
-        ),
+        description="""
+            Trains the preset once per method (only `method` changes; the budget sets runner.num_iterations)
+            into DIR/<method>/, then evaluates each exported policy on the same frame-0 episodes and seed:
+            success rate, falls, body-position / root / joint error, env steps until success >= 0.9 and
+            body error <= 5 cm, and for AMP / ADD the discriminator's figures (D on data vs policy, gradient
+            penalty, reward) at the start and end. A finished run in DIR/<method>/ is reused and a partial one
+            resumed. Writes DIR/methods.json and DIR/methods.png and prints a Markdown table (or --json).
+            On 2 CPU cores the default budget takes about 10-15 minutes per method. docs/train.md.
+
+            examples:
+              g1stack bench methods --json > bench_methods.json
+              g1stack bench methods --iterations 100 --methods deepmimic add -o runs/quick_methods
+              g1stack bench methods --config configs/train/deepmimic_arm_wave.yaml --set env.num_envs=64
+        """,
     )
     me.add_argument("--config", default=None, help="training preset (default configs/train/deepmimic_squat.yaml)")
     me.add_argument("--methods", nargs="+", default=None, metavar="M", help="methods to compare (default all three)")
@@ -166,21 +169,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     me.add_argument("--json", action="store_true", help="print the JSON report instead of the table")
     me.set_defaults(handler=_methods)
 
-    vw = areas.add_parser(
+    vw = add_command(
+        areas,
         "view",
         help="the daemon's writer period error and tick time with and without a live view attached",
-        formatter_class=HelpFormatter,
-        description=(
-            "One sim daemon (pelvis welded, the standing policy in RUN) for the whole run; in alternating blocks\n"
-            "(ABBA): without a view; with a `g1stack view` process attached to its control socket (30 Hz) and\n"
-            "nobody watching; watched (a websocket client receiving every page update, as a browser elsewhere).\n"
-            "Per block: the 500 Hz writer's period error (median / p99 / max µs) and longest gap, the policy\n"
-            "tick's duration and lateness; then the ratios to `without` (median over rounds). Run it on an\n"
-            "idle machine. docs/sim.md#live-view.\n\n"
-            "examples:\n"
-            "  g1stack bench view --json > bench_view.json\n"
-            "  g1stack bench view --seconds 30 --rounds 4 --writer-process"
-        ),
+        description="""
+            One sim daemon (pelvis welded, the standing policy in RUN) for the whole run; in alternating blocks
+            (ABBA): without a view; with a `g1stack view` process attached to its control socket (30 Hz) and
+            nobody watching; watched (a websocket client receiving every page update, as a browser elsewhere).
+            Per block: the 500 Hz writer's period error (median / p99 / max µs) and longest gap, the policy
+            tick's duration and lateness; then the ratios to `without` (median over rounds). Run it on an
+            idle machine. docs/sim.md#live-view.
+
+            examples:
+              g1stack bench view --json > bench_view.json
+              g1stack bench view --seconds 30 --rounds 4 --writer-process
+        """,
     )
     vw.add_argument("--seconds", type=float, default=15.0, help="measured s per block (default 15)")
     vw.add_argument("--rounds", type=int, default=2, help="rounds of (without, with, watched) blocks (default 2)")

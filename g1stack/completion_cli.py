@@ -14,20 +14,21 @@ SHELLS = ("bash", "zsh")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import HelpFormatter
+    from g1stack.cli_format import add_command
 
-    p = subparsers.add_parser(
+    p = add_command(
+        subparsers,
         "completion",
         help="print a bash or zsh completion script for g1stack (commands and options)",
-        formatter_class=HelpFormatter,
-        description=(
-            "Print a completion script generated from g1stack's commands and options. Load it in every new shell:\n"
-            "save it once (faster than running g1stack at each shell start), or eval it from ~/.bashrc / ~/.zshrc.\n\n"
-            "examples:\n"
-            "  g1stack completion bash > ~/.local/share/bash-completion/completions/g1stack\n"
-            "  echo 'eval \"$(g1stack completion bash)\"' >> ~/.bashrc\n"
-            "  echo 'eval \"$(g1stack completion zsh)\"' >> ~/.zshrc"
-        ),
+        description="""
+            Print a completion script generated from g1stack's commands and options. Load it in every new shell:
+            save it once (faster than running g1stack at each shell start), or eval it from ~/.bashrc / ~/.zshrc.
+
+            examples:
+              g1stack completion bash > ~/.local/share/bash-completion/completions/g1stack
+              echo 'eval "$(g1stack completion bash)"' >> ~/.bashrc
+              echo 'eval "$(g1stack completion zsh)"' >> ~/.zshrc
+        """,
     )
     p.add_argument("shell", choices=SHELLS, help="the shell to complete in")
     p.set_defaults(handler=_completion)

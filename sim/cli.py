@@ -16,74 +16,75 @@ DEFAULT_RENDER_PATH = "out/g1_default_pose.png"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import HelpFormatter
+    from g1stack.cli_format import add_command
     from g1stack.contract.g1_constants import g1_variants
 
     variants = g1_variants()
-    robot = subparsers.add_parser(
+    robot = add_command(
+        subparsers,
         "robot",
         help="the G1 model: joint table, viewer, offscreen render",
-        formatter_class=HelpFormatter,
-        description=(
-            "The simulated G1: the official MJCF with g1stack's actuators (kp/kd from the motor armature),\n"
-            "effort and soft limits, IMU and foot-contact sensors, a floor and the solver settings.\n\n"
-            "examples:\n"
-            "  g1stack robot info                      # joint table: limits, gains, action scales, default pose\n"
-            "  g1stack robot info --json               # the same at full precision, for scripts\n"
-            "  g1stack robot render                    # PNG of the default pose (no display needed)\n"
-            "  g1stack robot view                      # interactive MuJoCo viewer (needs a display)"
-        ),
+        description="""
+            The simulated G1: the official MJCF with g1stack's actuators (kp/kd from the motor armature),
+            effort and soft limits, IMU and foot-contact sensors, a floor and the solver settings.
+
+            examples:
+              g1stack robot info                      # joint table: limits, gains, action scales, default pose
+              g1stack robot info --json               # the same at full precision, for scripts
+              g1stack robot render                    # PNG of the default pose (no display needed)
+              g1stack robot view                      # interactive MuJoCo viewer (needs a display)
+        """,
     )
     actions = robot.add_subparsers(dest="action", metavar="ACTION", required=True)
 
-    info = actions.add_parser(
+    info = add_command(
+        actions,
         "info",
         help="joint table in SDK order: limits, gains, scales, default pose (no MuJoCo needed)",
-        formatter_class=HelpFormatter,
-        description=(
-            "Print the joints of a G1 variant in the canonical (SDK motor-slot) order with their hard and soft\n"
-            "limits [rad], effort [N·m], velocity [rad/s], motor, armature [kg·m²], kp [N·m/rad],\n"
-            "kd [N·m·s/rad], action scale [rad per unit action] and default pose [rad], plus the physics settings.\n"
-            "The text table is rounded; --json prints every figure at full precision.\n\n"
-            "examples:\n"
-            "  g1stack robot info\n"
-            "  g1stack robot info --variant g1_29dof_waist_locked\n"
-            "  g1stack robot info --json | python -c 'import json,sys; print(json.load(sys.stdin)[\"joints\"][3])'"
-        ),
+        description="""
+            Print the joints of a G1 variant in the canonical (SDK motor-slot) order with their hard and soft
+            limits [rad], effort [N·m], velocity [rad/s], motor, armature [kg·m²], kp [N·m/rad],
+            kd [N·m·s/rad], action scale [rad per unit action] and default pose [rad], plus the physics settings.
+            The text table is rounded; --json prints every figure at full precision.
+
+            examples:
+              g1stack robot info
+              g1stack robot info --variant g1_29dof_waist_locked
+              g1stack robot info --json | python -c 'import json,sys; print(json.load(sys.stdin)["joints"][3])'
+        """,
     )
     info.add_argument("--variant", choices=variants, default=variants[0], help="robot variant (default: %(default)s)")
     info.add_argument("--json", action="store_true", help="print JSON (full float precision) instead of a table")
     info.set_defaults(handler=_info)
 
-    view = actions.add_parser(
+    view = add_command(
+        actions,
         "view",
         help="open the interactive MuJoCo viewer on the robot in its default pose (needs a display)",
-        formatter_class=HelpFormatter,
-        description=(
-            "Open MuJoCo's viewer on the G1 standing in its default pose, PD actuators holding it (the gains are\n"
-            "the soft hardware gains, so without a policy the robot sags and falls after about a second; load\n"
-            "the keyframe default_pose in the viewer's Simulation panel to start again). Needs a display\n"
-            "($DISPLAY or $WAYLAND_DISPLAY on Linux); without one, use `g1stack robot render`.\n\n"
-            "examples:\n"
-            "  g1stack robot view\n"
-            "  g1stack robot view --mjcf ~/models/my_g1.xml"
-        ),
+        description="""
+            Open MuJoCo's viewer on the G1 standing in its default pose, PD actuators holding it (the gains are
+            the soft hardware gains, so without a policy the robot sags and falls after about a second; load
+            the keyframe default_pose in the viewer's Simulation panel to start again). Needs a display
+            ($DISPLAY or $WAYLAND_DISPLAY on Linux); without one, use `g1stack robot render`.
+
+            examples:
+              g1stack robot view
+              g1stack robot view --mjcf ~/models/my_g1.xml
+        """,
     )
     _model_arguments(view, variants)
     view.set_defaults(handler=_view)
 
-    render = actions.add_parser(
+    render = add_command(
+        actions,
         "render",
         help="write an offscreen PNG of the robot in its default pose (no display needed)",
-        formatter_class=HelpFormatter,
-        description=(
-            "Render the G1 standing in its default pose, seen from its front-left, to a PNG file, without a\n"
-            "display (MUJOCO_GL=egl, else osmesa, unless MUJOCO_GL is already set). Takes a few seconds on CPU.\n\n"
-            "examples:\n"
-            f"  g1stack robot render                          # writes {DEFAULT_RENDER_PATH}\n"
-            "  g1stack robot render -o /tmp/g1.png --width 1280 --height 960\n"
-            "  MUJOCO_GL=osmesa g1stack robot render        # force the software renderer"
-        ),
+        description="Render the G1 standing in its default pose, seen from its front-left, to a PNG file, without a\n"
+        "display (MUJOCO_GL=egl, else osmesa, unless MUJOCO_GL is already set). Takes a few seconds on CPU.\n\n"
+        "examples:\n"
+        f"  g1stack robot render                          # writes {DEFAULT_RENDER_PATH}\n"
+        "  g1stack robot render -o /tmp/g1.png --width 1280 --height 960\n"
+        "  MUJOCO_GL=osmesa g1stack robot render        # force the software renderer",
     )
     render.add_argument("-o", "--output", default=DEFAULT_RENDER_PATH, help="PNG file to write (default: %(default)s)")
     render.add_argument("--width", type=_positive_int, default=640, help="image width, pixels (default: %(default)s)")

@@ -37,31 +37,32 @@ RANDOMIZATION_CHOICES = ("default", "none", "no_actuator_latency")
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``train`` and ``export`` to the g1stack command."""
-    from g1stack.cli_format import HelpFormatter
+    from g1stack.cli_format import add_command
 
-    train = subparsers.add_parser(
+    train = add_command(
+        subparsers,
         "train",
         help="train a motion-imitation policy with PPO (run folder: config, metrics, checkpoints, ONNX)",
-        formatter_class=HelpFormatter,
-        description=(
-            "Train a policy that imitates a reference motion on the MuJoCo G1 (batched envs, domain\n"
-            "randomisation, PPO), then export it to RUN/export/policy.onnx with its motion and plot the curves.\n"
-            "The config is the defaults < --config < the flags below < each --set, in that order; the resolved\n"
-            "config is saved as RUN/config.yaml before training starts. Ctrl-C keeps the last checkpoint\n"
-            "(every runner.save_interval iterations): continue with --resume. docs/train.md.\n\n"
-            "examples:\n"
-            "  g1stack train --config deepmimic_squat                   # the shipped policy's recipe, by name\n"
-            "  g1stack train --config smoke --run runs/smoke            # 2 iterations, seconds\n"
-            "  g1stack train --list-presets                             # the recipes that ship with g1stack\n"
-            "  g1stack train --motion squat --iterations 500 --num-envs 128 --run runs/squat\n"
-            "  g1stack train --run runs/squat --resume --iterations 800              # continue to 800\n"
-            "  g1stack train --config anchor_tracking --set ppo.learning_rate=5.0e-4\n"
-            "  g1stack train --config my_recipe.yaml --run runs/mine   # a preset file of your own, by path\n"
-            "  g1stack train --method amp --motion arm_wave squat --no-export --set amp.task=heading_velocity\n"
-            "  g1stack train --method add --motion squat --run runs/squat-add\n"
-            "  g1stack train --method intermimic --teachers policies/g1_squat_deepmimic --run runs/squat-student\n"
-            "  g1stack train --motion walk.npz --randomization no_actuator_latency --print-config"
-        ),
+        description="""
+            Train a policy that imitates a reference motion on the MuJoCo G1 (batched envs, domain
+            randomisation, PPO), then export it to RUN/export/policy.onnx with its motion and plot the curves.
+            The config is the defaults < --config < the flags below < each --set, in that order; the resolved
+            config is saved as RUN/config.yaml before training starts. Ctrl-C keeps the last checkpoint
+            (every runner.save_interval iterations): continue with --resume. docs/train.md.
+
+            examples:
+              g1stack train --config deepmimic_squat                   # the shipped policy's recipe, by name
+              g1stack train --config smoke --run runs/smoke            # 2 iterations, seconds
+              g1stack train --list-presets                             # the recipes that ship with g1stack
+              g1stack train --motion squat --iterations 500 --num-envs 128 --run runs/squat
+              g1stack train --run runs/squat --resume --iterations 800              # continue to 800
+              g1stack train --config anchor_tracking --set ppo.learning_rate=5.0e-4
+              g1stack train --config my_recipe.yaml --run runs/mine   # a preset file of your own, by path
+              g1stack train --method amp --motion arm_wave squat --no-export --set amp.task=heading_velocity
+              g1stack train --method add --motion squat --run runs/squat-add
+              g1stack train --method intermimic --teachers policies/g1_squat_deepmimic --run runs/squat-student
+              g1stack train --motion walk.npz --randomization no_actuator_latency --print-config
+        """,
     )
     train.add_argument(
         "--config",
@@ -127,18 +128,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--print-config", action="store_true", help="print the resolved config as YAML and exit")
     train.set_defaults(handler=_train)
 
-    export = subparsers.add_parser(
+    export = add_command(
+        subparsers,
         "export",
         help="export a run's latest checkpoint to ONNX (with its contract and reference motion)",
-        formatter_class=HelpFormatter,
-        description=(
-            "Export the latest checkpoint of a training run: policy.onnx (observation normaliser folded in, the\n"
-            "PolicySpec in its metadata) and the reference motion beside it, which is what\n"
-            "`g1stack deploy --policy` loads. `g1stack train` already does this when training ends.\n\n"
-            "examples:\n"
-            "  g1stack export runs/arm_wave-20260101-120000\n"
-            "  g1stack export runs/squat -o out/squat_policy"
-        ),
+        description="""
+            Export the latest checkpoint of a training run: policy.onnx (observation normaliser folded in, the
+            PolicySpec in its metadata) and the reference motion beside it, which is what
+            `g1stack deploy --policy` loads. `g1stack train` already does this when training ends.
+
+            examples:
+              g1stack export runs/arm_wave-20260101-120000
+              g1stack export runs/squat -o out/squat_policy
+        """,
     )
     export.add_argument("run", metavar="RUN", help="run folder (holds config.yaml and checkpoints/)")
     export.add_argument("-o", "--output", metavar="DIR", help="folder to write into (default RUN/export)")

@@ -36,27 +36,28 @@ def add_server_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import HelpFormatter
+    from g1stack.cli_format import add_command
 
-    p = subparsers.add_parser(
+    p = add_command(
+        subparsers,
         "view",
         help="live 3D view of a running deploy daemon in a browser (robot, commanded ghost, reference, plots)",
-        formatter_class=HelpFormatter,
-        description=(
-            "Attach to a running `g1stack deploy` through its control socket and serve a 3D view of it at\n"
-            "http://127.0.0.1:8080: the measured pose (joints and IMU; the pelvis position too on the sim backend),\n"
-            "the commanded targets as an orange ghost, the policy's reference motion as a blue ghost, the mode,\n"
-            "the safety events and live plots of a few joints. It reads the daemon at its own rate (30 Hz) in its\n"
-            "own process: the daemon copies a few rows per request on its control thread, never on its tick.\n"
-            "On a robot, forward the socket: ssh -L /tmp/g1.sock:/run/user/1000/g1stack/deploy.sock robot, then\n"
-            "g1stack view --socket /tmp/g1.sock. Needs the view extra (pip install 'g1stack[view]') and mujoco.\n"
-            "docs/sim.md#live-view.\n\n"
-            "examples:\n"
-            "  g1stack view                                   # the daemon on the default socket\n"
-            "  g1stack view --socket /tmp/g1.sock --port 8090 --joints left_knee_joint right_knee_joint\n"
-            "  g1stack deploy --sim --view                    # the same, started with the daemon\n"
-            "  g1stack log view runs/deploy/20250101-120000-sim2sim    # a recorded session, with a timeline"
-        ),
+        description="""
+            Attach to a running `g1stack deploy` through its control socket and serve a 3D view of it at
+            http://127.0.0.1:8080: the measured pose (joints and IMU; the pelvis position too on the sim backend),
+            the commanded targets as an orange ghost, the policy's reference motion as a blue ghost, the mode,
+            the safety events and live plots of a few joints. It reads the daemon at its own rate (30 Hz) in its
+            own process: the daemon copies a few rows per request on its control thread, never on its tick.
+            On a robot, forward the socket: ssh -L /tmp/g1.sock:/run/user/1000/g1stack/deploy.sock robot, then
+            g1stack view --socket /tmp/g1.sock. Needs the view extra (pip install 'g1stack[view]') and mujoco.
+            docs/sim.md#live-view.
+
+            examples:
+              g1stack view                                   # the daemon on the default socket
+              g1stack view --socket /tmp/g1.sock --port 8090 --joints left_knee_joint right_knee_joint
+              g1stack deploy --sim --view                    # the same, started with the daemon
+              g1stack log view runs/deploy/20250101-120000-sim2sim    # a recorded session, with a timeline
+        """,
     )
     p.add_argument("--socket", metavar="PATH", help="the daemon's control socket (default: the daemon's default path)")
     p.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="how often the view reads the daemon (30)")
