@@ -6,6 +6,7 @@ first. Each optional argument left as None skips its check (e.g. ``available_inp
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Mapping, Sequence
 
@@ -13,7 +14,7 @@ import numpy as np
 
 from g1stack.contract.errors import ContractMismatch
 from g1stack.contract.obs_terms import MOTION_INPUTS, OBS_TERMS
-from g1stack.contract.policy_spec import ObsSpec, PolicySpec
+from g1stack.contract.policy_spec import ActionSpec, ObsSpec, PolicySpec
 from g1stack.contract.robot_spec import RobotSpec
 
 _FIGURES = (
@@ -168,6 +169,75 @@ def motion_mismatches(
     return out
 
 
+def layout_mismatches(
+    policy: PolicySpec, *, obs: ObsSpec | None = None, action: ActionSpec | None = None, runner: str = "deploy"
+) -> list[ContractMismatch]:
+    """Every field where the observation or action layout ``runner`` builds differs from the policy's, by dotted
+    path (``obs.terms[1].scale``, ``action.kp``); numbers equal to 1e-9 relative (1e-12 absolute)."""
+    out: list[ContractMismatch] = []
+    for label, ours, theirs in (("obs", obs, policy.obs), ("action", action, policy.action)):
+        if ours is not None:
+            _field_mismatches(label, ours, theirs, runner, "", out)
+    return out
+
+
+def _field_mismatches(
+    path: str, ours: object, theirs: object, runner: str, what: str, out: list[ContractMismatch]
+) -> None:
+    """Append a ContractMismatch for each field (dotted path) where two contract values differ: dataclasses of one
+    type field by field, tuples of dataclasses item by item, anything else as a whole (``what``: the term named)."""
+    if dataclasses.is_dataclass(ours) and not isinstance(ours, type) and type(ours) is type(theirs):
+        name = getattr(ours, "name", None)
+        label = f" (term {name!r})" if isinstance(name, str) else what
+        for f in dataclasses.fields(ours):
+            if f.compare:
+                _field_mismatches(
+                    f"{path}.{f.name}", getattr(ours, f.name), getattr(theirs, f.name), runner, label, out
+                )
+        return
+    if isinstance(ours, tuple) and ours and dataclasses.is_dataclass(ours[0]):
+        if not isinstance(theirs, tuple) or len(ours) != len(theirs):
+            names = [getattr(t, "name", "?") for t in ours]
+            other = [getattr(t, "name", "?") for t in theirs] if isinstance(theirs, tuple) else theirs
+            out.append(ContractMismatch(path, f"{runner} has {names}, the policy {other}"))
+            return
+        for i, (a, b) in enumerate(zip(ours, theirs, strict=True)):
+            _field_mismatches(f"{path}[{i}]", a, b, runner, "", out)
+        return
+    if not _same(ours, theirs):
+        values = f"{runner} has {_short(ours)}, the policy's contract {_short(theirs)}{what}"
+        out.append(
+            ContractMismatch(
+                path,
+                f"{values}{_first_index(ours, theirs)}: the policy was exported with another observation/action "
+                "layout than this g1stack builds; re-export it or run it with the release that trained it",
+            )
+        )
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal contract values: numbers to 1e-9 relative (1e-12 absolute), tuples item by item, else same type and ==."""
+    numeric = (int, float, np.floating, np.integer)
+    if isinstance(a, numeric) and isinstance(b, numeric) and not isinstance(a, bool) and not isinstance(b, bool):
+        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return type(a) is type(b) and a == b
+
+
+def _short(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _first_index(a: object, b: object) -> str:
+    """`` (first at index i: x vs y)`` for two tuples of one length, whose reprs ``_short`` may cut; else ``""``."""
+    if not (isinstance(a, tuple) and isinstance(b, tuple) and len(a) == len(b)):
+        return ""
+    i = next(k for k, (x, y) in enumerate(zip(a, b, strict=True)) if not _same(x, y))
+    return f" (first at index {i}: {a[i]!r} vs {b[i]!r})"
+
+
 def _io_mismatches(
     kind: str,
     want_name: str,
@@ -253,6 +323,9 @@ def collect_mismatches(
     motion_sha256: str | None = None,
     onnx_inputs: Mapping[str, Shape] | None = None,
     onnx_outputs: Mapping[str, Shape] | None = None,
+    obs: ObsSpec | None = None,
+    action: ActionSpec | None = None,
+    runner: str = "deploy",
     allow_reorder: bool = False,
     rtol: float = 1e-6,
     atol: float = 1e-9,
@@ -264,6 +337,8 @@ def collect_mismatches(
         last_action and velocity_command); the reference-motion fields count only when a reference motion is loaded.
     motion_sha256: SHA-256 of the reference motion file deploy loaded.
     onnx_inputs / onnx_outputs: graph value name → shape, as onnxruntime reports them.
+    obs / action: the observation and action layout the runner builds (an eval env's), compared field by field.
+    runner: who runs the policy, as the messages name it (``"deploy"``, ``"the eval env"``).
     allow_reorder: accept a policy whose joint order differs from the robot's (deploy maps joints by name).
     rtol / atol: tolerance on default pose, gains, effort and limits (``|a − b| <= atol + rtol·|b|``).
     """
@@ -273,7 +348,7 @@ def collect_mismatches(
         have = getattr(policy, label)
         if want is not None and not math.isclose(have, want, rel_tol=1e-9, abs_tol=0.0):
             out.append(
-                ContractMismatch(label, f"policy was trained at {_dt_text(have)}, deploy runs at {_dt_text(want)}")
+                ContractMismatch(label, f"policy was trained at {_dt_text(have)}, {runner} runs at {_dt_text(want)}")
             )
     out += obs_term_mismatches(
         policy.obs, policy.robot.num_joints, policy.action.num_actions, available_inputs=available
@@ -287,6 +362,7 @@ def collect_mismatches(
             "output", policy.onnx_output_name, policy.action.num_actions, "action.joint_names", "actions", onnx_outputs
         )
     out += _reference_io_mismatches(policy, onnx_inputs, onnx_outputs)
+    out += layout_mismatches(policy, obs=obs, action=action, runner=runner)
     return out
 
 
@@ -300,6 +376,9 @@ def check_policy_matches(
     motion_sha256: str | None = None,
     onnx_inputs: Mapping[str, Shape] | None = None,
     onnx_outputs: Mapping[str, Shape] | None = None,
+    obs: ObsSpec | None = None,
+    action: ActionSpec | None = None,
+    runner: str = "deploy",
     allow_reorder: bool = False,
     rtol: float = 1e-6,
     atol: float = 1e-9,
@@ -314,6 +393,9 @@ def check_policy_matches(
         motion_sha256=motion_sha256,
         onnx_inputs=onnx_inputs,
         onnx_outputs=onnx_outputs,
+        obs=obs,
+        action=action,
+        runner=runner,
         allow_reorder=allow_reorder,
         rtol=rtol,
         atol=atol,

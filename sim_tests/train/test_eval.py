@@ -1,4 +1,4 @@
-"""Evaluation of tracking policies (train/eval.py, train/eval_cli.py) and the sim2sim model perturbation.
+"""Evaluation of tracking policies (train/eval/, train/eval_cli.py) and the sim2sim model perturbation.
 
 The batched evaluation is checked against the env's own terminations (zero-action policy on the bundled 3-s
 "stand" clip) and against hand-worked error values (the env's robot state replaced by the reference plus known

@@ -199,6 +199,25 @@ def test_onnx_io_shapes(bm_policy: PolicySpec, g1: RobotSpec) -> None:
     check_policy_matches(bm_policy, g1, onnx_inputs={"obs": ["N", 160]}, onnx_outputs=ok_out)
 
 
+def test_a_runners_observation_and_action_layout_compare_field_by_field(bm_policy: PolicySpec, g1: RobotSpec) -> None:
+    # An eval env builds its own ObsSpec / ActionSpec: every field that differs is named by its dotted path.
+    check_policy_matches(bm_policy, g1, obs=bm_policy.obs, action=bm_policy.action, runner="the eval env")
+    terms = list(bm_policy.obs.terms)
+    terms[1] = dataclasses.replace(terms[1], scale=0.5 if terms[1].scale != 0.5 else 0.25)
+    obs = ObsSpec(tuple(terms), bm_policy.obs.history_layout)
+    kp = list(bm_policy.action.kp)
+    kp[3] += 1.0
+    action = dataclasses.replace(bm_policy.action, kp=tuple(kp))
+    found = collect_mismatches(bm_policy, g1, obs=obs, action=action, runner="the eval env")
+    assert [m.field for m in found] == ["obs.terms[1].scale", "action.kp"]
+    assert f"(term {terms[1].name!r})" in found[0].message and "the eval env has 0." in found[0].message
+    assert f"first at index 3: {kp[3]!r} vs {bm_policy.action.kp[3]!r}" in found[1].message
+    fewer = ObsSpec(tuple(terms[:-1]), bm_policy.obs.history_layout)
+    _raises(bm_policy, g1, "obs.terms", r"the eval env has \[.*\], the policy \[", obs=fewer, runner="the eval env")
+    _raises(bm_policy, g1, "control_dt", r"0\.02 s \(50 Hz\), the eval env runs at 0\.01 s", control_dt=0.01,
+            runner="the eval env")  # fmt: skip
+
+
 def test_collect_returns_every_mismatch_and_check_raises_the_first(bm_policy: PolicySpec, g1: RobotSpec) -> None:
     broken = _with_robot(bm_policy, variant="h1", kd=tuple(0.0 for _ in bm_policy.robot.kd))
     found = collect_mismatches(broken, g1, control_dt=0.01, available_inputs=BACKEND_INPUTS)
