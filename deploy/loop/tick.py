@@ -12,7 +12,7 @@ import queue
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 
@@ -21,12 +21,15 @@ from g1stack.deploy.inputs import RemoteChords
 from g1stack.deploy.loop.mailboxes import CommandMailbox, StateMailbox
 from g1stack.deploy.loop.packed import CommandRows
 from g1stack.deploy.loop.requests import Request
-from g1stack.deploy.loop.writer import CommandWriter
+from g1stack.deploy.loop.writer import CommandWriterLike
 from g1stack.deploy.monitors import LoopMonitors
-from g1stack.deploy.safety import TRIGGERS, SafetyAction, SafetyLayer, Trigger
+from g1stack.deploy.safety import TRIGGERS, SafetyAction, SafetyLayer, SafetyVerdict, Trigger
 from g1stack.deploy.state_machine import Mode, StateMachine, Transition, TransitionRefused
 from g1stack.deploy.telemetry import Blackbox, CommandKind
 from g1stack.hw_drivers.types import JointCommand, RobotState
+
+if TYPE_CHECKING:
+    from g1stack.deploy.policy_runtime import PolicyRuntime
 
 _TRIGGER_CODE = {t: i + 1 for i, t in enumerate(TRIGGERS)}
 _TRIGGER_CODE[Trigger.NONE] = 0
@@ -54,6 +57,22 @@ class SafetyEvent:
         return dict(self.__dict__)
 
 
+class _BlackboxColumns(Protocol):
+    """The ``Blackbox`` columns the step-by-step row writes one by one (views of ``state_rows`` and ``cmd_rows``
+    that the ring makes at run time, by name, where a type checker cannot see them). Shape: (N, n), the quaternion
+    (N, 4), the gyro (N, 3)."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    imu_quat: np.ndarray
+    imu_gyro: np.ndarray
+    cmd_q: np.ndarray
+    cmd_dq: np.ndarray
+    cmd_kp: np.ndarray
+    cmd_kd: np.ndarray
+    cmd_tau: np.ndarray
+
+
 class PolicyTick:
     """One policy period: the daemon's control logic, called by a Periodic (``__call__(now, lateness)``).
 
@@ -62,7 +81,7 @@ class PolicyTick:
         safety: the SafetyLayer (backend joint order).
         machine: the StateMachine.
         states, commands: the mailboxes shared with the writer.
-        writer: the CommandWriter (its watchdog flags are checked every tick).
+        writer: the CommandWriter, or a writer process's proxy (its watchdog flags are checked every tick).
         blackbox: the ring the tick writes.
         chords: wireless-remote chords (None: ignore the remote).
         on_event(kind, payload): called on transitions, safety events, watchdog trips and errors (rare; may
@@ -74,12 +93,12 @@ class PolicyTick:
     def __init__(
         self,
         *,
-        runtime: Any | None,
+        runtime: PolicyRuntime | None,
         safety: SafetyLayer,
         machine: StateMachine,
         states: StateMailbox,
         commands: CommandMailbox,
-        writer: CommandWriter | None,
+        writer: CommandWriterLike | None,
         blackbox: Blackbox,
         chords: RemoteChords | None,
         on_event: Callable[[str, dict[str, Any]], None],
@@ -97,6 +116,7 @@ class PolicyTick:
         self.commands = commands
         self.writer = writer
         self.blackbox = blackbox
+        self._columns = cast(_BlackboxColumns, blackbox)  # the same object, its named views typed
         self.chords = chords
         self.on_event = on_event
         if states.joint_names == tuple(machine.joint_names):
@@ -113,7 +133,7 @@ class PolicyTick:
         self.safety_events: list[SafetyEvent] = []
         self.transitions: list[Transition] = []
         self._last_trigger = Trigger.NONE
-        self._startup = startup
+        self._startup: str | None = startup
         self._auto_run = startup == "run"
         self.row_kernel = kernels.AVAILABLE
         """Write RUN rows of the blackbox with kernels.blackbox_row (False: numpy; the tests compare the two)."""
@@ -133,15 +153,16 @@ class PolicyTick:
 
     def _transition(self, op: str, now: float, *, cause: str, reason: str = "") -> Transition | None:
         """Apply a transition request and its side effects. Raises TransitionRefused."""
-        machine, state = self.machine, self.state
+        machine, state, runtime = self.machine, self.state, self.runtime
         source = machine.mode
-        if op == "run" and self.runtime is None:
+        if op == "run" and runtime is None:
             raise TransitionRefused("run: no policy loaded (`ctl load-policy PATH` in DAMP)")
-        machine.policy_ready = self.runtime is not None
+        machine.policy_ready = runtime is not None
         target = machine.check(op, now)
         if target is Mode.RUN and source is not Mode.RUN:
+            assert runtime is not None  # only "run" enters RUN, refused above without a runtime
             # Warm the observation history with the current state before the first policy command counts.
-            self.runtime.reset(state)
+            runtime.reset(state)
         transition = machine.request(op, now, state.q, cause=cause, reason=reason)
         if transition is not None:
             if target is Mode.STAND and source in (Mode.PASSIVE, Mode.DAMP):
@@ -217,6 +238,7 @@ class PolicyTick:
         obs = action = policy_cmd = None
         t_obs = t_inf = 0.0
         if machine.mode is Mode.RUN:
+            assert runtime is not None  # RUN is refused without a runtime (_transition)
             policy_cmd = runtime.step(state, self.velocity)
             obs, action = runtime.obs, runtime.raw_action
             timings = runtime.timings
@@ -275,11 +297,12 @@ class PolicyTick:
         i = bb.next_row()
         block = self._cmd_rows(cmd)
         packed = self._packed
-        ref_frame = runtime.tick - 1 if obs is not None and runtime.motion is not None else -1
+        ref_frame = runtime.tick - 1 if obs is not None and runtime is not None and runtime.motion is not None else -1
         seq = state.seq
         if (
             self.row_kernel
             and obs is not None
+            and action is not None  # (set with obs)
             and block is not None
             and packed is not None
             and states.read_packed
@@ -322,15 +345,15 @@ class PolicyTick:
         self, i: int, cmd: JointCommand, block: np.ndarray | None, obs: np.ndarray | None, action: np.ndarray | None
     ) -> None:
         """Fill the array columns of blackbox row ``i`` (not committed); ``block``: ``cmd``'s (5, n) rows or None."""
-        bb, state = self.blackbox, self.state
+        bb, columns, state = self.blackbox, self._columns, self.state
         packed = self._packed
         if packed is not None and self.states.read_packed:  # checked intact by this tick's read_into
             bb.state_rows[i] = packed.state_columns  # q, dq, imu_quat, imu_gyro in one copy
         else:
-            np.copyto(bb.q[i], state.q)
-            np.copyto(bb.dq[i], state.dq)
-            np.copyto(bb.imu_quat[i], state.imu_quat)
-            np.copyto(bb.imu_gyro[i], state.imu_gyro)
+            np.copyto(columns.q[i], state.q)
+            np.copyto(columns.dq[i], state.dq)
+            np.copyto(columns.imu_quat[i], state.imu_quat)
+            np.copyto(columns.imu_gyro[i], state.imu_gyro)
         if obs is not None and bb.obs.shape[1] == obs.shape[1]:
             bb.obs[i] = obs  # (1, D) into a (D,) row: numpy drops the leading 1
             bb.action[i] = action
@@ -340,13 +363,13 @@ class PolicyTick:
         if block is not None:
             bb.cmd_rows[i] = block  # the five command fields in one copy
         else:
-            np.copyto(bb.cmd_q[i], cmd.q)
-            np.copyto(bb.cmd_dq[i], cmd.dq)
-            np.copyto(bb.cmd_kp[i], cmd.kp)
-            np.copyto(bb.cmd_kd[i], cmd.kd)
-            np.copyto(bb.cmd_tau[i], cmd.tau)
+            np.copyto(columns.cmd_q[i], cmd.q)
+            np.copyto(columns.cmd_dq[i], cmd.dq)
+            np.copyto(columns.cmd_kp[i], cmd.kp)
+            np.copyto(columns.cmd_kd[i], cmd.kd)
+            np.copyto(columns.cmd_tau[i], cmd.tau)
 
-    def _safety_event(self, verdict, now: float) -> None:
+    def _safety_event(self, verdict: SafetyVerdict, now: float) -> None:
         machine = self.machine
         mode = machine.mode
         acted = "none"

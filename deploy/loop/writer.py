@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Protocol, cast
 
 import numpy as np
 
@@ -17,6 +18,74 @@ from g1stack.deploy.loop.mailboxes import CommandMailbox, StateMailbox, copy_com
 from g1stack.deploy.telemetry import CommandKind, WriterLog
 from g1stack.hw_drivers.base import HardwareBackend
 from g1stack.hw_drivers.types import JointCommand
+
+
+class CommandWriterLike(Protocol):
+    """What the policy tick and the daemon use of a command writer: a ``CommandWriter`` in this process, or
+    ``writer_process.WriterProxy`` for one in its own process (the same names, read from shared memory)."""
+
+    shutdown: bool
+    """Set on stop: the writer sends the damping command (kind SHUTDOWN) whatever was published."""
+
+    @property
+    def commands(self) -> CommandMailbox:
+        """The mailbox the policy loop publishes into."""
+
+    @property
+    def watchdog_tripped(self) -> bool:
+        """Latched when the policy missed K deadlines (or died); cleared by ``acknowledge``."""
+
+    @property
+    def watchdog_reason(self) -> str: ...
+
+    @property
+    def watchdog_trips(self) -> int: ...
+
+    @property
+    def write_failing(self) -> bool:
+        """The backend refused the last ``CommandWriter.WRITE_FAILURES_TO_REPORT`` writes in a row."""
+
+    @property
+    def consecutive_write_failures(self) -> int: ...
+
+    @property
+    def write_failures(self) -> int: ...
+
+    @property
+    def heartbeat(self) -> float:
+        """time.monotonic() at the end of the last completed cycle, s."""
+
+    @property
+    def first_damping_time(self) -> float:
+        """time.monotonic() of the first damping-kind write after ``arm_damping_probe``, s."""
+
+    @property
+    def last_kind(self) -> CommandKind: ...
+
+    @property
+    def last_sent(self) -> JointCommand: ...
+
+    def acknowledge(self) -> None: ...
+
+    def arm_damping_probe(self) -> None: ...
+
+    def send_damping_once(self) -> bool: ...
+
+
+class _WriterColumns(Protocol):
+    """The ``WriterLog`` columns one cycle writes, one row per cycle (the ring makes them at run time, by name,
+    where a type checker cannot see them). Each of shape (N,)."""
+
+    w_t: np.ndarray
+    w_late: np.ndarray
+    w_write: np.ndarray
+    w_read: np.ndarray
+    w_kind: np.ndarray
+    w_tick: np.ndarray
+
+    def next_row(self) -> int: ...
+
+    def commit(self) -> None: ...
 
 
 class CommandWriter:
@@ -58,6 +127,7 @@ class CommandWriter:
         """A command older than this trips the watchdog, s (K periods plus half a period of scheduling grace)."""
         self.decay_s = float(decay_s)
         self.ring = log_ring
+        self._columns = cast(_WriterColumns, log_ring)  # the same object, its columns typed
         self.policy_alive = policy_alive
         self.on_event = on_event
         names = backend.joint_names
@@ -172,7 +242,7 @@ class CommandWriter:
         elif state.joint_fault.any():
             # Nothing new, and something is wrong: pass the fault codes on, with the age of the data they hold.
             self.states.publish(state, self._last_fresh_time)
-        ring = self.ring
+        ring = self._columns
         i = ring.next_row()
         ring.w_t[i] = now - lateness
         ring.w_late[i] = lateness
