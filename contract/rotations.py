@@ -83,19 +83,26 @@ def quat_mul_floats(a: Sequence[float], b: Sequence[float]) -> tuple[float, floa
     )
 
 
+def _rotate(q: np.ndarray, v: np.ndarray, out: np.ndarray | None, *, inverse: bool) -> np.ndarray:
+    """``v + w·t + u × t`` with ``t = 2 u × v`` (``−w·t`` when ``inverse``). Shape: ``(..., 4)``, ``(..., 3)`` →
+    ``(..., 3)``."""
+    q, v = _as_float(q), _as_float(v)
+    shape = (*np.broadcast_shapes(q.shape[:-1], v.shape[:-1]), 3)
+    res = _result(out, shape, np.result_type(q, v))
+    u = q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    wt = q[..., :1] * t
+    res[...] = (v - wt if inverse else v + wt) + np.cross(u, t)
+    return res
+
+
 def quat_apply(q: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Rotate ``v`` by ``q``: body-frame vector → world frame for a body orientation ``q``.
 
     Uses ``v' = v + 2w (u × v) + 2 u × (u × v)`` with ``u = (x, y, z)``.
     Shape: ``(..., 4)``, ``(..., 3)`` → ``(..., 3)`` (broadcast).
     """
-    q, v = _as_float(q), _as_float(v)
-    shape = (*np.broadcast_shapes(q.shape[:-1], v.shape[:-1]), 3)
-    res = _result(out, shape, np.result_type(q, v))
-    u = q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    res[...] = v + q[..., :1] * t + np.cross(u, t)
-    return res
+    return _rotate(q, v, out, inverse=False)
 
 
 def quat_apply_inverse(q: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -103,15 +110,9 @@ def quat_apply_inverse(q: np.ndarray, v: np.ndarray, out: np.ndarray | None = No
 
     Shape: ``(..., 4)``, ``(..., 3)`` → ``(..., 3)`` (broadcast).
     """
-    q, v = _as_float(q), _as_float(v)
-    shape = (*np.broadcast_shapes(q.shape[:-1], v.shape[:-1]), 3)
-    res = _result(out, shape, np.result_type(q, v))
-    u = q[..., 1:]
-    t = 2.0 * np.cross(u, v)
     # Inverse rotation of a unit quaternion: same formula with w → −w (u → −u flips both cross terms' signs
     # pairwise, leaving the double cross product unchanged).
-    res[...] = v - q[..., :1] * t + np.cross(u, t)
-    return res
+    return _rotate(q, v, out, inverse=True)
 
 
 def quat_apply_inverse_floats(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:

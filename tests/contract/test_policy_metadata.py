@@ -252,6 +252,17 @@ def test_missing_key_names_the_dotted_field(doc: dict[str, Any], path: tuple, fi
     assert str(err) == f"{field}: missing"
 
 
+def _assert_fails_at(doc: dict[str, Any], path: tuple, value: Any, field: str, match: str) -> None:
+    """``doc`` with ``value`` written at ``path`` (keys, indices) fails naming ``field``, ``match`` in its message."""
+    parent = doc
+    for key in path[:-1]:
+        parent = parent[key]
+    parent[path[-1]] = value
+    err = _fails(doc)
+    assert err.field == field
+    assert match in err.message
+
+
 @pytest.mark.parametrize(
     ("path", "value", "field", "match"),
     [
@@ -267,13 +278,7 @@ def test_missing_key_names_the_dotted_field(doc: dict[str, Any], path: tuple, fi
     ],
 )
 def test_wrong_type_names_the_field(doc: dict[str, Any], path: tuple, value: Any, field: str, match: str) -> None:
-    parent = doc
-    for key in path[:-1]:
-        parent = parent[key]
-    parent[path[-1]] = value
-    err = _fails(doc)
-    assert err.field == field
-    assert match in err.message
+    _assert_fails_at(doc, path, value, field, match)
 
 
 @pytest.mark.parametrize(
@@ -290,13 +295,7 @@ def test_wrong_type_names_the_field(doc: dict[str, Any], path: tuple, value: Any
     ],
 )
 def test_invalid_values_name_the_field(doc: dict[str, Any], path: tuple, value: Any, field: str, match: str) -> None:
-    parent = doc
-    for key in path[:-1]:
-        parent = parent[key]
-    parent[path[-1]] = value
-    err = _fails(doc)
-    assert err.field == field
-    assert match in err.message
+    _assert_fails_at(doc, path, value, field, match)
 
 
 def test_unknown_keys_are_refused_with_their_path(doc: dict[str, Any]) -> None:

@@ -90,6 +90,18 @@ def observations(mean: np.ndarray, std: np.ndarray, n: int = 256, seed: int = 2)
 # -- parity --------------------------------------------------------------------------------------------------------
 
 
+def load_in_deploy(path: Path) -> PolicyRuntime:
+    """The exported policy at ``path`` loaded as deploy loads it, on the G1 with joint state and an IMU at 50 Hz."""
+    return PolicyRuntime.load(
+        path,
+        backend_joint_names=G1.joint_names,
+        backend_provides=frozenset({"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"}),
+        robot=G1,
+        control_dt=0.02,
+        warmup=1,
+    )
+
+
 def test_onnxruntime_gives_torchs_actions_for_the_same_observations(tmp_path: Path) -> None:
     actor = mlp(D, 64, 32, A)  # 3 Linear layers, 2 ELU
     mean, std = normaliser_stats()
@@ -176,14 +188,7 @@ def test_deploy_loads_the_exported_policy_and_acts_as_torch_does(tmp_path: Path)
     mean, std = normaliser_stats()
     mean[:3], std[:3] = 0.0, 1.0  # keep the gyro columns plain so the expected obs below is easy to read
     path = export_onnx(actor, SPEC, tmp_path / "p.onnx", obs_mean=mean, obs_denominator=std + np.float32(EPS))
-    runtime = PolicyRuntime.load(
-        path,
-        backend_joint_names=G1.joint_names,
-        backend_provides=frozenset({"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"}),
-        robot=G1,
-        control_dt=0.02,
-        warmup=1,
-    )
+    runtime = load_in_deploy(path)
     state = RobotState.allocate(G1.joint_names, has_imu=True)
     state.q[:] = G1.default_pos + 0.05
     state.imu_quat[:] = (1.0, 0.0, 0.0, 0.0)
@@ -437,12 +442,5 @@ def test_a_tracking_policy_and_its_motion_load_in_deploy(tmp_path: Path) -> None
         motion=ref,
     )
     path = export_onnx(mlp(spec.obs.dim, 16, n), spec, tmp_path / "tracker.onnx")
-    runtime = PolicyRuntime.load(
-        path,
-        backend_joint_names=G1.joint_names,
-        backend_provides=frozenset({"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"}),
-        robot=G1,
-        control_dt=0.02,
-        warmup=1,
-    )
+    runtime = load_in_deploy(path)
     assert runtime.motion is not None and runtime.motion.sha256 == ref.sha256 and runtime.motion.num_ticks == 30

@@ -31,23 +31,17 @@ import torch
 
 from g1stack.train.adversarial.config import ADDConfig
 from g1stack.train.adversarial.diff_normalizer import DiffNormalizer
-from g1stack.train.adversarial.discriminator import (
-    Discriminator,
-    add_reward,
-    build_optimizer,
-    gradient_penalty,
-    logistic_loss,
-)
+from g1stack.train.adversarial.discriminator import add_reward, gradient_penalty, logistic_loss
 from g1stack.train.adversarial.features import add_delta, add_delta_dim
-from g1stack.train.adversarial.protocol import DiscriminatorCheckpoint, tracked_body_index
-from g1stack.train.adversarial.replay import ReplayBuffer
+from g1stack.train.adversarial.hook import DiscriminatorHook
+from g1stack.train.adversarial.protocol import tracked_body_index
 from g1stack.train.ppo.vec_env import StepResult
 
 DeltaFn = Callable[[Any], np.ndarray]
 """Δ of every env now: env → (N, delta_dim)."""
 
 
-class ADDReward(DiscriminatorCheckpoint):
+class ADDReward(DiscriminatorHook):
     """The ADD reward hook (implements :class:`~g1stack.train.adversarial.protocol.AdversarialReward`).
 
     Args:
@@ -69,21 +63,13 @@ class ADDReward(DiscriminatorCheckpoint):
         device: str | torch.device = "cpu",
         seed: int = 0,
     ) -> None:
+        self.normalizer = DiffNormalizer(delta_dim, cfg.min_diff)
+        super().__init__(cfg.discriminator, cfg.replay_size, delta_dim, self.normalizer, device=device, seed=seed)
         self.cfg = cfg
         self.delta = delta
         self.delta_dim = delta_dim
-        self.device = torch.device(device)
-        self.normalizer = DiffNormalizer(delta_dim, cfg.min_diff)
-        self.discriminator = Discriminator(delta_dim, cfg.discriminator, self.normalizer).to(self.device)
-        self.optimizer = build_optimizer(self.discriminator, cfg.discriminator)
-        self.replay = ReplayBuffer(cfg.replay_size, delta_dim, self.device)
-        self.generator = torch.Generator().manual_seed(seed)
-        self.updates = 0
-        """Discriminator steps taken over the whole run."""
         self._captured: np.ndarray | None = None  # Δ before the env's auto-reset. Shape: (N, delta_dim)
         self._rollout: list[torch.Tensor] = []  # this iteration's Δ, one (≤ N, delta_dim) tensor per step
-        self._reward_sum = 0.0
-        self._reward_count = 0
 
     # -- per step -------------------------------------------------------------------------------------------------
 
@@ -106,8 +92,7 @@ class ADDReward(DiscriminatorCheckpoint):
             r[~valid] = r[valid].mean() if valid.any() else 0.0
             x = x[torch.from_numpy(valid).to(self.device)]
         self._rollout.append(x)
-        self._reward_sum += float(r.sum())
-        self._reward_count += r.size
+        self._count_reward(r)
         self._captured = None
         return (self.cfg.reward_scale * r).astype(np.float32)
 
@@ -116,8 +101,7 @@ class ADDReward(DiscriminatorCheckpoint):
     def update(self) -> dict[str, float]:
         """Normaliser update, then discriminator steps: zero vector vs the policy's Δ. Returns the step means."""
         cfg, dcfg = self.cfg, self.cfg.discriminator
-        stats = {"reward": self._reward_sum / max(self._reward_count, 1)}
-        self._reward_sum, self._reward_count = 0.0, 0
+        stats = self._reward_stats()
         new = torch.cat(self._rollout, dim=0) if self._rollout else torch.zeros((0, self.delta_dim))
         self._rollout = []
         if new.shape[0] == 0:
@@ -146,12 +130,7 @@ class ADDReward(DiscriminatorCheckpoint):
             else:
                 logit_neg, logit_zero = disc.score(z), disc.score(zero)
                 gp = torch.zeros((), device=self.device)
-            loss = logistic_loss(logit_zero, logit_neg) + cfg.grad_penalty_weight * gp
-            if cfg.logit_reg > 0.0:
-                loss = loss + cfg.logit_reg * disc.logit_weight_penalty()
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.optimizer.step()
+            loss = self._step(logistic_loss(logit_zero, logit_neg) + cfg.grad_penalty_weight * gp, cfg.logit_reg)
             sums["loss"] += loss.item()
             sums["d_data"] += torch.sigmoid(logit_zero).mean().item()
             sums["d_policy"] += torch.sigmoid(logit_neg).mean().item()

@@ -21,16 +21,10 @@ import torch
 
 from g1stack.train.adversarial.config import AMPConfig
 from g1stack.train.adversarial.dataset import MotionTransitions, TransitionSource
-from g1stack.train.adversarial.discriminator import (
-    Discriminator,
-    amp_style_reward,
-    build_optimizer,
-    gradient_penalty,
-    lsgan_loss,
-)
+from g1stack.train.adversarial.discriminator import amp_style_reward, gradient_penalty, lsgan_loss
 from g1stack.train.adversarial.features import amp_features
-from g1stack.train.adversarial.protocol import DiscriminatorCheckpoint, tracked_body_index
-from g1stack.train.adversarial.replay import ReplayBuffer
+from g1stack.train.adversarial.hook import DiscriminatorHook
+from g1stack.train.adversarial.protocol import tracked_body_index
 from g1stack.train.ppo.normalizer import EmpiricalNormalizer
 from g1stack.train.ppo.vec_env import StepResult
 
@@ -38,7 +32,7 @@ FeatureFn = Callable[[Any], np.ndarray]
 """Φ of every env's current robot state: env → (N, feature_dim)."""
 
 
-class AMPReward(DiscriminatorCheckpoint):
+class AMPReward(DiscriminatorHook):
     """The AMP style-reward hook (implements :class:`~g1stack.train.adversarial.protocol.AdversarialReward`).
 
     Args:
@@ -60,23 +54,15 @@ class AMPReward(DiscriminatorCheckpoint):
         device: str | torch.device = "cpu",
         seed: int = 0,
     ) -> None:
+        dim = 2 * data.feature_dim
+        normalizer = EmpiricalNormalizer(dim) if cfg.normalize else None
+        super().__init__(cfg.discriminator, cfg.replay_size, dim, normalizer, device=device, seed=seed)
         self.cfg = cfg
         self.features = features
         self.data = data
-        self.device = torch.device(device)
-        dim = 2 * data.feature_dim
-        normalizer = EmpiricalNormalizer(dim) if cfg.normalize else None
-        self.discriminator = Discriminator(dim, cfg.discriminator, normalizer).to(self.device)
-        self.optimizer = build_optimizer(self.discriminator, cfg.discriminator)
-        self.replay = ReplayBuffer(cfg.replay_size, dim, self.device)
-        self.generator = torch.Generator().manual_seed(seed)
-        self.updates = 0
-        """Discriminator steps taken over the whole run."""
         self._prev: np.ndarray | None = None  # Φ(s_t) of every env. Shape: (N, D)
         self._next: np.ndarray | None = None  # Φ(s_{t+1}) captured before the env's auto-reset. Shape: (N, D)
         self._new = 0  # transitions stored since the last update
-        self._reward_sum = 0.0
-        self._reward_count = 0
 
     # -- per step -------------------------------------------------------------------------------------------------
 
@@ -106,8 +92,7 @@ class AMPReward(DiscriminatorCheckpoint):
             x = x[torch.from_numpy(valid).to(self.device)]
         self.replay.add(x)
         self._new += x.shape[0]
-        self._reward_sum += float(r.sum())
-        self._reward_count += r.size
+        self._count_reward(r)
         self._prev = self.features(env)  # s_t of the next step: after resets and pushes
         self._next = None
         return (self.cfg.style_weight * r).astype(np.float32)
@@ -117,9 +102,8 @@ class AMPReward(DiscriminatorCheckpoint):
     def update(self) -> dict[str, float]:
         """Discriminator steps on data vs replayed policy transitions. Returns the means over the steps."""
         cfg, dcfg = self.cfg, self.cfg.discriminator
-        new = self._new
-        stats = {"reward": self._reward_sum / max(self._reward_count, 1)}
-        self._new, self._reward_sum, self._reward_count = 0, 0.0, 0
+        new, self._new = self._new, 0
+        stats = self._reward_stats()
         if new == 0 or len(self.replay) == 0:
             return stats
         disc = self.discriminator
@@ -140,12 +124,7 @@ class AMPReward(DiscriminatorCheckpoint):
                 d_data = disc.score(z_data)
                 gp = torch.zeros((), device=self.device)
             d_policy = disc.score(z_policy)
-            loss = lsgan_loss(d_data, d_policy) + cfg.grad_penalty_weight * 0.5 * gp
-            if cfg.logit_reg > 0.0:
-                loss = loss + cfg.logit_reg * disc.logit_weight_penalty()
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.optimizer.step()
+            loss = self._step(lsgan_loss(d_data, d_policy) + cfg.grad_penalty_weight * 0.5 * gp, cfg.logit_reg)
             sums["loss"] += loss.item()
             sums["d_data"] += d_data.mean().item()
             sums["d_policy"] += d_policy.mean().item()

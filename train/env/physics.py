@@ -36,7 +36,7 @@ import importlib
 import math
 import os
 import time
-from typing import Protocol, runtime_checkable
+from typing import Protocol, Self, runtime_checkable
 
 import mujoco
 import numpy as np
@@ -221,7 +221,49 @@ def write_model_fields(
             mujoco.mj_setConst(m, scratch)
 
 
-class _StatePhysics:
+class _PhysicsViews:
+    """What every backend's reading side shares: read-only qpos/qvel views of its own arrays and a sensor array
+    behind a read-only view (all written only through ``set_state`` and ``step``, which keep the sensors current),
+    the closed check and the context-manager protocol. Subclasses set ``num_envs``, ``nsensordata`` and ``_closed``
+    and implement ``close``."""
+
+    num_envs: int
+    nsensordata: int
+    _closed: bool
+
+    def _make_views(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """The read-only views of ``qpos`` (num_envs, nq) and ``qvel`` (num_envs, nv), and the zeroed
+        ``_sensordata`` (num_envs, nsensordata) with its read-only view."""
+        self._qpos_ro, self._qvel_ro = qpos.view(), qvel.view()
+        self._qpos_ro.flags.writeable = False
+        self._qvel_ro.flags.writeable = False
+        self._sensordata = np.zeros((self.num_envs, self.nsensordata))
+        self._sensordata_ro = self._sensordata.view()
+        self._sensordata_ro.flags.writeable = False
+
+    def get_qpos(self) -> np.ndarray:
+        """Read-only view of the current qpos. Shape: (num_envs, nq)."""
+        return self._qpos_ro
+
+    def get_qvel(self) -> np.ndarray:
+        """Read-only view of the current qvel. Shape: (num_envs, nv)."""
+        return self._qvel_ro
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"{type(self).__name__} is closed; make a new one")
+
+
+class _StatePhysics(_PhysicsViews):
     """What both CPU backends share: the (N, nstate) state array, its qpos/qvel views, sensors and set_state.
 
     Subclasses implement :meth:`_advance`, which steps every env from ``self._state`` and writes the new state
@@ -259,12 +301,7 @@ class _StatePhysics:
         """FULLPHYSICS state of every env. Shape: (num_envs, nstate)."""
         self._qpos = self._state[:, qpos0 : qpos0 + self.nq]
         self._qvel = self._state[:, qvel0 : qvel0 + self.nv]
-        self._qpos_ro, self._qvel_ro = self._qpos.view(), self._qvel.view()
-        self._qpos_ro.flags.writeable = False  # write through set_state, which also fixes the sensors
-        self._qvel_ro.flags.writeable = False
-        self._sensordata = np.zeros((self.num_envs, self.nsensordata))
-        self._sensordata_ro = self._sensordata.view()
-        self._sensordata_ro.flags.writeable = False
+        self._make_views(self._qpos, self._qvel)  # written through set_state, which also fixes the sensors
         self._ctrl = np.zeros((self.num_envs, self.nu))
         """ctrl of the last step, position targets in rad. Shape: (num_envs, nu)."""
         self._scratch = mujoco.MjData(base)  # evaluates the sensors after set_state
@@ -275,14 +312,6 @@ class _StatePhysics:
         self.set_state(all_ids, np.tile(base.qpos0, (self.num_envs, 1)), np.zeros((self.num_envs, self.nv)))
 
     # -- reading --------------------------------------------------------------------------------------------------
-
-    def get_qpos(self) -> np.ndarray:
-        """Read-only view of the current qpos. Shape: (num_envs, nq)."""
-        return self._qpos_ro
-
-    def get_qvel(self) -> np.ndarray:
-        """Read-only view of the current qvel. Shape: (num_envs, nv)."""
-        return self._qvel_ro
 
     @property
     def sensordata(self) -> np.ndarray:
@@ -349,20 +378,10 @@ class _StatePhysics:
     def close(self) -> None:
         self._closed = True
 
-    def __enter__(self) -> _StatePhysics:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def _advance(self, nstep: int) -> None:
         raise NotImplementedError
 
     # -- checks ---------------------------------------------------------------------------------------------------
-
-    def _check_open(self) -> None:
-        if self._closed:
-            raise RuntimeError(f"{type(self).__name__} is closed; make a new one")
 
     def _check_env_ids(self, env_ids: np.ndarray) -> np.ndarray:
         return _check_env_ids(env_ids, self.num_envs)

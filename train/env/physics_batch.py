@@ -34,7 +34,7 @@ import numpy as np
 from mujoco import batch as mjbatch
 
 from g1stack.train.env.bound_sensors import FIELDS, BoundSensors
-from g1stack.train.env.physics import FULLPHYSICS, _check_array, _check_env_ids, _signature
+from g1stack.train.env.physics import FULLPHYSICS, _check_array, _check_env_ids, _PhysicsViews, _signature
 
 INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION.value)
 """The state a batch row holds: FULLPHYSICS, warm start, ctrl and the other user inputs."""
@@ -48,7 +48,7 @@ def _offset(model: mujoco.MjModel, component: int, spec: int) -> int:
     return mujoco.mj_stateSize(model, spec & (component - 1))
 
 
-class BatchPhysics:
+class BatchPhysics(_PhysicsViews):
     """N envs on ``mujoco.batch.Batch(persistent=True)``; implements :class:`~.physics.BatchedPhysics`.
 
     Args:
@@ -97,12 +97,7 @@ class BatchPhysics:
         """Integration state of every env (the batch's own rows). Shape: (num_envs, nintegration)."""
         self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self._fields = {name: b.bind(name) for name in FIELDS}
-        self._qpos_ro, self._qvel_ro = self._qpos.view(), self._qvel.view()
-        self._qpos_ro.flags.writeable = False  # write through set_state, which also recomputes the fields
-        self._qvel_ro.flags.writeable = False
-        self._sensordata = np.zeros((self.num_envs, self.nsensordata))
-        self._sensordata_ro = self._sensordata.view()
-        self._sensordata_ro.flags.writeable = False
+        self._make_views(self._qpos, self._qvel)  # written through set_state, which also recomputes the fields
         self._last_ctrl = np.zeros((self.num_envs, self.nu))
         """ctrl of the last step (rad); set_state writes it into the rows it resets, as the protocol says."""
         fp = [mujoco.mjtState.mjSTATE_TIME, mujoco.mjtState.mjSTATE_QPOS, mujoco.mjtState.mjSTATE_QVEL,
@@ -140,14 +135,6 @@ class BatchPhysics:
             self._batch.expand(name)[:] = np.asarray(values).reshape(self._batch.expand(name).shape)
 
     # -- reading --------------------------------------------------------------------------------------------------
-
-    def get_qpos(self) -> np.ndarray:
-        """Read-only view of the current qpos. Shape: (num_envs, nq)."""
-        return self._qpos_ro
-
-    def get_qvel(self) -> np.ndarray:
-        """Read-only view of the current qvel. Shape: (num_envs, nv)."""
-        return self._qvel_ro
 
     @property
     def sensordata(self) -> np.ndarray:
@@ -236,13 +223,3 @@ class BatchPhysics:
         """Free the batch (its threads and every MjData)."""
         self._batch = None
         self._closed = True
-
-    def __enter__(self) -> BatchPhysics:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def _check_open(self) -> None:
-        if self._closed:
-            raise RuntimeError("BatchPhysics is closed; make a new one")

@@ -324,22 +324,14 @@ def test_fast_paths_agree_with_the_generic_quaternion_maths_on_random_states() -
     n, b = 64, 5
     rng = np.random.default_rng(20)
     body_pos = rng.normal(size=(2, n, b, 3))
-    ref = make_state(
-        n,
-        root_quat=_unit((n,), 21),
-        body_pos=body_pos[0],
-        body_quat=_unit((n, b), 22),
-        body_lin_vel=np.zeros((n, b, 3)),
-        body_ang_vel=np.zeros((n, b, 3)),
-    )
-    robot = make_state(
-        n,
-        root_quat=_unit((n,), 23),
-        body_pos=body_pos[1],
-        body_quat=_unit((n, b), 24),
-        body_lin_vel=np.zeros((n, b, 3)),
-        body_ang_vel=np.zeros((n, b, 3)),
-    )
+
+    def random_state(k: int, seed: int) -> TrackingState:
+        """Body positions ``body_pos[k]``, root and body orientations drawn with ``seed`` and ``seed + 1``, at rest."""
+        zero = np.zeros((n, b, 3))
+        quats = {"root_quat": _unit((n,), seed), "body_quat": _unit((n, b), seed + 1)}
+        return make_state(n, **quats, body_pos=body_pos[k], body_lin_vel=zero, body_ang_vel=zero)
+
+    ref, robot = random_state(0, 21), random_state(1, 23)
     bodies = TrackedBodies(tuple("abcde"), anchor=2, end_effectors=(0, 4))
     diff = quat_mul(ref.root_quat, robot.root_quat * [1, -1, -1, -1])
     angle = 2 * np.arctan2(np.linalg.norm(diff[:, 1:], axis=1), np.abs(diff[:, 0]))
