@@ -28,7 +28,8 @@ from g1stack.contract.obs_terms import (
 )
 from g1stack.contract.policy_spec import ObsSpec
 from g1stack.deploy import kernels
-from g1stack.deploy.policy_runtime import _fast_obs_program, input_layout, tabulate, tabulated_columns
+from g1stack.deploy.policy_runtime import input_layout, tabulate, tabulated_columns
+from g1stack.deploy.policy_runtime.fast_obs import fast_obs_program
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
 
@@ -83,7 +84,7 @@ def _compiled_raw(term: ObsTermDef, values: dict[str, np.ndarray]) -> np.ndarray
     # leaves it as written.
     places["robot_anchor_quat_w"] = layout["torso_anchor_quat_w"]
     motion = 2 * J + 10
-    program = _fast_obs_program(obs, CTX.default_pos, places, {n: motion + c for n, c in tabulated.items()})
+    program = fast_obs_program(obs, CTX.default_pos, places, {n: motion + c for n, c in tabulated.items()})
     assert program is not None, (
         f"deploy cannot build term {term.name!r}'s compiled form {term.compiled} from its declaration: an op "
         f"kernels.OBS_OPS lacks, or an input input_layout does not place"
@@ -154,7 +155,7 @@ def test_every_op_has_a_kernel_and_every_kernel_a_term() -> None:
         obs = ObsSpec((term_spec(name, num_joints=J, num_actions=A),))
         tabulated, width = tabulated_columns(obs, J, A)
         places = dict(input_layout(J, width), robot_anchor_quat_w=2 * J)
-        program = _fast_obs_program(obs, CTX.default_pos, places, {n: 2 * J + 10 + c for n, c in tabulated.items()})
+        program = fast_obs_program(obs, CTX.default_pos, places, {n: 2 * J + 10 + c for n, c in tabulated.items()})
         assert program is not None, name
         used |= set(program[0][:, 0].tolist())
     assert used == set(kernels.OBS_OPCODES), f"opcodes no term reaches: {sorted(set(kernels.OBS_OPCODES) - used)}"
