@@ -1,48 +1,5 @@
-"""Dynamixel X-series servos (Protocol 2.0) on one serial bus, through the unmodified ROBOTIS dynamixel_sdk.
-
-For hands and grippers: joints outside the G1 RobotSpec, declared in the profile's ``extra_joints``.
-
-Bus traffic per control cycle (SDK calls, one packet each way):
-
-- ``write``: one GroupSyncWrite of Goal_Position (116, 4 bytes) to every servo; no servo answers. Torque_Enable
-  (64, 1 byte) is sync-written only when a joint changes between passive and driven (see below).
-- ``read``: one Sync Read of the 16 bytes 120..135 — Realtime_Tick(120, 2), Moving(122), Moving_Status(123),
-  Present_PWM(124, 2), Present_Current(126, 2), Present_Velocity(128, 4), Present_Position(132, 4) — which every
-  servo answers with its own status packet. The tick is the servo's millisecond clock: a reply whose tick stops
-  advancing is a frozen firmware repeating itself (STALE), which the data alone cannot tell from a still joint.
-- every ``slow_poll_s`` (and at once when a servo raises its alert bit): Sync Reads of 64..70 (Torque_Enable …
-  Hardware_Error_Status) and of Present_Temperature (146).
-
-The replies are collected with the SDK's ``PacketHandler.rxPacket`` one packet at a time rather than with
-``GroupSyncRead.rxPacket``, because the latter gives up at the first missing servo, discards every status error
-byte (so the alert bit is lost), and its per-id ``readRx`` swallows the replies of the servos after a silent one.
-Before each packet the backend sleeps in ``select()`` on the port until bytes arrive: the SDK's own wait is a busy
-loop on a timeout=0 port that holds a core (and the GIL) for the whole round trip.
-
-Commands. A Dynamixel is a position servo with its own PID (Position P/I/D gains in its control table); the
-JointCommand's gains cannot be applied per cycle, so they select a behaviour per joint instead:
-
-- ``kp > 0``: track ``q`` — Goal_Position = q. The magnitudes of kp and kd are ignored; ``dq`` and ``tau`` too.
-- ``kp == 0 and kd > 0`` (the HAL's damping command): hold — Goal_Position follows the last measured position
-  (clamped into the limits), so the servo resists fast motion but yields to a sustained push. This is what
-  deactivate(), a rejected (NaN) command and the deploy layer's damping fallback get.
-- ``kp == 0 and kd == 0`` (JointCommand.zeros, "passive"): Torque_Enable = 0 — the servo goes limp.
-
-Torque is enabled for every servo at activate() (after each goal has been set to the present position, so nothing
-moves) and disabled at deactivate(): a servo has no damping mode, so torque-off *is* its safe state.
-
-Joint ↔ servo convention (``ServoConfig``)::
-
-    θ_servo = (ticks − 2048) · 2π/4096          rad, 0 at the centre tick 2048, 4096 ticks per turn
-    q_joint = direction · scale · θ_servo + zero_offset
-
-so ``zero_offset`` is joint side, like the serial backend's: the joint position at which the servo sits at its
-centre tick (measure it once with the joint at a known pose).
-
-Units (e-Manual X-series control tables): Present_Velocity 0.229 rev/min per unit; Present_Current per model
-(2.69 mA for XM430/XM540, 1 mA for XL330); torque is estimated as current × (stall torque / stall current) at the
-rated voltage — a linear estimate, poor at low currents where friction and no-load current dominate.
-"""
+"""The Dynamixel backend itself: DynamixelBackend drives the servos of one bus through the SDK (configure-time
+checks, torque on/off, the per-cycle Sync Write of goals and Sync Read of the present values, the slow poll)."""
 
 from __future__ import annotations
 
@@ -51,8 +8,8 @@ import os
 import select
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Annotated, ClassVar
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 from dynamixel_sdk import (
@@ -65,253 +22,35 @@ from dynamixel_sdk import (
     PortHandler,
 )
 
-from g1stack.contract.dataclass_io import POSITIVE, Range, check_fields
+from g1stack.hw_drivers.backends.dynamixel.config import DynamixelConfig, ServoConfig
+from g1stack.hw_drivers.backends.dynamixel.control_table import (
+    ADDR_GOAL_POSITION,
+    ADDR_MAX_POSITION_LIMIT,
+    ADDR_OPERATING_MODE,
+    ADDR_PRESENT_TEMPERATURE,
+    ADDR_RETURN_DELAY_TIME,
+    ADDR_TORQUE_ENABLE,
+    CENTRE_TICK,
+    FAST_BLOCK_ADDR,
+    FAST_BLOCK_DTYPE,
+    FAST_BLOCK_LEN,
+    MODEL_BY_NUMBER,
+    MOTOR_ERROR_ALERT,
+    MOTOR_ERROR_TORQUE_LOST,
+    OPERATING_MODE_POSITION,
+    STATUS_BLOCK_ADDR,
+    STATUS_BLOCK_LEN,
+    STATUS_RETURN_ALL,
+    X_SERIES_MODELS,
+    describe_hardware_error,
+)
+from g1stack.hw_drivers.backends.dynamixel.servo_map import ServoMap
 from g1stack.hw_drivers.base import BackendTiming, HardwareBackend, Lifecycle
 from g1stack.hw_drivers.profile import parse_options
 from g1stack.hw_drivers.types import HardwareError, JointCommand, JointFault, JointLimits, RobotState
 
 if TYPE_CHECKING:
     from g1stack.hw_drivers.profile import BackendProfile
-
-# -- X-series control table (Protocol 2.0; identical on XL330, XM430, XM540, e-Manual "Control Table") -------------
-
-ADDR_MODEL_NUMBER = 0  # 2 bytes, R
-ADDR_FIRMWARE_VERSION = 6  # 1, R
-ADDR_ID = 7  # 1, EEPROM
-ADDR_BAUD_RATE = 8  # 1, EEPROM: 0=9600, 1=57600, 2=115200, 3=1M, 4=2M, 5=3M, 6=4M
-ADDR_RETURN_DELAY_TIME = 9  # 1, EEPROM, 2 µs per unit (factory 250 = 500 µs)
-ADDR_DRIVE_MODE = 10  # 1, EEPROM
-ADDR_OPERATING_MODE = 11  # 1, EEPROM
-ADDR_TEMPERATURE_LIMIT = 31  # 1, EEPROM, °C
-ADDR_CURRENT_LIMIT = 38  # 2, EEPROM, current units
-ADDR_VELOCITY_LIMIT = 44  # 4, EEPROM, 0.229 rev/min
-ADDR_MAX_POSITION_LIMIT = 48  # 4, EEPROM, ticks
-ADDR_MIN_POSITION_LIMIT = 52  # 4, EEPROM, ticks
-ADDR_SHUTDOWN = 63  # 1, EEPROM: which Hardware_Error_Status bits turn the torque off
-EEPROM_END = 64
-"""Addresses below this are EEPROM: writable only while Torque_Enable is 0."""
-ADDR_TORQUE_ENABLE = 64  # 1
-ADDR_LED = 65  # 1
-ADDR_STATUS_RETURN_LEVEL = 68  # 1: 0 = answer Ping only, 1 = also Read, 2 = everything
-ADDR_HARDWARE_ERROR_STATUS = 70  # 1, R
-ADDR_GOAL_POSITION = 116  # 4, ticks
-ADDR_REALTIME_TICK = 120  # 2, R, ms, wraps at 32767
-ADDR_PRESENT_CURRENT = 126  # 2, R, signed, current units
-ADDR_PRESENT_VELOCITY = 128  # 4, R, signed, 0.229 rev/min
-ADDR_PRESENT_POSITION = 132  # 4, R, signed, ticks
-ADDR_PRESENT_TEMPERATURE = 146  # 1, R, °C
-
-OPERATING_MODE_POSITION = 3
-"""Position control, one turn (Goal_Position within Min/Max_Position_Limit). The only mode this backend drives."""
-STATUS_RETURN_ALL = 2
-
-FAST_BLOCK_ADDR, FAST_BLOCK_LEN = ADDR_REALTIME_TICK, 16
-"""The per-cycle Sync Read: 120..135."""
-FAST_BLOCK_DTYPE = np.dtype(
-    [("tick", "<u2"), ("moving", "u1"), ("moving_status", "u1"), ("pwm", "<i2"), ("current", "<i2"),
-     ("velocity", "<i4"), ("position", "<i4")]
-)  # fmt: skip
-STATUS_BLOCK_ADDR, STATUS_BLOCK_LEN = ADDR_TORQUE_ENABLE, 7
-"""The slow-poll Sync Read: Torque_Enable(64) … Hardware_Error_Status(70)."""
-
-TICKS_PER_REV = 4096
-CENTRE_TICK = 2048
-RAD_PER_TICK = 2.0 * math.pi / TICKS_PER_REV
-VELOCITY_UNIT_RPM = 0.229
-RAD_S_PER_VELOCITY_UNIT = VELOCITY_UNIT_RPM * 2.0 * math.pi / 60.0
-TICK_WRAP = 32768
-"""Realtime_Tick counts 0..32767 ms."""
-
-# Hardware_Error_Status (70) bits (e-Manual "Shutdown(63)"): the low byte of RobotState.motor_error.
-HW_ERROR_INPUT_VOLTAGE = 0x01
-HW_ERROR_OVERHEATING = 0x04
-HW_ERROR_MOTOR_ENCODER = 0x08
-HW_ERROR_ELECTRICAL_SHOCK = 0x10
-HW_ERROR_OVERLOAD = 0x20
-# Bits this backend adds above the servo's own byte.
-MOTOR_ERROR_ALERT = 0x100
-"""The servo's status packets carry the alert bit (0x80); the low byte holds Hardware_Error_Status once polled."""
-MOTOR_ERROR_TORQUE_LOST = 0x200
-"""A poll found Torque_Enable = 0 on a servo that should be driven (it rebooted: brown-out, or a shutdown)."""
-
-SDK_BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1000000, 1152000,
-                  2000000, 2500000, 3000000, 3500000, 4000000)  # fmt: skip
-"""The rates ``PortHandler.setBaudRate`` accepts (dynamixel_sdk 4.1.0 ``getCFlagBaud``); any other returns False."""
-
-
-@dataclass(frozen=True)
-class ServoModel:
-    """Facts of one X-series model. Source: the model's e-Manual page (``source``), specifications and control
-    table; stall figures at the recommended voltage."""
-
-    name: str
-    model_number: int
-    """Model_Number (address 0)."""
-    current_unit_a: float
-    """A per unit of Present_Current / Goal_Current / Current_Limit."""
-    stall_torque_nm: float
-    stall_current_a: float
-    rated_voltage_v: float
-    no_load_speed_rpm: float
-    source: str
-
-    @property
-    def torque_per_amp(self) -> float:
-        """Output-shaft N·m per A, estimated as stall torque / stall current."""
-        return self.stall_torque_nm / self.stall_current_a
-
-    @property
-    def torque_per_unit(self) -> float:
-        """Output-shaft N·m per Present_Current unit (linear estimate)."""
-        return self.current_unit_a * self.torque_per_amp
-
-    @property
-    def no_load_speed_rad_s(self) -> float:
-        return self.no_load_speed_rpm * 2.0 * math.pi / 60.0
-
-
-X_SERIES_MODELS: dict[str, ServoModel] = {
-    m.name: m
-    for m in (
-        # 4.1 N·m at 12 V, 2.3 A; 46 rev/min; Present_Current 2.69 mA.
-        ServoModel("xm430-w350", 1020, 2.69e-3, 4.1, 2.3, 12.0, 46.0, "https://emanual.robotis.com/docs/en/dxl/x/xm430-w350/"),
-        # 10.6 N·m at 12 V, 4.4 A (2.409 N·m/A); 30 rev/min; 2.69 mA.
-        ServoModel("xm540-w270", 1120, 2.69e-3, 10.6, 4.4, 12.0, 30.0, "https://emanual.robotis.com/docs/en/dxl/x/xm540-w270/"),
-        # 0.52 N·m at 5 V, 1.47 A; 103 rev/min; 1 mA.
-        ServoModel("xl330-m288", 1200, 1.0e-3, 0.52, 1.47, 5.0, 103.0, "https://emanual.robotis.com/docs/en/dxl/x/xl330-m288/"),
-        # 0.215 N·m at 5 V, 1.47 A; 383 rev/min; 1 mA.
-        ServoModel("xl330-m077", 1190, 1.0e-3, 0.215, 1.47, 5.0, 383.0, "https://emanual.robotis.com/docs/en/dxl/x/xl330-m077/"),
-    )
-}  # fmt: skip
-MODEL_BY_NUMBER = {m.model_number: m for m in X_SERIES_MODELS.values()}
-
-
-# -- configuration ---------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ServoConfig:
-    """One servo and the joint it drives."""
-
-    joint: str
-    """Joint name (a profile joint, usually declared in ``extra_joints``)."""
-    id: int
-    """Servo ID on the bus, 0..252."""
-    model: str
-    """A key of X_SERIES_MODELS, e.g. "xl330-m288"; configure() checks it against the servo's Model_Number."""
-    direction: int = 1
-    """+1 or −1: the sign of joint motion for positive servo rotation."""
-    zero_offset: Annotated[float, Range(unit="rad")] = 0.0
-    """Joint position at which the servo sits at its centre tick 2048, rad (m for a linear joint)."""
-    scale: Annotated[float, POSITIVE] = 1.0
-    """Joint units per servo radian (> 0): 1 for a joint on the horn; a gear ratio 1/N; for a linear gripper joint
-    the pinion radius, m/rad (its torque/effort figures are then forces, N)."""
-
-    def __post_init__(self) -> None:
-        model_names = ", ".join(X_SERIES_MODELS)
-        if not 0 <= self.id <= 252:
-            raise ValueError(f"servo {self.joint}: id {self.id} outside 0..252")
-        if self.model not in X_SERIES_MODELS:
-            raise ValueError(f"servo {self.joint}: unknown model {self.model!r}; known: {model_names}")
-        if self.direction not in (1, -1):
-            raise ValueError(f"servo {self.joint}: direction must be 1 or -1, got {self.direction}")
-        check_fields(self, lambda name, message: ValueError(f"servo {self.joint}: {name}: {message}"))
-
-
-@dataclass(frozen=True)
-class DynamixelConfig:
-    """The ``options`` of a dynamixel profile."""
-
-    device: str
-    """Serial port of the bus adapter, e.g. /dev/serial/by-id/usb-FTDI_…-if00-port0 (stable across reboots)."""
-    servos: tuple[ServoConfig, ...]
-    """Every servo on the bus, one per profile joint."""
-    baudrate: int = 1_000_000
-    """Bus rate, baud: one of SDK_BAUD_RATES and the servos' Baud_Rate register (factory default 57600)."""
-    protocol: float = 2.0
-    """Dynamixel protocol version; only 2.0 is supported."""
-    slow_poll_s: Annotated[float, Range(gt=0.0, unit="s")] = 0.5
-    """Period of the torque / hardware-error / temperature poll, s."""
-    max_temperature_c: Annotated[float, Range(unit="°C")] = 70.0
-    """Present_Temperature at or above which a joint is OVER_TEMPERATURE, °C (the XL330's shutdown limit is 70)."""
-    latency_budget_s: Annotated[float, Range(ge=0.0, unit="s")] = 0.0
-    """Host-side receive latency to allow for on top of the wire time when checking read_timeout_s, s (an FTDI
-    adapter adds up to its latency_timer: 16 ms by default, 1 ms after ``echo 1 > …/latency_timer``)."""
-
-    def __post_init__(self) -> None:
-        if self.protocol != 2.0:
-            raise ValueError(f"protocol {self.protocol}: only Dynamixel Protocol 2.0 is supported")
-        if self.baudrate not in SDK_BAUD_RATES:
-            raise ValueError(f"baudrate {self.baudrate} is not one the dynamixel_sdk accepts: {SDK_BAUD_RATES}")
-        if not self.servos:
-            raise ValueError("servos: at least one servo is needed")
-        ids = [s.id for s in self.servos]
-        joints = [s.joint for s in self.servos]
-        for what, values in (("id", ids), ("joint", joints)):
-            dupes = sorted({v for v in values if values.count(v) > 1}, key=str)
-            if dupes:
-                raise ValueError(f"servos: duplicate {what}(s) {dupes}")
-        check_fields(self)
-
-
-# -- unit conversion -------------------------------------------------------------------------------------------
-
-
-@dataclass(eq=False)
-class ServoMap:
-    """Joint ↔ servo units for a bus, vectorised. Shapes: (num_servos,), in the backend's joint order."""
-
-    direction: np.ndarray
-    scale: np.ndarray
-    zero_offset: np.ndarray
-    """Joint position at the centre tick, rad (m)."""
-    torque_per_unit: np.ndarray
-    """Output-shaft N·m per Present_Current unit."""
-    _gain: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        self._gain = self.direction * self.scale  # joint units per servo rad, signed
-
-    @classmethod
-    def from_servos(cls, servos: tuple[ServoConfig, ...]) -> ServoMap:
-        return cls(
-            direction=np.array([s.direction for s in servos], dtype=np.float64),
-            scale=np.array([s.scale for s in servos], dtype=np.float64),
-            zero_offset=np.array([s.zero_offset for s in servos], dtype=np.float64),
-            torque_per_unit=np.array([X_SERIES_MODELS[s.model].torque_per_unit for s in servos]),
-        )
-
-    def ticks(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Joint position (rad or m) → servo position, fractional ticks (round before sending)."""
-        out = np.subtract(q, self.zero_offset, out=out)
-        out /= self._gain
-        out /= RAD_PER_TICK
-        out += CENTRE_TICK
-        return out
-
-    def position(self, ticks: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Servo ticks (Present_Position / Goal_Position) → joint position."""
-        out = np.subtract(ticks, CENTRE_TICK, out=out, dtype=np.float64)
-        out *= RAD_PER_TICK
-        out *= self._gain
-        out += self.zero_offset
-        return out
-
-    def velocity(self, units: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Present_Velocity units (0.229 rev/min) → joint velocity (rad/s or m/s)."""
-        out = np.multiply(units, RAD_S_PER_VELOCITY_UNIT, out=out, dtype=np.float64)
-        out *= self._gain
-        return out
-
-    def torque(self, units: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Present_Current units → estimated joint torque (N·m, or N for a linear joint)."""
-        out = np.multiply(units, self.torque_per_unit, out=out, dtype=np.float64)
-        out *= self.direction
-        out /= self.scale
-        return out
-
-
-# -- the backend -----------------------------------------------------------------------------------------------
 
 
 @dataclass(eq=False)
@@ -342,7 +81,8 @@ class _Replies:
 
     def usable(self) -> np.ndarray:
         """Servos whose reply carries valid data. Shape: (num_servos,), bool."""
-        return self.got & ~self.bad & ((self.err & 0x7F) == 0)
+        usable: np.ndarray = self.got & ~self.bad & ((self.err & 0x7F) == 0)
+        return usable
 
 
 CONFIGURE_TRIES = 3
@@ -466,15 +206,17 @@ class DynamixelBackend(HardwareBackend):
 
     def _ping(self, i: int) -> tuple[int, int, int]:
         """(model number, comm result, error byte) — the SDK's ping, without its busy wait."""
-        assert self._ph is not None
+        ph = self._ph
+        assert ph is not None
         packet = [0xFF, 0xFF, 0xFD, 0x00, self.ids[i], 3, 0, INST_PING, 0, 0]
-        rx, comm, error = self._exchange(i, lambda: self._ph.txPacket(self._port, packet))
+        rx, comm, error = self._exchange(i, lambda: ph.txPacket(self._port, packet))
         return (rx[9] | rx[10] << 8 if comm == COMM_SUCCESS and len(rx) >= 11 else 0), comm, error
 
     def _read_item(self, i: int, address: int, length: int) -> bytes:
         """One servo's bytes at ``address`` (Read, with reply); HardwareError naming the servo on failure."""
-        assert self._ph is not None
-        rx, comm, error = self._exchange(i, lambda: self._ph.readTx(self._port, self.ids[i], address, length))
+        ph = self._ph
+        assert ph is not None
+        rx, comm, error = self._exchange(i, lambda: ph.readTx(self._port, self.ids[i], address, length))
         data = rx[9 : 9 + length]
         if comm != COMM_SUCCESS or error & 0x7F or len(data) != length:
             raise HardwareError(
@@ -483,9 +225,10 @@ class DynamixelBackend(HardwareBackend):
         return bytes(data)
 
     def _write_item(self, i: int, address: int, data: bytes) -> None:
-        assert self._ph is not None
+        ph = self._ph
+        assert ph is not None
         _, comm, error = self._exchange(
-            i, lambda: self._ph.writeTxOnly(self._port, self.ids[i], address, len(data), list(data))
+            i, lambda: ph.writeTxOnly(self._port, self.ids[i], address, len(data), list(data))
         )
         if comm != COMM_SUCCESS or error & 0x7F:
             raise HardwareError(
@@ -562,6 +305,7 @@ class DynamixelBackend(HardwareBackend):
         finally:
             port.is_using = False
         if comm != COMM_SUCCESS:
+            assert self._ph is not None  # opened with the port
             raise HardwareError(f"dynamixel: {what} Sync Write failed: {self._ph.getTxRxResult(comm)}")
 
     # -- lifecycle hooks -----------------------------------------------------------------------------------------
@@ -726,6 +470,7 @@ class DynamixelBackend(HardwareBackend):
         self._goal_bytes[:] = self._goal_ticks
         raw = self._goal_bytes.tobytes()
         group = self._goal_write
+        assert group is not None  # made at configure()
         for i, sid in enumerate(self.ids):
             group.changeParam(sid, raw[4 * i : 4 * i + 4])
         self._tx(group, "Goal_Position")
@@ -733,6 +478,7 @@ class DynamixelBackend(HardwareBackend):
     def _send_torque(self, on: np.ndarray) -> None:
         """Sync-write Torque_Enable = on[i] to every servo."""
         group = self._torque_write
+        assert group is not None  # made at configure()
         for i, sid in enumerate(self.ids):
             group.changeParam(sid, [int(on[i])])
         self._tx(group, "Torque_Enable")
@@ -826,12 +572,3 @@ class DynamixelBackend(HardwareBackend):
             self._torque_on &= ~lost  # what the servo really has: no later torque write turns it back on
         self._collect(self._temp_read, 1, self._temp, count=False)
         np.copyto(state.temperature, self._temp.raw[:, 0], where=self._temp.usable())
-
-
-def describe_hardware_error(bits: int) -> str:
-    """Hardware_Error_Status bits in words (e-Manual, Shutdown(63))."""
-    names = [(HW_ERROR_INPUT_VOLTAGE, "input voltage"), (HW_ERROR_OVERHEATING, "overheating"),
-             (HW_ERROR_MOTOR_ENCODER, "motor encoder"), (HW_ERROR_ELECTRICAL_SHOCK, "electrical shock"),
-             (HW_ERROR_OVERLOAD, "overload")]  # fmt: skip
-    found = [name for bit, name in names if bits & bit]
-    return ", ".join(found) if found else "unknown bits"

@@ -1,219 +1,30 @@
-"""CAN backend: MIT-protocol motors (bgkatz firmware, CubeMars AK, Damiao DM) over python-can.
-
-One command frame per motor per ``write()``; every motor answers every frame with one reply, and ``read()``
-collects those replies from the bus receive queue (one receive path: no Notifier thread). Frames are built and
-parsed by :mod:`g1stack.hw_drivers.codecs.mit_can`; this module owns the joint ↔ motor mapping, the bus, the
-per-motor bookkeeping and the fault detection.
-
-Joint ↔ motor, per motor (d = direction ±1, q0 = zero_offset rad joint side, g = gear_ratio motor turns per joint
-turn; τ_joint = d·g·τ_motor follows from power balance, τ·ω equal on both sides)::
-
-    p_m  = d·(q − q0)·g          q   = d·p_m/g + q0
-    v_m  = d·dq·g                dq  = d·v_m/g
-    t_m  = d·tau/g               tau = d·g·t_m
-    kp_m = kp/g²                 kd_m = kd/g²
-
-The gains: the motor applies t_m = kp_m·(p*_m − p_m) = kp_m·d·g·(q* − q); on the joint that is
-τ = d·g·t_m = kp_m·g²·(q* − q), so kp_joint = g²·kp_motor (and kd likewise, with v_m = d·g·dq).
-
-Detection on replies. MIT frames carry no checksum of their own (CAN's 15-bit CRC guards the wire and the
-controller drops bad frames, which python-can may report as error frames: counted in ``health.crc_errors``).
-What the backend can detect: a reply on an unexpected (arbitration id, byte-0 id) pair (``malformed_frames``,
-unattributed; that motor then times out), a wrong length for the motor's layout, a position code at the edge of
-the motor's range (saturated: the true position is unknown), a position outside the joint's limits by more than
-``position_margin`` (a corrupted field or a wrong zero offset), byte-identical repeats of the previous reply
-(a frozen motor, ``stale_on_repeat``) and missing replies (TIMEOUT). What it cannot detect: a corrupted value that
-still lands in the plausible range, or a reply that answers an earlier command (the protocol has no sequence
-number: a reply that misses its read is discarded if it is still queued when the next command goes out, but one
-that arrives during the next read is indistinguishable from the answer to the next command, so a motor that
-answers consistently late shows TIMEOUT when the delay starts and then a state that lags by the delay; counting
-frames cannot help, since "delayed" and "one reply lost" look alike without a sequence number).
-"""
+"""The CAN backend itself: CanMitBackend sends one MIT command frame per motor per write() and collects the
+replies in read() (one receive path, no Notifier thread), with the per-motor bookkeeping and fault detection of the
+package docstring."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Annotated, Any
+from collections.abc import Callable
 
 import can
 import numpy as np
 
-from g1stack.contract.dataclass_io import POSITIVE, Range, check_fields
+from g1stack.hw_drivers.backends.can_mit.addressing import reply_keys, resolve_layout
+from g1stack.hw_drivers.backends.can_mit.config import (
+    AK_TEMP_RANGE,
+    DAMIAO_FAULT_MIN,
+    MAX_STANDARD_ID,
+    MOTOR_DISABLED_WHILE_ACTIVE,
+    REPLY_LENGTH,
+    CanMitConfig,
+    MotorConfig,
+)
+from g1stack.hw_drivers.backends.joint_map import JointMotorMap
 from g1stack.hw_drivers.base import BackendTiming, HardwareBackend, Lifecycle
 from g1stack.hw_drivers.codecs import mit_can as mit
 from g1stack.hw_drivers.profile import BackendProfile, parse_options
 from g1stack.hw_drivers.types import HardwareError, JointCommand, JointFault, JointLimits, RobotState
-
-REPLY_LAYOUTS = ("auto", "plain", "ak", "damiao")
-"""How a motor's reply bytes 6–7 and its byte-0 id are laid out (see :class:`MotorConfig.reply_layout`)."""
-
-REPLY_LENGTH = {"plain": mit.REPLY_MIN_SIZE, "ak": mit.REPLY_MAX_SIZE, "damiao": mit.REPLY_MAX_SIZE}
-"""Shortest reply accepted per layout, bytes (plain accepts 6–8 and ignores bytes 6–7)."""
-
-AK_TEMP_RANGE = (-20.0, 127.0)
-"""°C mapped onto the 8-bit temperature byte of AK 8-byte replies (canmotorlib C_MIN/C_MAX)."""
-
-DAMIAO_ENABLED = 0x1
-"""Damiao state nibble: 0 = disabled, 1 = enabled, 8…E = faults (over/under-voltage, over-current, over-temperature,
-communication loss, overload)."""
-
-DAMIAO_FAULT_MIN = 0x8
-MOTOR_DISABLED_WHILE_ACTIVE = 0x100
-"""Synthetic ``motor_error`` bit (not a motor code): a Damiao reports itself disabled while the backend drives it
-(it rebooted or dropped out of enable and applies no torque)."""
-
-MAX_STANDARD_ID = 0x7FF
-
-
-@dataclass(frozen=True)
-class MotorConfig:
-    """One motor on the bus and the joint it drives."""
-
-    joint: str
-    """The joint this motor drives (one of the profile's joints)."""
-    can_id: int
-    """Standard (11-bit) arbitration id the motor's commands go to, 0…0x7FF; the motor puts its low 8 bits (Damiao:
-    low 4 bits) in byte 0 of every reply."""
-    model: str
-    """Motor model / firmware whose ranges scale the frames: a ``mit_can.MOTOR_RANGES`` name (``"ak10-9-v1.1"``,
-    ``"dm8009"``, ``"mit-classic"`` …). Must equal the motor's own flash/register values."""
-    direction: int = 1
-    """+1 or −1: the sign between joint and motor angle (mounting, mirrored limbs, the vendor AXIS_DIRECTION)."""
-    zero_offset: Annotated[float, Range(unit="rad")] = 0.0
-    """Joint position at which the motor reads zero, rad (joint side)."""
-    gear_ratio: Annotated[float, POSITIVE] = 1.0
-    """Motor turns per joint turn beyond the motor's own output (a belt, a linkage), > 0. The model's ranges are the
-    motor output's; the joint sees ±P/g rad, ±V/g rad/s, ±T·g N·m, kp up to g²·KP_MAX."""
-    reply_id: int | None = None
-    """Arbitration id of this motor's replies; None: the bus's ``host_id`` (bgkatz CAN_MASTER, CubeMars). Damiao
-    motors answer on their MST_ID register."""
-    reply_timeout_s: Annotated[float | None, Range(gt=0.0, unit="s")] = None
-    """How long read() waits for this motor's reply, s; None: ``timing.read_timeout_s``. A read waits for the
-    longest timeout among the motors it still awaits."""
-    reply_layout: str = "auto"
-    """``"plain"`` (6 bytes: id, p, v, t), ``"ak"`` (8 bytes: + temperature byte, error byte), ``"damiao"``
-    (ERR·ID in byte 0, + T_MOS °C, T_rotor °C) or ``"auto"`` (damiao for DM models, ak for AK10-9 V1.1, else plain)."""
-
-    def __post_init__(self) -> None:
-        who = f"motor {self.joint!r} (can_id {self.can_id})"
-        if isinstance(self.can_id, bool) or not isinstance(self.can_id, int) or not 0 <= self.can_id <= MAX_STANDARD_ID:
-            raise ValueError(f"{who}: can_id must be a standard id 0…0x7FF")
-        if self.direction not in (1, -1) or isinstance(self.direction, bool):
-            raise ValueError(f"{who}: direction must be +1 or -1, got {self.direction!r}")
-        check_fields(self, lambda name, message: ValueError(f"{who}: {name}: {message}"))
-        if self.reply_id is not None and not 0 <= self.reply_id <= MAX_STANDARD_ID:
-            raise ValueError(f"{who}: reply_id must be a standard id 0…0x7FF")
-        if self.reply_layout not in REPLY_LAYOUTS:
-            raise ValueError(f"{who}: reply_layout must be one of {REPLY_LAYOUTS}, got {self.reply_layout!r}")
-
-
-_BUS_KEYS = frozenset({"interface", "channel", "bitrate", "can_filters", "receive_own_messages"})
-"""``can.Bus`` keywords the backend sets itself (not allowed in ``bus_options``)."""
-
-
-@dataclass(frozen=True)
-class CanMitConfig:
-    """The ``options`` of a ``backend: can`` profile."""
-
-    motors: tuple[MotorConfig, ...]
-    """One entry per joint of the profile."""
-    interface: str = "virtual"
-    """python-can interface: ``"socketcan"`` for real buses (and vcan), ``"virtual"`` for the in-process test bus."""
-    channel: str = "can0"
-    """python-can channel: the SocketCAN device (``can0``, ``vcan0``) or any name for ``virtual``."""
-    bitrate: Annotated[int, Range(ge=1, unit="bit/s")] = 1_000_000
-    """bit/s, handed to python-can. SocketCAN ignores it: set it with ``ip link set can0 type can bitrate 1000000``."""
-    bus_options: dict[str, Any] = field(default_factory=dict)
-    """Further keyword arguments of ``can.Bus`` for the interface, e.g. ``{host: 127.0.0.1, port: 29536, tcp_tune:
-    true}`` for ``interface: socketcand`` (a socketcand daemon serving the bus over TCP; the simulated motors of
-    ``bench hw``'s device process are served so)."""
-    host_id: int = 0
-    """Arbitration id replies come back on unless a motor has its own ``reply_id`` (bgkatz CAN_MASTER = 0)."""
-    enable_timeout_s: Annotated[float, Range(gt=0.0, unit="s")] = 0.1
-    """How long activate()/deactivate()/set_zero() wait for each round of replies, s."""
-    enable_attempts: Annotated[int, Range(ge=1)] = 3
-    """Rounds of enter-motor-mode sent to motors that have not answered before activate() gives up."""
-    send_timeout_s: Annotated[float, Range(gt=0.0, unit="s")] = 0.001
-    """How long one frame may wait for room in the transmit queue, s (a full queue means a bus problem)."""
-    position_margin: Annotated[float, Range(ge=0.0, unit="rad")] = 0.5
-    """A reply whose joint position lies further than this outside the joint limits is discarded as MALFORMED, rad."""
-    stale_on_repeat: bool = True
-    """A reply byte-identical to the motor's previous one brings no fresh data (its joint turns STALE after
-    ``stale_after_s``): how a frozen motor shows. Real current and encoder noise make exact repeats rare while a
-    motor is enabled; turn off for motors that report noiseless values."""
-    max_temperature_c: Annotated[float | None, Range(unit="°C")] = None
-    """Joints whose motor reports more than this are OVER_TEMPERATURE, °C (None: not checked)."""
-    poll_when_inactive: bool = True
-    """read() while INACTIVE sends each motor a zero-gain, zero-torque command to get its state (the motors are in
-    menu mode / disabled and apply nothing; one left enabled by an earlier session goes limp)."""
-
-    def __post_init__(self) -> None:
-        if not self.motors:
-            raise ValueError("motors: at least one motor is needed")
-        if not 0 <= self.host_id <= MAX_STANDARD_ID:
-            raise ValueError("host_id must be a standard id 0…0x7FF")
-        check_fields(self)
-        taken = sorted(set(self.bus_options) & _BUS_KEYS)
-        if taken:
-            raise ValueError(f"bus_options: {taken} are the backend's (interface, channel and bitrate have own keys)")
-
-
-def joint_to_motor(
-    q: Any, dq: Any, kp: Any, kd: Any, tau: Any, *, direction: Any, zero_offset: Any, gear_ratio: Any
-) -> tuple[Any, Any, Any, Any, Any]:
-    """Joint-side command → motor side (p rad, v rad/s, kp N·m/rad, kd N·m·s/rad, t N·m); floats or arrays.
-
-    p = d·(q − q0)·g, v = d·g·dq, kp/g², kd/g², t = d·tau/g (module docstring).
-    """
-    dg = direction * gear_ratio
-    g2 = gear_ratio * gear_ratio
-    return dg * (q - zero_offset), dg * dq, kp / g2, kd / g2, direction * tau / gear_ratio
-
-
-def motor_to_joint(
-    p: Any, v: Any, t: Any, *, direction: Any, zero_offset: Any, gear_ratio: Any
-) -> tuple[Any, Any, Any]:
-    """Motor-side state → joint side (q rad, dq rad/s, tau N·m): q = d·p/g + q0, dq = d·v/g, tau = d·g·t."""
-    return direction * p / gear_ratio + zero_offset, direction * v / gear_ratio, direction * gear_ratio * t
-
-
-def resolve_layout(motor: MotorConfig, ranges: mit.MotorRanges) -> str:
-    """The reply layout of ``motor`` ("plain", "ak" or "damiao"), ``"auto"`` resolved from its model."""
-    if motor.reply_layout != "auto":
-        return motor.reply_layout
-    if ranges.err_in_id_byte:
-        return "damiao"
-    return "ak" if ranges.name == "ak10-9-v1.1" else "plain"
-
-
-def reply_id_byte(motor: MotorConfig, ranges: mit.MotorRanges) -> int:
-    """The id the motor puts in reply byte 0 (Damiao: its low nibble, under ERR in the high one)."""
-    return motor.can_id & (0x0F if ranges.err_in_id_byte else 0xFF)
-
-
-def reply_keys(motors: tuple[MotorConfig, ...], host_id: int) -> dict[int, int]:
-    """(reply arbitration id << 8 | byte 0) → motor index, for every byte 0 a motor's reply can carry.
-
-    Raises HardwareError when two motors' replies could not be told apart, naming both entries.
-    """
-    keys: dict[int, int] = {}
-    for i, motor in enumerate(motors):
-        ranges = mit.motor_ranges(motor.model)
-        arb = host_id if motor.reply_id is None else motor.reply_id
-        ident = reply_id_byte(motor, ranges)
-        heads = [err << 4 | ident for err in range(16)] if ranges.err_in_id_byte else [ident]
-        for head in heads:
-            key = arb << 8 | head
-            if key in keys:
-                other = motors[keys[key]]
-                raise HardwareError(
-                    f"motors[{keys[key]}] ({other.joint}, can_id {other.can_id}) and motors[{i}] ({motor.joint}, "
-                    f"can_id {motor.can_id}) both reply on id 0x{arb:X} with byte 0 = 0x{head:02X}: give one its own "
-                    "reply_id (Damiao MST_ID) or ids that differ in the bits the reply carries"
-                )
-            keys[key] = i
-    return keys
 
 
 class CanMitBackend(HardwareBackend):
@@ -340,16 +151,15 @@ class CanMitBackend(HardwareBackend):
         self._min_len = tuple(REPLY_LENGTH[lay] for lay in layouts)
         d = np.array([m.direction for m in motors], dtype=np.float64)
         g = np.array([m.gear_ratio for m in motors], dtype=np.float64)
-        self._off = np.array([m.zero_offset for m in motors], dtype=np.float64)
-        self._dir_g, self._dir_over_g, self._inv_g2 = d * g, d / g, 1.0 / (g * g)
+        self.joint_map = JointMotorMap(d, np.array([m.zero_offset for m in motors], dtype=np.float64), g)
+        """Joint ↔ motor (direction, zero offset, gear ratio), joint order."""
         p_min = np.array([r.p_min for r in ranges])
         p_max = np.array([r.p_max for r in ranges])
         lim = self.limits
         # The joint range must map inside the motor's representable positions, clear of the two edge codes that
         # the reader rejects as saturated.
         edge = 2.0 * np.array([r.quantum("p") for r in ranges])
-        a, b = d * (lim.lower - self._off) * g, d * (lim.upper - self._off) * g
-        lo_m, hi_m = np.minimum(a, b), np.maximum(a, b)
+        lo_m, hi_m = self.joint_map.range_to_motor(lim.lower, lim.upper)
         outside = (lo_m < p_min + edge) | (hi_m > p_max - edge)
         if outside.any():
             bad = [
@@ -464,12 +274,12 @@ class CanMitBackend(HardwareBackend):
         np.clip(cmd.kd, 0.0, lim.kd_max, out=kd)
         np.clip(cmd.tau, -self._tau_max, self._tau_max, out=tau)
         # Joint → motor, in place: p = d·(q − q0)·g, v = d·g·dq, kp/g², kd/g², t = d·tau/g.
-        q -= self._off
-        q *= self._dir_g
-        dq *= self._dir_g
-        kp *= self._inv_g2
-        kd *= self._inv_g2
-        tau *= self._dir_over_g
+        m = self.joint_map
+        m.position_to_motor(q, out=q)
+        m.velocity_to_motor(dq, out=dq)
+        m.gain_to_motor(kp, out=kp)
+        m.gain_to_motor(kd, out=kd)
+        m.torque_to_motor(tau, out=tau)
         clamped = self._codec_clamped
         self._send_commands(q, dq, kp, kd, tau, clamped)
         if clamped.any():
@@ -479,7 +289,9 @@ class CanMitBackend(HardwareBackend):
             if not result.clamped:
                 result.clamped = True
                 self.health.clamped_commands += 1
-            np.logical_or(result.clamped_joints, clamped, out=result.clamped_joints)
+            joints = result.clamped_joints
+            assert joints is not None  # the template allocates it
+            np.logical_or(joints, clamped, out=joints)
 
     def _send_commands(
         self, p: np.ndarray, v: np.ndarray, kp: np.ndarray, kd: np.ndarray, t: np.ndarray, clamped: np.ndarray
@@ -514,14 +326,13 @@ class CanMitBackend(HardwareBackend):
     def _send_idle(self, mask: np.ndarray) -> None:
         """A zero-gain, zero-torque command (inert in any motor mode) to the motors in ``mask``."""
         p = self._sq
-        np.subtract(self._idle_q, self._off, out=p)
-        p *= self._dir_g
-        self._send_frames(mask, lambda i: mit.encode_command(self._ranges[i], p[i], 0.0, 0.0, 0.0, 0.0).frame)
+        self.joint_map.position_to_motor(self._idle_q, out=p)
+        self._send_frames(mask, lambda i: mit.encode_command(self._ranges[i], float(p[i]), 0.0, 0.0, 0.0, 0.0).frame)
 
     def _send_special(self, frame: mit.MitSpecial, mask: np.ndarray) -> None:
         self._send_frames(mask, lambda i: bytes(frame))
 
-    def _send_frames(self, mask: np.ndarray, frame_of) -> None:
+    def _send_frames(self, mask: np.ndarray, frame_of: Callable[[int], bytes]) -> None:
         bus = self._bus()
         for i in np.flatnonzero(mask):
             msg = self._msgs[i]
@@ -642,10 +453,7 @@ class CanMitBackend(HardwareBackend):
         got, bad, new, health = self._got, self._bad, self._new, self.health
         q, dq, tau, mask = self._sq, self._sdq, self._stau, self._mask
         # Motor → joint: q = d·p/g + q0, dq = d·v/g, tau = d·g·t.
-        np.multiply(self._p, self._dir_over_g, out=q)
-        q += self._off
-        np.multiply(self._v, self._dir_over_g, out=dq)
-        np.multiply(self._t, self._dir_g, out=tau)
+        self.joint_map.state_to_joint(self._p, self._v, self._t, q, dq, tau)
         # Plausibility: a position far outside the joint's limits is a corrupted field or a wrong zero offset.
         np.less(q, self._q_plaus_lo, out=mask)
         mask |= q > self._q_plaus_hi
