@@ -120,6 +120,7 @@ def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int 
     tick._transition("stand", time.monotonic(), cause="bench")
     tick._transition("run", time.monotonic(), cause="bench")
     assert machine.mode is Mode.RUN
+    kernels.install_codec_kernel()  # the daemon's encode path: compiled where numba is available
     codec = LowCmdCodec.for_robot(robot)
     clock = time.perf_counter_ns
     feed = {runtime.spec.onnx_input_name: runtime.obs.copy()}

@@ -267,6 +267,9 @@ class Daemon:
         (self.session_dir / "config.yaml").write_text(yaml.safe_dump(cfg.as_dict(), sort_keys=False))
         log.info("session folder: %.0f MiB free", free_mb)
         log.info("session %s: %s", cfg.name, self.session_dir)
+        from g1stack.deploy.kernels import install_codec_kernel  # the writer's LowCmd_ encode, before any backend
+
+        log.info("LowCmd_ encode: %s", "compiled" if install_codec_kernel() else "numpy (numba is not installed)")
         if self.backend is None:
             self.backend = self._build_backend()
         backend = self.backend

@@ -8,6 +8,10 @@ compares every output exactly.
 from __future__ import annotations
 
 import dataclasses
+import shutil
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -162,7 +166,7 @@ def test_history_longer_than_one_frame_keeps_the_obsbuilder(tmp_path: Path) -> N
 def _layers(config: SafetyConfig) -> tuple[SafetyLayer, SafetyLayer]:
     limits = JointLimits.from_robot_spec(ROBOT)
     fast, ref = SafetyLayer(config, limits, ROBOT), SafetyLayer(config, limits, ROBOT)
-    ref._screen_flags = ref._filter_flags = -1  # numpy screen and filter
+    ref._fast.screen_flags = ref._fast.filter_flags = -1  # numpy screen and filter
     return fast, ref
 
 
@@ -310,6 +314,55 @@ def test_compiled_encode_is_byte_exact(slots: object) -> None:
         hg.install_encode_kernel(*saved) if saved is not None else hg.install_encode_kernel(None)
 
 
+def test_importing_deploy_leaves_the_codec_on_numpy_until_install_codec_kernel() -> None:
+    # In a fresh interpreter: importing the deploy tick's modules patches nothing; the explicit install does.
+    code = (
+        "from g1stack.hw_drivers.codecs import unitree_hg as hg\n"
+        "from g1stack.deploy import bench, daemon, kernels, loop, monitors, policy_runtime, safety, writer_process\n"
+        "assert hg._ENCODE_KERNEL is None, 'importing deploy installed the codec kernel'\n"
+        "codec = hg.LowCmdCodec()\n"
+        "numpy_frame = bytes(codec.encode(0.5, -1.0, 2.0, 30.0, 1.5, mode_machine=5))\n"
+        "assert kernels.install_codec_kernel() is True\n"
+        "run, table = hg._ENCODE_KERNEL\n"
+        "assert run is kernels.lowcmd_encode and run.signatures, 'installed, compiled before the first encode'\n"
+        "assert (table == kernels.CRC32_TABLE).all()\n"
+        "assert bytes(codec.encode(0.5, -1.0, 2.0, 30.0, 1.5, mode_machine=5)) == numpy_frame\n"
+        "print('ok')\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False, timeout=300)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr
+
+
+def test_install_codec_kernel_gives_every_codec_the_compiled_encode(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(hg, "_ENCODE_KERNEL", None)  # numpy only; restored after the test
+    calls: list[int] = []
+    codec = hg.LowCmdCodec.for_robot(ROBOT)
+    q = np.linspace(-1.0, 1.0, codec.num_joints)
+    assert kernels.install_codec_kernel() is True
+    run, table = hg._ENCODE_KERNEL
+    assert run is kernels.lowcmd_encode
+    hg.install_encode_kernel(lambda *a: calls.append(1) or run(*a), table)  # the same kernel, counted
+    frame = bytes(codec.encode(q, q, q, q, q, mode_machine=5))
+    assert calls == [1]
+    hg.install_encode_kernel(None)
+    assert bytes(codec.encode(q, q, q, q, q, mode_machine=5)) == frame and calls == [1]
+
+
+def test_the_daemon_installs_the_codec_kernel_at_start(monkeypatch: pytest.MonkeyPatch) -> None:
+    from .test_daemon_isolation import make_daemon
+    from .test_loop import FakeBackend
+
+    monkeypatch.setattr(hg, "_ENCODE_KERNEL", None)
+    folder = Path(tempfile.mkdtemp(prefix="g1s-kern-"))  # short: the control socket's path must stay < 108 bytes
+    daemon = make_daemon(folder, FakeBackend())
+    try:
+        daemon.start()
+        assert hg._ENCODE_KERNEL is not None and hg._ENCODE_KERNEL[0] is kernels.lowcmd_encode
+    finally:
+        daemon.shutdown(reason="test end")
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def test_kernels_are_compiled_before_the_first_tick(tmp_path: Path) -> None:
     # warm_up compiles (or loads) one signature per kernel for the tick's argument types; a tick adds none.
     kernels.warm_up()
@@ -386,7 +439,8 @@ def test_check_and_filter_equals_check_then_filter(config: SafetyConfig, monkeyp
             for name in ("q", "dq", "kp", "kd", "tau"):
                 _assert_same_bits(getattr(a, name), getattr(b, name))
         _assert_same_bits(fast._prev, ref._prev)
-        assert (fast._seq_repeats, fast._unhealthy) == (ref._seq_repeats, ref._unhealthy)
+        counted = (fast._counters.seq_repeats, fast._counters.unhealthy)
+        assert counted == (ref._counters.seq_repeats, ref._counters.unhealthy)
     assert fast.filter_stats == ref.filter_stats
     assert fast.first_trip is not None and fast.first_trip.reason == ref.first_trip.reason
     # Every outcome of the fused call happened: screen failed (0), filter declined (1), both passed (2).
