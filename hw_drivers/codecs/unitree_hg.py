@@ -479,8 +479,9 @@ _ENCODE_KERNEL: tuple[Callable[..., bool], np.ndarray] | None = None
 
 
 def install_encode_kernel(kernel: Callable[..., bool] | None, crc_table: np.ndarray | None = None) -> None:
-    """Give every LowCmdCodec a compiled encode path (``g1stack.deploy.kernels`` installs its numba kernel on
-    import; ``None`` removes it). The codecs themselves stay numpy + stdlib: this is how deploy plugs in a kernel.
+    """Give every LowCmdCodec a compiled encode path (``g1stack.deploy.kernels.install_codec_kernel`` installs its
+    numba kernel: the daemon calls it at start-up; ``None`` removes it). Until then every codec encodes with numpy.
+    The codecs themselves stay numpy + stdlib: this is how deploy plugs in a kernel.
 
     ``kernel(q, dq, tau, kp, kd, slots, mode, head, words, floats, crc_table) -> bool`` must write exactly the
     bytes the numpy path writes (see ``g1stack.deploy.kernels.lowcmd_encode``) and return False, with the CRC word
