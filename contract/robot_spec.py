@@ -8,7 +8,7 @@ scales and the default pose. Arrays are exposed in that canonical order, shape `
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Annotated
+from typing import Annotated, overload
 
 import numpy as np
 
@@ -57,6 +57,28 @@ class JointSpec:
                 raise ValueError(f"joint {self.name!r}: {label} must be positive, got {getattr(self, label)}")
         if self.sdk_index < 0:
             raise ValueError(f"joint {self.name!r}: sdk_index must be >= 0")
+
+
+class _JointArray:
+    """A RobotSpec attribute read like a property: the JointSpec field of the same name over every joint, canonical
+    order, as a fresh read-only float64 array. Shape: (num_joints,)."""
+
+    @classmethod
+    def each(cls, count: int) -> tuple[_JointArray, ...]:
+        """``count`` of them, to unpack into as many names."""
+        return tuple(cls() for _ in range(count))
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.field = name
+
+    @overload
+    def __get__(self, spec: None, owner: type | None = None) -> _JointArray: ...
+
+    @overload
+    def __get__(self, spec: RobotSpec, owner: type | None = None) -> np.ndarray: ...
+
+    def __get__(self, spec: RobotSpec | None, owner: type | None = None) -> np.ndarray | _JointArray:
+        return self if spec is None else spec._array(self.field)
 
 
 @dataclass(frozen=True)
@@ -128,13 +150,9 @@ class RobotSpec:
         out.flags.writeable = False
         return out
 
-    @property
-    def lower(self) -> np.ndarray:
-        return self._array("lower")
-
-    @property
-    def upper(self) -> np.ndarray:
-        return self._array("upper")
+    # Every float field of JointSpec (units there) over the joints: lower, upper, effort, velocity, armature, kp,
+    # kd, action_scale, default_pos.
+    lower, upper, effort, velocity, armature, kp, kd, action_scale, default_pos = _JointArray.each(9)
 
     @property
     def soft_lower(self) -> np.ndarray:
@@ -149,34 +167,6 @@ class RobotSpec:
         centre, half = 0.5 * (self.upper + self.lower), 0.5 * (self.upper - self.lower)
         limit: np.ndarray = centre + self.soft_limit_factor * half
         return limit
-
-    @property
-    def effort(self) -> np.ndarray:
-        return self._array("effort")
-
-    @property
-    def velocity(self) -> np.ndarray:
-        return self._array("velocity")
-
-    @property
-    def armature(self) -> np.ndarray:
-        return self._array("armature")
-
-    @property
-    def kp(self) -> np.ndarray:
-        return self._array("kp")
-
-    @property
-    def kd(self) -> np.ndarray:
-        return self._array("kd")
-
-    @property
-    def action_scale(self) -> np.ndarray:
-        return self._array("action_scale")
-
-    @property
-    def default_pos(self) -> np.ndarray:
-        return self._array("default_pos")
 
     def table(self) -> list[dict[str, object]]:
         """One dict per joint (JSON-ready), canonical order, with soft limits included."""
