@@ -27,7 +27,8 @@ import math
 import numpy as np
 
 from g1stack.deploy import kernels
-from g1stack.deploy.safety import _INDEX, SafetyConfig, SafetyVerdict, Trigger
+from g1stack.deploy.safety import SafetyConfig, SafetyVerdict, Trigger
+from g1stack.deploy.safety.verdict import _INDEX
 from g1stack.hw_drivers.types import JointCommand, RobotState
 
 
