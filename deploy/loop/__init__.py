@@ -35,8 +35,8 @@ Modules, one responsibility each:
 ``realtime``   ``apply_realtime``: SCHED_FIFO priority and CPU pinning of the calling thread
 ``packed``     ``PackedState`` (a RobotState in one buffer), ``CommandRows`` (a command's (5, n) block)
 ``mailboxes``  ``StateMailbox`` (writer → tick), ``CommandMailbox`` (tick → writer), ``copy_state``/``copy_command``
-``scheduler``  ``Periodic``: a thread on absolute deadlines
-``writer``     ``CommandWriter``: the I/O cycle and its watchdog
+``scheduler``  ``Periodic``: a thread on absolute deadlines (``PeriodicLike``: what the daemon reads of one)
+``writer``     ``CommandWriter``: the I/O cycle and its watchdog (``CommandWriterLike``: what the tick uses of one)
 ``requests``   ``Request``: a request to the tick, handed over between threads
 ``tick``       ``PolicyTick``: one policy period; ``SafetyEvent``
 ============== ===================================================================================================
@@ -46,16 +46,18 @@ from g1stack.deploy.loop.mailboxes import CommandMailbox, StateMailbox, copy_com
 from g1stack.deploy.loop.packed import CommandRows, PackedState
 from g1stack.deploy.loop.realtime import apply_realtime
 from g1stack.deploy.loop.requests import Request
-from g1stack.deploy.loop.scheduler import Periodic
+from g1stack.deploy.loop.scheduler import Periodic, PeriodicLike
 from g1stack.deploy.loop.tick import PolicyTick, SafetyEvent
-from g1stack.deploy.loop.writer import CommandWriter
+from g1stack.deploy.loop.writer import CommandWriter, CommandWriterLike
 
 __all__ = [
     "CommandMailbox",
     "CommandRows",
     "CommandWriter",
+    "CommandWriterLike",
     "PackedState",
     "Periodic",
+    "PeriodicLike",
     "PolicyTick",
     "Request",
     "SafetyEvent",

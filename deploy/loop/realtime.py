@@ -7,7 +7,7 @@ import os
 
 from g1stack.deploy.config import RealtimeConfig
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("g1stack.deploy.loop")  # the package's name, as before it was a package (session logs)
 
 
 def apply_realtime(label: str, config: RealtimeConfig, priority: int) -> str:

@@ -11,11 +11,37 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from typing import Protocol
 
 from g1stack.deploy.config import RealtimeConfig
 from g1stack.deploy.loop.realtime import apply_realtime
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("g1stack.deploy.loop")  # the package's name, as before it was a package (session logs)
+
+
+class PeriodicLike(Protocol):
+    """What the daemon reads of a running loop: a ``Periodic``, or ``writer_process.WriterProcess`` for the writer
+    in its own process (the same counters, read from shared memory)."""
+
+    @property
+    def ticks(self) -> int:
+        """Calls of the loop's function so far."""
+
+    @property
+    def overruns(self) -> int:
+        """Calls that ended after the next deadline."""
+
+    @property
+    def rebases(self) -> int:
+        """Times the schedule was re-based after a big overrun."""
+
+    @property
+    def realtime_note(self) -> str:
+        """What ``apply_realtime`` applied, or why not."""
+
+    def is_alive(self) -> bool: ...
+
+    def stop(self, timeout: float = 2.0) -> None: ...
 
 
 class Periodic:
