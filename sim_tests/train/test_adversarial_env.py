@@ -108,12 +108,13 @@ def test_train_end_to_end(method: str, tmp_path: Path) -> None:
     assert spec.obs == actor_obs_spec(29, 29, noise=True)  # the DeepMimic policy's observation: same deploy contract
 
 
-def test_an_amp_steering_policy_observes_its_command_and_deploys_without_a_reference(tmp_path: Path) -> None:
+def test_an_amp_steering_policy_observes_its_command_and_deploys_without_a_reference(
+    tmp_path: Path, load_on_g1
+) -> None:
     """method amp, a heading task, env.command_input on, env.reference_input off: the env observes the task's
     velocity command, the export carries a velocity_command term and no reference term, and deploy's runtime
     puts an operator's command in the same columns."""
     from g1stack.contract.g1_constants import g1_robot_spec
-    from g1stack.deploy.policy_runtime import PolicyRuntime
     from g1stack.hw_drivers.types import RobotState
     from g1stack.train.env.observations import REFERENCE_TERMS
     from g1stack.train.training import train
@@ -124,13 +125,7 @@ def test_an_amp_steering_policy_observes_its_command_and_deploys_without_a_refer
     )
     run = train(cfg, tmp_path / "steer", progress=False, tensorboard=False)
     robot = g1_robot_spec("g1_29dof")
-    runtime = PolicyRuntime.load(
-        run / "export" / "policy.onnx",
-        backend_joint_names=robot.joint_names,
-        backend_provides={"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"},
-        robot=robot,
-        control_dt=0.02,
-    )
+    runtime = load_on_g1(run / "export" / "policy.onnx")
     spec = runtime.spec
     assert "velocity_command" in spec.obs.term_names and not REFERENCE_TERMS & set(spec.obs.term_names)
     assert spec.motion is None and not list((run / "export").glob("*.npz"))  # deploy needs no motion file

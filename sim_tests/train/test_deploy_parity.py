@@ -18,8 +18,6 @@ import numpy as np
 import pytest
 import torch
 
-from g1stack.contract.g1_constants import g1_robot_spec
-from g1stack.deploy.policy_runtime import PolicyRuntime
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.env.randomization import DomainRandomizationConfig
 from g1stack.train.env.tracking_env import TrackingEnv
@@ -61,16 +59,9 @@ def parity_setup(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPa
     env.close()
 
 
-def test_deploy_observation_equals_training_observation_bit_for_bit(parity_setup) -> None:
+def test_deploy_observation_equals_training_observation_bit_for_bit(parity_setup, load_on_g1) -> None:
     env, policy, onnx_path = parity_setup
-    robot = g1_robot_spec()
-    runtime = PolicyRuntime.load(
-        onnx_path,
-        backend_joint_names=robot.joint_names,
-        backend_provides={"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"},
-        robot=robot,
-        control_dt=env.cfg.control_dt,
-    )
+    runtime = load_on_g1(onnx_path, control_dt=env.cfg.control_dt)
     obs, _ = env.reset(seed=5)
     assert np.any(env.joint_offsets != 0.0), "the encoder bias must be exercised"
     mismatched_steps = []

@@ -9,8 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from g1stack.contract.g1_constants import g1_robot_spec
-from g1stack.deploy.policy_runtime import PolicyRuntime, sha256_file
+from g1stack.deploy.policy_runtime import sha256_file
 from g1stack.train.env.config import TrackingEnvConfig
 from g1stack.train.env.tracking_env import TrackingEnv
 from g1stack.train.eval import evaluate_onnx
@@ -18,15 +17,8 @@ from g1stack.train.eval import evaluate_onnx
 POLICY = Path(__file__).resolve().parents[2] / "policies" / "g1_squat_deepmimic" / "policy.onnx"
 
 
-def test_the_shipped_policy_arms_on_the_g1() -> None:
-    robot = g1_robot_spec()
-    runtime = PolicyRuntime.load(
-        POLICY,
-        backend_joint_names=robot.joint_names,
-        backend_provides={"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"},
-        robot=robot,
-        control_dt=0.02,
-    )
+def test_the_shipped_policy_arms_on_the_g1(load_on_g1) -> None:
+    runtime = load_on_g1(POLICY)
     spec = runtime.spec
     assert spec.motion is not None and spec.motion.id == "squat"
     assert sha256_file(POLICY.parent / "squat.npz") == spec.motion.sha256
@@ -34,14 +26,8 @@ def test_the_shipped_policy_arms_on_the_g1() -> None:
     assert runtime.motion is not None and runtime.motion.num_ticks == 201  # 4 s at 50 Hz
 
 
-def test_its_contract_is_what_the_training_env_produces_today() -> None:
-    runtime_spec = PolicyRuntime.load(
-        POLICY,
-        backend_joint_names=g1_robot_spec().joint_names,
-        backend_provides={"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"},
-        robot=g1_robot_spec(),
-        control_dt=0.02,
-    ).spec
+def test_its_contract_is_what_the_training_env_produces_today(load_on_g1) -> None:
+    runtime_spec = load_on_g1(POLICY).spec
     env = TrackingEnv(TrackingEnvConfig(motions=("squat",), num_envs=1, physics_backend="serial"))
     try:
         assert runtime_spec.obs == env.obs_spec, "the observation contract changed: retrain the shipped policy"

@@ -27,11 +27,8 @@ def _fake_run(run: Path, iteration: int = 1) -> None:
 
 @pytest.mark.slow
 def test_smoke_trains_exports_refuses_a_rerun_resumes_and_exports_again(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], load_on_g1
 ) -> None:
-    from g1stack.contract.g1_constants import g1_robot_spec
-    from g1stack.deploy.policy_runtime import PolicyRuntime
-
     run = tmp_path / "run"
     assert main(["train", "--config", SMOKE, "--run", str(run), "--no-tensorboard", "--no-progress"]) == 0
     out = capsys.readouterr().out
@@ -44,10 +41,7 @@ def test_smoke_trains_exports_refuses_a_rerun_resumes_and_exports_again(
     assert not (run / "tb").exists()
     assert (run / "plots" / "mean_reward.png").is_file()
     # Deploy accepts the export: contract checks pass and it finds the motion beside the ONNX by its hash.
-    robot = g1_robot_spec()
-    runtime = PolicyRuntime.load(run / "export" / "policy.onnx", backend_joint_names=robot.joint_names,
-                                 backend_provides={"joint_pos", "joint_vel", "base_quat_wxyz", "base_ang_vel"},
-                                 robot=robot, control_dt=0.02, warmup=1)  # fmt: skip
+    runtime = load_on_g1(run / "export" / "policy.onnx", warmup=1)
     assert runtime.spec.action.num_actions == 29
     assert (run / "export" / "arm_wave.npz").is_file()
 
