@@ -5,13 +5,15 @@ numpy only. The 99th percentile is numpy's default (linear interpolation between
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 NS_PER_UNIT = {"ns": 1.0, "us": 1e3, "ms": 1e6, "s": 1e9}
 """Nanoseconds in one unit of each name the summaries use."""
 
 
-def median_p99(ns: np.ndarray | list[float], unit: str = "us", *, prefix: str = "") -> dict[str, float]:
+def median_p99(ns: np.ndarray | Sequence[float], unit: str = "us", *, prefix: str = "") -> dict[str, float]:
     """``{prefix}median_{unit}`` and ``{prefix}p99_{unit}`` of durations given in nanoseconds. Shape: (K,) → 2 keys.
 
     E.g. ``median_p99([1000, 2000, 3000], "us")`` → ``{"median_us": 2.0, "p99_us": 2.98}``. ValueError for an

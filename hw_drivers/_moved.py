@@ -23,14 +23,14 @@ _REMOVAL = "will be removed in the next release"
 def _warn(old: str, new: str) -> None:
     """Warn, attributing the warning to the first frame outside the import machinery, this module and ``old``."""
     frame, level = sys._getframe(1), 2  # level 2: the frame that called _warn
-    while frame.f_back is not None:
+    while (caller := frame.f_back) is not None:
         name = frame.f_globals.get("__name__", "")
         if "importlib" in frame.f_code.co_filename and "_bootstrap" in frame.f_code.co_filename:
-            frame = frame.f_back  # warnings skips these frames itself: not counted
+            frame = caller  # warnings skips these frames itself: not counted
             continue
         if name not in (__name__, old, "importlib") and not name.startswith(old + "."):
             break
-        frame, level = frame.f_back, level + 1
+        frame, level = caller, level + 1
     warnings.warn(f"{old} has moved to {new}; {old} {_REMOVAL}", DeprecationWarning, stacklevel=level)
 
 

@@ -94,8 +94,9 @@ class HardwareBackend(abc.ABC):
 
     backend_name: ClassVar[str] = ""
     """Registry name ("sim", "can", …)."""
-    provides: ClassVar[frozenset[str]] = frozenset({"joint_pos", "joint_vel"})
-    """What the backend measures, as g1stack.contract ObsInputs field names (deploy checks policies against it)."""
+    provides: frozenset[str] = frozenset({"joint_pos", "joint_vel"})
+    """What the backend measures, as g1stack.contract ObsInputs field names (deploy checks policies against it).
+    A class sets its own; an instance may widen it from its configuration (sim's ``expose_base_lin_vel``)."""
 
     def __init__(self, limits: JointLimits, *, timing: BackendTiming | None = None, has_imu: bool = False) -> None:
         self.limits = limits
@@ -297,8 +298,10 @@ class HardwareBackend(abc.ABC):
                 f"{self.joint_names[:3]}… (build commands with backend.joint_names)"
             )
         result, health = self._result, self.health
+        clamped_joints = result.clamped_joints
+        assert clamped_joints is not None  # allocated in __init__
         result.rejected = result.clamped = False
-        result.clamped_joints[:] = False
+        clamped_joints[:] = False
         zeros = self._zeros
         with np.errstate(invalid="ignore"):  # Inf·0 is NaN by design here; no warning wanted
             checksum = cmd.q @ zeros + cmd.dq @ zeros + cmd.kp @ zeros + cmd.kd @ zeros + cmd.tau @ zeros
@@ -316,8 +319,8 @@ class HardwareBackend(abc.ABC):
         self._clamp_into(cmd.tau, self._neg_effort, limits.effort, out.tau)
         for src, dst in ((cmd.q, out.q), (cmd.dq, out.dq), (cmd.kp, out.kp), (cmd.kd, out.kd), (cmd.tau, out.tau)):
             np.not_equal(src, dst, out=changed)
-            np.logical_or(result.clamped_joints, changed, out=result.clamped_joints)
-        if result.clamped_joints.any():
+            np.logical_or(clamped_joints, changed, out=clamped_joints)
+        if clamped_joints.any():
             result.clamped = True
             health.clamped_commands += 1
         result.sent = self._send(out)

@@ -30,7 +30,7 @@ import os
 import platform
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -102,9 +102,18 @@ def exchange_timing(backend: str, cycles: int) -> dict[str, Any]:
         pair.close()
 
 
+@runtime_checkable
+class _CpuCounted(Protocol):
+    """A device in its own process that counts its CPU time (simulated.device_process)."""
+
+    def cpu_ns(self) -> tuple[int, int]:
+        """(all its threads, the part spent stepping the plant), ns."""
+        ...
+
+
 def side_by_side(
     setups: dict[str, Callable[[], SimPair]], cycles: int, block: int = BLOCK, cpu: bool = False
-) -> dict[str, Any]:
+) -> dict[str, dict[str, Any]]:
     """Median/p99 of each setup's write() + read(), the setups open together and taking turns ``block`` cycles at a
     time (``cycles`` each), so load from elsewhere falls on all of them alike. ``cpu``: also this process's CPU
     time per cycle (``process_cpu``: median/p99 µs, every thread of this process, none of a device process)."""
@@ -113,7 +122,7 @@ def side_by_side(
         for name, make in setups.items():
             pairs[name] = make()
         cmds = {name: _prepare(pair) for name, pair in pairs.items()}
-        apart = {name: pair.device.cpu_ns() for name, pair in pairs.items() if hasattr(pair.device, "cpu_ns")}
+        apart = {name: pair.device.cpu_ns() for name, pair in pairs.items() if isinstance(pair.device, _CpuCounted)}
         samples: dict[str, list[float]] = {name: [] for name in pairs}
         cpu_samples: dict[str, list[float]] = {name: [] for name in pairs}
         unhealthy = dict.fromkeys(pairs, 0)
@@ -123,14 +132,16 @@ def side_by_side(
             for name, pair in pairs.items():
                 unhealthy[name] += _timed(pair, cmds[name], n, samples[name], cpu_samples[name] if cpu else None)
             done += n
-        out = {}
+        out: dict[str, dict[str, Any]] = {}
         for name, pair in pairs.items():
-            row = median_p99(samples[name])
+            row: dict[str, Any] = median_p99(samples[name])  # then counts, lists and a nested summary
             if cpu:
                 c = median_p99(cpu_samples[name])
                 row["process_cpu"] = {"median_us": c["median_us"], "p99_us": c["p99_us"]}
-            if name in apart:  # the device process's CPU time per cycle, its physics steps excluded (a mean)
-                (total0, plant0), (total1, plant1) = apart[name], pair.device.cpu_ns()
+            device = pair.device
+            if name in apart and isinstance(device, _CpuCounted):
+                # the device process's CPU time per cycle, its physics steps excluded (a mean)
+                (total0, plant0), (total1, plant1) = apart[name], device.cpu_ns()
                 row["device_process_cpu_us_per_cycle"] = round((total1 - total0 - (plant1 - plant0)) / 1e3 / cycles, 1)
             row["joints"] = len(pair.backend.joint_names)
             row["buses"] = [len(joints) for _, joints in pair.backend.buses()]
@@ -159,7 +170,7 @@ RS485_BAUD = 4_000_000
 def _wire_limit_us(setup: str, motors_per_bus: list[int]) -> float:
     """The busiest bus's wire time for one exchange of each of its motors, µs (CAN: stuff bits not counted)."""
     if setup == "can":
-        from g1stack.hw_drivers.simulated.can_motors import frame_bits
+        from g1stack.hw_drivers.wire_time import frame_bits
 
         per_motor = (frame_bits(8) + frame_bits(8)) / CAN_BITRATE  # 8-byte command, 8-byte AK / Damiao reply
     else:

@@ -6,9 +6,13 @@ import argparse
 import json
 import sys
 import time
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from g1stack.hw_drivers.types import BusHealth, RobotState
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from g1stack.cli_format import HelpFormatter
 
     hw = subparsers.add_parser(
@@ -120,7 +124,7 @@ def _selftest(args: argparse.Namespace) -> int:
     return 0 if report["ok"] else 1
 
 
-def _format_table(state, health) -> str:
+def _format_table(state: RobotState, health: BusHealth) -> str:
     from g1stack.hw_drivers.types import JointFault
 
     lines = [f"seq {state.seq}  healthy {state.healthy}  reads {health.reads}  timeouts {health.timeouts}  "

@@ -37,6 +37,9 @@ the policy was trained on — heavier links, other foot friction, weaker or stif
 randomisation the policy never saw. The identity perturbation (the default) changes nothing.
 
 The plant starts in the ``default_pose`` keyframe (upright, the default joint pose, soles on the floor).
+
+It stays one module past ~600 lines on purpose: the motor law, the hold modes and the perturbation all edit the
+one MuJoCo model and data of the plant under its one lock, and ``make_g1_plant`` is its only builder.
 """
 
 from __future__ import annotations
@@ -413,8 +416,9 @@ class MuJoCoPlant:
             self._apply(idx)
             self._fresh_sensors = False  # the accelerometer depends on the actuator forces
             release = self.config.band.release_after_s
-            armed = self._band_on and self._band_release_at is None and release is not None
-            if armed and (np.any(np.asarray(kp) > 0.0) or np.any(np.asarray(kd) > 0.0)):  # the controller took over
+            armed = self._band_on and self._band_release_at is None
+            # the controller took over: the band lets go ``release`` s from now
+            if armed and release is not None and (np.any(np.asarray(kp) > 0.0) or np.any(np.asarray(kd) > 0.0)):
                 self._band_release_at = float(self.data.time) + release
 
     def _apply(self, idx: np.ndarray) -> None:

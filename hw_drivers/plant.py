@@ -107,7 +107,9 @@ class JointSpacePlant:
             raise HardwareError(f"plant has no joint(s) {missing}; it has {list(self.joint_names)}")
         return np.array([self._index[n] for n in names], dtype=np.int64)
 
-    def set_motor_command(self, idx, q, dq, kp, kd, tau) -> None:
+    def set_motor_command(
+        self, idx: np.ndarray, q: np.ndarray, dq: np.ndarray, kp: np.ndarray, kd: np.ndarray, tau: np.ndarray
+    ) -> None:
         with self._lock:
             self.cmd_q[idx], self.cmd_dq[idx] = q, dq
             self.cmd_kp[idx], self.cmd_kd[idx], self.cmd_tau[idx] = kp, kd, tau

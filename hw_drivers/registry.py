@@ -12,11 +12,14 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from g1stack.hw_drivers.base import HardwareBackend
 from g1stack.hw_drivers.profile import BackendProfile, load_profile
 from g1stack.hw_drivers.types import BackendUnavailable, HardwareError
+
+if TYPE_CHECKING:
+    from g1stack.hw_drivers.simulated.pair import SimPair
 
 
 @dataclass(frozen=True)
@@ -115,7 +118,8 @@ def _load(target: str, name: str) -> Any:
 
 def backend_class(name: str) -> type[HardwareBackend]:
     """The backend class (imports its module and SDK now)."""
-    return _load(backend_entry(name).target, name)
+    cls: type[HardwareBackend] = _load(backend_entry(name).target, name)
+    return cls
 
 
 def open_backend(profile: str | os.PathLike[str] | dict[str, Any] | BackendProfile) -> HardwareBackend:
@@ -124,6 +128,7 @@ def open_backend(profile: str | os.PathLike[str] | dict[str, Any] | BackendProfi
     return backend_class(parsed.backend).from_profile(parsed)
 
 
-def simulated_pair(name: str, **kwargs: Any):
+def simulated_pair(name: str, **kwargs: Any) -> SimPair:
     """The backend ``name`` wired to its simulated device (see each device module for the keyword options)."""
-    return _load(backend_entry(name).simulated, name)(**kwargs)
+    pair: SimPair = _load(backend_entry(name).simulated, name)(**kwargs)
+    return pair

@@ -21,7 +21,7 @@ def _transport(text: str) -> str:
     return text
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from g1stack.cli_format import HelpFormatter
     from g1stack.hw_drivers.simulated.dds_g1 import add_peer_arguments
 

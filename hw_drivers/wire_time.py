@@ -53,12 +53,12 @@ def bus_wire_times_us(backend: HardwareBackend) -> list[tuple[str, int, float]]:
     if isinstance(backend, CompositeBackend):
         return [row for part in backend.parts for row in bus_wire_times_us(part)]
     if isinstance(backend, CanMitBackend):
-        cfg = backend.config
+        can = backend.config
         bits = sum(
             frame_bits(mit.COMMAND_SIZE) + frame_bits(REPLY_LENGTH[resolve_layout(m, mit.motor_ranges(m.model))])
-            for m in cfg.motors
+            for m in can.motors
         )
-        return [(f"can:{cfg.channel}", len(cfg.motors), bits / cfg.bitrate * 1e6)]
+        return [(f"can:{can.channel}", len(can.motors), bits / can.bitrate * 1e6)]
     if isinstance(backend, GoM8010Backend):
         per_motor = (gom8010.COMMAND_SIZE + gom8010.REPLY_SIZE) * BITS_PER_BYTE_8N1
         return [
@@ -66,12 +66,12 @@ def bus_wire_times_us(backend: HardwareBackend) -> list[tuple[str, int, float]]:
             for p in backend.options.ports
         ]
     if isinstance(backend, DynamixelBackend):
-        cfg = backend.config
-        n = len(cfg.servos)
+        dxl = backend.config
+        n = len(dxl.servos)
         sync_write = DXL_SYNC_OVERHEAD + n * (1 + DXL_GOAL_BYTES)
         sync_read = DXL_SYNC_OVERHEAD + n + n * (DXL_STATUS_OVERHEAD + FAST_BLOCK_LEN)
         label = backend.buses()[0][0]
-        return [(label, n, (sync_write + sync_read) * BITS_PER_BYTE_8N1 / cfg.baudrate * 1e6)]
+        return [(label, n, (sync_write + sync_read) * BITS_PER_BYTE_8N1 / dxl.baudrate * 1e6)]
     raise HardwareError(f"wire time: no wire model for {type(backend).__name__}")
 
 

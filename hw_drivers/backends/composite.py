@@ -47,9 +47,10 @@ import numpy as np
 from g1stack.contract.dataclass_io import Range, check_number
 from g1stack.hw_drivers.base import BackendTiming, HardwareBackend, hardware_field_error
 from g1stack.hw_drivers.bus_workers import BusWorker, LostBuses
+from g1stack.hw_drivers.plant import Plant
 from g1stack.hw_drivers.profile import BackendProfile, load_profile
 from g1stack.hw_drivers.simulated.faults import CommandLog, FaultConfig
-from g1stack.hw_drivers.simulated.pair import SimPair
+from g1stack.hw_drivers.simulated.pair import SimPair, SimulatedDevice
 from g1stack.hw_drivers.types import HardwareError, JointCommand, JointFault, JointLimits, RobotState
 
 _SUMMED = ("timeouts", "crc_errors", "malformed_frames", "backend_errors")
@@ -141,7 +142,7 @@ class CompositeBackend(HardwareBackend):
         base = Path(profile.source).parent if Path(profile.source).is_file() else Path.cwd()
         parts = []
         for i, raw in enumerate(raw_parts):
-            source: Any = raw if isinstance(raw, dict) else base / str(raw)
+            source: dict[str, Any] | Path = raw if isinstance(raw, dict) else base / str(raw)
             try:
                 parts.append(open_backend(load_profile(source)))
             except HardwareError as exc:
@@ -305,7 +306,12 @@ class _FanOutFaults(FaultConfig):
     """A FaultConfig whose every assignment is forwarded to each part's device (joint lists split by owner; bus
     indices, numbered over the composite's ``buses()``, turned into each part's own)."""
 
-    def __init__(self, devices: list[Any], joint_sets: list[frozenset[str]], bus_counts: list[int]) -> None:
+    _devices: list[SimulatedDevice]
+    _joint_sets: list[frozenset[str]]
+    _bus_offsets: list[int]
+    """Where each part's buses start in the composite's numbering, and the total last."""
+
+    def __init__(self, devices: list[SimulatedDevice], joint_sets: list[frozenset[str]], bus_counts: list[int]) -> None:
         object.__setattr__(self, "_devices", devices)
         object.__setattr__(self, "_joint_sets", joint_sets)
         object.__setattr__(self, "_bus_offsets", [0, *itertools.accumulate(bus_counts)])
@@ -332,7 +338,7 @@ class _JoinedLog(CommandLog):
         super().__init__(joint_names)
         self._logs, self._parts = logs, slices
 
-    @property  # type: ignore[override]
+    @property
     def count(self) -> int:
         return min(log.count for log in self._logs)
 
@@ -340,7 +346,7 @@ class _JoinedLog(CommandLog):
     def count(self, value: int) -> None:  # CommandLog.__init__ assigns it
         pass
 
-    @property  # type: ignore[override]
+    @property
     def non_finite(self) -> int:
         return sum(log.non_finite for log in self._logs)
 
@@ -348,7 +354,7 @@ class _JoinedLog(CommandLog):
     def non_finite(self, value: int) -> None:
         pass
 
-    @property  # type: ignore[override]
+    @property
     def enabled(self) -> np.ndarray:
         return np.concatenate([log.enabled for log in self._logs])
 
@@ -365,7 +371,7 @@ class _JoinedLog(CommandLog):
 
 @dataclass(eq=False)
 class _JoinedDevice:
-    devices: list[Any]
+    devices: list[SimulatedDevice]
     faults: FaultConfig
     received: CommandLog
 
@@ -382,7 +388,7 @@ def simulated_pair(
     *,
     parts: tuple[tuple[str, tuple[str, ...]], ...] | None = None,
     seed: int = 0,
-    plant: Any = None,
+    plant: Plant | None = None,
     parallel: bool | None = None,
     bus_lost_after_s: float = 0.05,
     part_options: dict[str, dict[str, Any]] | None = None,
@@ -420,10 +426,19 @@ def simulated_pair(
         faults=_FanOutFaults(devices, [frozenset(j) for _, j in parts], [len(p.backend.buses()) for p in pairs]),
         received=_JoinedLog([d.received for d in devices], composite._slices, composite.joint_names),
     )
-    tolerance = max(float(p.notes.get("q_tolerance", 2e-3)) for p in pairs)
+    tolerance = max(_q_tolerance(p) for p in pairs)
     return SimPair(backend=composite, device=device, plant=plant, lock_step=all(p.lock_step for p in pairs),
                    settle_s=max(p.settle_s for p in pairs),
                    notes={"q_tolerance": tolerance, "buses": [joints for _, joints in composite.buses()]})  # fmt: skip
+
+
+def _q_tolerance(pair: SimPair) -> float:
+    """How far a read ``state.q`` may be from the plant's q, rad: the pair's ``notes["q_tolerance"]`` (2e-3 if it
+    names none)."""
+    value = pair.notes.get("q_tolerance", 2e-3)
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
+        raise HardwareError(f"simulated pair {pair.backend.backend_name}: notes q_tolerance is not a number: {value!r}")
+    return float(value)
 
 
 def g1_can_buses(buses: int = 4) -> tuple[tuple[str, tuple[str, ...]], ...]:
@@ -433,6 +448,7 @@ def g1_can_buses(buses: int = 4) -> tuple[tuple[str, tuple[str, ...]], ...]:
     1 bus: all 29 (the bandwidth limit ignored)."""
     from g1stack.contract import G1_JOINT_NAMES_SDK_ORDER as n
 
+    split: tuple[tuple[str, ...], ...]
     if buses == 4:
         split = (n[0:6] + n[12:13], n[6:12] + n[13:14], n[14:22], n[22:29])
     elif buses == 1:

@@ -244,22 +244,32 @@ class SimBackend(HardwareBackend):
         if self.config.expose_base_lin_vel and not self.device.has_lin_vel:
             raise HardwareError("sim: expose_base_lin_vel needs a plant with a velocimeter (MuJoCoPlant)")
 
+    def _configured(self) -> SimG1Device:
+        """The device: given to the constructor or made by _configure, which the lifecycle runs before the hooks
+        that use it."""
+        device = self.device
+        assert device is not None
+        return device
+
     def _activate(self) -> None:
-        self.device.enable(True)
+        self._configured().enable(True)
 
     def _deactivate(self) -> None:
-        self.device.enable(False)
+        self._configured().enable(False)
 
     def _close(self) -> None:
         if self.device is not None and self._owns_device:
             self.device.stop()
 
     def _write(self, cmd: JointCommand) -> None:
-        self.device.command(cmd)
+        device = self.device
+        assert device is not None  # configured before any write (see _configured)
+        device.command(cmd)
 
     def _read(self, state: RobotState) -> bool:
-        reply, health = self._reply, self.health
-        status = self.device.poll(reply, self.timing.read_timeout_s)
+        reply, health, device = self._reply, self.health, self.device
+        assert device is not None  # configured before any read (see _configured)
+        status = device.poll(reply, self.timing.read_timeout_s)
         if status is not Reply.OK:
             n = len(self.joint_names)
             if status is Reply.CORRUPT:

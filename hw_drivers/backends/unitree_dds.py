@@ -106,7 +106,8 @@ class UnitreeDdsConfig:
             raise ValueError("interface must name a network interface (e.g. enp3s0, or lo for the simulator)")
 
 
-def _describe_mode_machine(code: int) -> str:
+def _describe_mode_machine(code: int | None) -> str:
+    """``"5 (G1 29-DoF rev 1.0)"``, the bare code when unnamed, ``"None"`` before any LowState arrived."""
     return f"{code} ({MODE_MACHINE_NAMES[code]})" if code in MODE_MACHINE_NAMES else str(code)
 
 
@@ -341,10 +342,19 @@ class UnitreeDdsBackend(HardwareBackend):
     def _write(self, cmd: JointCommand) -> None:
         self._publish(cmd.q, cmd.dq, cmd.tau, cmd.kp, cmd.kd, mode=1)
 
-    def _publish(self, q, dq, tau, kp, kd, *, mode: int) -> None:
+    def _publish(
+        self,
+        q: np.ndarray | float,
+        dq: np.ndarray | float,
+        tau: np.ndarray | float,
+        kp: np.ndarray | float,
+        kd: np.ndarray | float,
+        *,
+        mode: int,
+    ) -> None:
         """Encode (arrays (num_joints,) or scalars, SI units) with ``mode`` on the driven slots, and publish."""
         echo = self.latest_mode_machine
-        if echo != self.expected_mode_machine:
+        if echo is None or echo != self.expected_mode_machine:  # None: no LowState yet, never the expected code
             raise HardwareError(
                 f"robot reports mode_machine {echo}, expected {self.expected_mode_machine}: command not sent"
             )

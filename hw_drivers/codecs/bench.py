@@ -15,6 +15,7 @@ import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
+from typing import TypedDict
 
 import numpy as np
 
@@ -47,7 +48,19 @@ def _time(fn: Callable[[], object], iterations: int, warmup: int) -> dict[str, f
     }
 
 
-def run(iterations: int = 5000) -> dict[str, object]:
+class CodecBenchReport(TypedDict):
+    """What ``run`` returns (and ``main`` prints as JSON)."""
+
+    iterations: int
+    period_us: float
+    python: str
+    numpy: str
+    machine: str
+    results: dict[str, dict[str, float]]
+    """Per hot path: median_us, p99_us and both as fractions of the 2 ms period."""
+
+
+def run(iterations: int = 5000) -> CodecBenchReport:
     """Time every hot path; returns the report ``main`` prints."""
     spec = g1_robot_spec()
     n = spec.num_joints

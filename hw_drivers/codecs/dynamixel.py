@@ -239,7 +239,7 @@ def parse_read(params: bytes) -> tuple[int, int]:
     """Read: (address, length)."""
     if len(params) != 4:
         raise _length_error("Read", params)
-    return struct.unpack("<HH", params)  # type: ignore[return-value]
+    return struct.unpack("<HH", params)
 
 
 def parse_write(params: bytes) -> tuple[int, bytes]:

@@ -108,7 +108,8 @@ class MotorRanges:
     def quantum(self, field: str) -> float:
         """One code step of ``field`` (``"p"``, ``"v"``, ``"kp"``, ``"kd"`` or ``"t"``) in its unit."""
         bits = {"p": P_BITS, "v": V_BITS, "kp": KP_BITS, "kd": KD_BITS, "t": T_BITS}[field]
-        return (getattr(self, f"{field}_max") - getattr(self, f"{field}_min")) / ((1 << bits) - 1)
+        span: float = getattr(self, f"{field}_max") - getattr(self, f"{field}_min")
+        return span / ((1 << bits) - 1)
 
 
 _CANMOTORLIB = "canmotorlib.py (dfki-ric-underactuated-lab/mini-cheetah-tmotor-python-can), protocols.md §3.2"

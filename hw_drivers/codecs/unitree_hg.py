@@ -27,7 +27,7 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -232,7 +232,7 @@ class LowCmdCodec:
         kp: ArrayLike,
         kd: ArrayLike,
         *,
-        mode: ArrayLike = 1,
+        mode: int | ArrayLike = 1,
         mode_pr: int = 0,
         mode_machine: int,
     ) -> memoryview:
@@ -397,7 +397,8 @@ class LowState:
         )
 
     def copy(self) -> LowState:
-        return LowState(**{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in vars(self).items()})
+        values: dict[str, Any] = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in vars(self).items()}
+        return LowState(**values)  # the fields' ints and arrays: heterogeneous
 
 
 _HEAD = struct.Struct("<2I2B2xI")  # version[2], mode_pr, mode_machine, pad, tick

@@ -31,11 +31,13 @@ import itertools
 import os
 import threading
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TypeVar
 
 from cyclonedds._clayer import ddspy_take, ddspy_write
 from cyclonedds.core import Entity, GuardCondition, InstanceState, ReadCondition, SampleState, ViewState, WaitSet
 from cyclonedds.domain import Domain, DomainParticipant
+from cyclonedds.idl import IdlStruct
 from cyclonedds.internal import dds_c_t, load_cyclonedds
 from cyclonedds.pub import DataWriter
 from cyclonedds.qos import Policy, Qos
@@ -44,6 +46,8 @@ from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
 from g1stack.hw_drivers.types import HardwareError
+
+_E = TypeVar("_E", bound=Entity)
 
 MAX_DOMAIN_ID = 232
 """Largest domain id whose RTPS ports (7400 + 250·id + …) fit in 16 bits."""
@@ -116,10 +120,10 @@ What the real robot's reader asks is not known; our reliable writer matches eith
 # -- matched-endpoint status (not in the 0.10.2 Python API) -------------------------------------------------------
 
 _lib_lock = threading.Lock()
-_lib: Any = None
+_lib: ctypes.CDLL | None = None
 
 
-def _ddsc() -> Any:
+def _ddsc() -> ctypes.CDLL:
     global _lib
     with _lib_lock:
         if _lib is None:
@@ -197,23 +201,23 @@ class DdsSession:
             _release_domain(domain_id)
             raise HardwareError(f"DDS: cannot create a participant on domain {domain_id}: {exc}") from None
         self._entities: list[Entity] = []
-        self._topics: dict[str, Topic] = {}
+        self._topics: dict[str, Topic[IdlStruct]] = {}
         self._closed = False
 
-    def topic(self, name: str, data_type: type) -> Topic:
+    def topic(self, name: str, data_type: type[IdlStruct]) -> Topic[IdlStruct]:
         """The topic ``name`` of ``data_type`` (made once per session)."""
         if name not in self._topics:
             self._topics[name] = self._own(Topic(self.participant, name, data_type))
         return self._topics[name]
 
-    def _own(self, entity: Any) -> Any:
+    def _own(self, entity: _E) -> _E:
         self._entities.append(entity)
         return entity
 
-    def writer(self, topic: str, data_type: type, qos: Qos = STATE_WRITER_QOS) -> RawWriter:
+    def writer(self, topic: str, data_type: type[IdlStruct], qos: Qos = STATE_WRITER_QOS) -> RawWriter:
         return RawWriter(self, self._own(DataWriter(self.participant, self.topic(topic, data_type), qos=qos)))
 
-    def reader(self, topic: str, data_type: type, qos: Qos = STATE_READER_QOS) -> RawReader:
+    def reader(self, topic: str, data_type: type[IdlStruct], qos: Qos = STATE_READER_QOS) -> RawReader:
         return RawReader(self, self._own(DataReader(self.participant, self.topic(topic, data_type), qos=qos)))
 
     def close(self) -> None:
@@ -238,7 +242,7 @@ class DdsSession:
 class RawWriter:
     """Writes already-serialised CDR samples (header + payload, a multiple of 4 bytes) to one topic."""
 
-    def __init__(self, session: DdsSession, writer: DataWriter) -> None:
+    def __init__(self, session: DdsSession, writer: DataWriter[IdlStruct]) -> None:
         self.session = session
         self.entity = writer
         self._ref = writer._ref
@@ -264,7 +268,7 @@ class RawWriter:
 class RawReader:
     """Takes CDR samples (bytes, header included) from one topic; ``wait`` blocks until data or ``wake``."""
 
-    def __init__(self, session: DdsSession, reader: DataReader) -> None:
+    def __init__(self, session: DdsSession, reader: DataReader[IdlStruct]) -> None:
         self.session = session
         self.entity = reader
         self._ref = reader._ref
@@ -304,7 +308,7 @@ class RawReader:
         return _poll(lambda: self.matched() >= count, timeout_s)
 
 
-def _poll(predicate: Any, timeout_s: float, period_s: float = 0.002) -> bool:
+def _poll(predicate: Callable[[], bool], timeout_s: float, period_s: float = 0.002) -> bool:
     """Poll ``predicate`` until it holds or ``timeout_s`` passes (discovery has no event we can wait on here)."""
     event = threading.Event()
     deadline = time.monotonic() + timeout_s

@@ -26,7 +26,9 @@ shared/reference/g1_interface.md, "Low-level DDS interface".
 # No `from __future__ import annotations` here: cyclonedds reads the field annotations at runtime and resolves
 # string annotations by name lookup, which fails for the `types.` prefix.
 
+import typing
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import cyclonedds.idl.annotations as annotate
 import cyclonedds.idl.types as types
@@ -54,6 +56,16 @@ _ACCEPTED_HEADERS = (CDR_LE_HEADER[:2],)
 
 # -- the IDL structs ----------------------------------------------------------------------------------------------
 
+# An IDL array field is typed ``Annotated[typing.Sequence[T], types.array(T, n)]``: the very object cyclonedds'
+# shorthand ``types.array[T, n]`` returns (it compares equal), spelled so that mypy reads it as a sequence of T without
+# cyclonedds' mypy plugin. One alias per array shape the messages use.
+_Float32x3 = Annotated[typing.Sequence[types.float32], types.array(types.float32, 3)]
+_Float32x4 = Annotated[typing.Sequence[types.float32], types.array(types.float32, 4)]
+_Int16x2 = Annotated[typing.Sequence[types.int16], types.array(types.int16, 2)]
+_Uint32x2 = Annotated[typing.Sequence[types.uint32], types.array(types.uint32, 2)]
+_Uint32x4 = Annotated[typing.Sequence[types.uint32], types.array(types.uint32, 4)]
+_Uint8x40 = Annotated[typing.Sequence[types.uint8], types.array(types.uint8, 40)]
+
 
 @dataclass
 @annotate.final
@@ -76,6 +88,9 @@ class MotorCmd_(IdlStruct, typename=TYPE_PREFIX + "MotorCmd_"):
     reserve: types.uint32 = 0
 
 
+_MotorCmdxSlots = Annotated[typing.Sequence[MotorCmd_], types.array(MotorCmd_, NUM_MOTOR_SLOTS)]
+
+
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
@@ -91,14 +106,17 @@ class MotorState_(IdlStruct, typename=TYPE_PREFIX + "MotorState_"):
     """Joint acceleration, rad/s²."""
     tau_est: types.float32 = 0.0
     """Estimated torque, N·m."""
-    temperature: types.array[types.int16, 2] = field(default_factory=lambda: [0] * 2)
+    temperature: _Int16x2 = field(default_factory=lambda: [0] * 2)
     """Motor temperatures, °C."""
     vol: types.float32 = 0.0
     """Supply voltage, V."""
-    sensor: types.array[types.uint32, 2] = field(default_factory=lambda: [0] * 2)
+    sensor: _Uint32x2 = field(default_factory=lambda: [0] * 2)
     motorstate: types.uint32 = 0
     """Error bits, 0 = healthy."""
-    reserve: types.array[types.uint32, 4] = field(default_factory=lambda: [0] * 4)
+    reserve: _Uint32x4 = field(default_factory=lambda: [0] * 4)
+
+
+_MotorStatexSlots = Annotated[typing.Sequence[MotorState_], types.array(MotorState_, NUM_MOTOR_SLOTS)]
 
 
 @dataclass
@@ -107,13 +125,13 @@ class MotorState_(IdlStruct, typename=TYPE_PREFIX + "MotorState_"):
 class IMUState_(IdlStruct, typename=TYPE_PREFIX + "IMUState_"):
     """The pelvis IMU."""
 
-    quaternion: types.array[types.float32, 4] = field(default_factory=lambda: [0.0] * 4)
+    quaternion: _Float32x4 = field(default_factory=lambda: [0.0] * 4)
     """Orientation w, x, y, z, body → world (all zero by default, like the SDK's zero-initialised struct)."""
-    gyroscope: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)
+    gyroscope: _Float32x3 = field(default_factory=lambda: [0.0] * 3)
     """Angular velocity, rad/s, body frame."""
-    accelerometer: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)
+    accelerometer: _Float32x3 = field(default_factory=lambda: [0.0] * 3)
     """Specific force, m/s², body frame."""
-    rpy: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)
+    rpy: _Float32x3 = field(default_factory=lambda: [0.0] * 3)
     """Roll, pitch, yaw, rad."""
     temperature: types.int16 = 0
     """°C."""
@@ -129,10 +147,8 @@ class LowCmd_(IdlStruct, typename=TYPE_PREFIX + "LowCmd_"):
     """0 = PR (serial pitch/roll for ankles and waist), 1 = AB (raw parallel motors)."""
     mode_machine: types.uint8 = 0
     """Robot type, echoed from LowState_ (5 = 29-DoF rev 1.0); a wrong value makes the robot ignore the command."""
-    motor_cmd: types.array[MotorCmd_, NUM_MOTOR_SLOTS] = field(
-        default_factory=lambda: [MotorCmd_() for _ in range(NUM_MOTOR_SLOTS)]
-    )
-    reserve: types.array[types.uint32, 4] = field(default_factory=lambda: [0] * 4)
+    motor_cmd: _MotorCmdxSlots = field(default_factory=lambda: [MotorCmd_() for _ in range(NUM_MOTOR_SLOTS)])
+    reserve: _Uint32x4 = field(default_factory=lambda: [0] * 4)
     crc: types.uint32 = 0
     """CRC-32 of the C layout (see :func:`lowcmd_crc`)."""
 
@@ -143,18 +159,16 @@ class LowCmd_(IdlStruct, typename=TYPE_PREFIX + "LowCmd_"):
 class LowState_(IdlStruct, typename=TYPE_PREFIX + "LowState_"):
     """Robot → PC on ``rt/lowstate``."""
 
-    version: types.array[types.uint32, 2] = field(default_factory=lambda: [0] * 2)
+    version: _Uint32x2 = field(default_factory=lambda: [0] * 2)
     mode_pr: types.uint8 = 0
     mode_machine: types.uint8 = 0
     tick: types.uint32 = 0
     """Robot clock, ms."""
     imu_state: IMUState_ = field(default_factory=IMUState_)
-    motor_state: types.array[MotorState_, NUM_MOTOR_SLOTS] = field(
-        default_factory=lambda: [MotorState_() for _ in range(NUM_MOTOR_SLOTS)]
-    )
-    wireless_remote: types.array[types.uint8, 40] = field(default_factory=lambda: [0] * 40)
+    motor_state: _MotorStatexSlots = field(default_factory=lambda: [MotorState_() for _ in range(NUM_MOTOR_SLOTS)])
+    wireless_remote: _Uint8x40 = field(default_factory=lambda: [0] * 40)
     """The handheld remote, raw (parse with codecs.wireless_remote)."""
-    reserve: types.array[types.uint32, 4] = field(default_factory=lambda: [0] * 4)
+    reserve: _Uint32x4 = field(default_factory=lambda: [0] * 4)
     crc: types.uint32 = 0
 
 
@@ -163,9 +177,10 @@ class LowState_(IdlStruct, typename=TYPE_PREFIX + "LowState_"):
 
 def _leaves(dtype: np.dtype, base: int, out: list[tuple[int, int]]) -> None:
     """Append (C byte offset, size) of every primitive of ``dtype`` at ``base``, in declaration (= CDR) order."""
-    if dtype.fields is not None:
-        for name in dtype.names:
-            sub, offset = dtype.fields[name][:2]
+    names, fields = dtype.names, dtype.fields  # both set for a structured dtype, both None otherwise
+    if names is not None and fields is not None:
+        for name in names:
+            sub, offset = fields[name][:2]
             _leaves(sub, base + offset, out)
     elif dtype.subdtype is not None:
         item, shape = dtype.subdtype

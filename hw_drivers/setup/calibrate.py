@@ -38,7 +38,9 @@ from typing import Protocol
 import numpy as np
 import yaml
 
-from g1stack.hw_drivers.profile import load_profile
+from g1stack.hw_drivers.base import HardwareBackend
+from g1stack.hw_drivers.plant import JointSpacePlant
+from g1stack.hw_drivers.profile import BackendProfile, load_profile
 from g1stack.hw_drivers.setup.profile_edit import Edit, apply_edits, motor_entries, unified_diff
 from g1stack.hw_drivers.types import HardwareError
 
@@ -79,7 +81,12 @@ class KeyboardHand:
     def sweep(self, joint: str) -> Iterator[None]:
         done = threading.Event()
         prompt = f"{joint}: move it slowly to both ends of its range, then press Enter. "
-        threading.Thread(target=lambda: (self.ask(prompt), done.set()), daemon=True).start()
+
+        def wait_for_enter() -> None:
+            self.ask(prompt)
+            done.set()
+
+        threading.Thread(target=wait_for_enter, daemon=True).start()
         while not done.is_set():
             time.sleep(self.period_s)
             yield
@@ -94,7 +101,7 @@ class PlantHand:
     ends the sweep reaches (zero → lo → hi → zero, ``steps`` readings per leg).
     """
 
-    plant: object
+    plant: JointSpacePlant
     zero: dict[str, float]
     sweep_to: dict[str, tuple[float, float]]
     steps: int = 20
@@ -147,7 +154,7 @@ class CalibrationResult:
     kept_layout: bool
 
 
-def _joint_reading(backend, joint: str) -> float:
+def _joint_reading(backend: HardwareBackend, joint: str) -> float:
     state = backend.read()
     i = state.joint_names.index(joint)
     if int(state.joint_fault[i]) != 0:
@@ -166,7 +173,7 @@ def calibrate_profile(
     tolerance: float = DEFAULT_TOLERANCE_RAD,
     dry_run: bool = False,
     confirm: Callable[[str], bool] | None = None,
-    open_backend: Callable | None = None,
+    open_backend: Callable[[BackendProfile], HardwareBackend] | None = None,
 ) -> CalibrationResult:
     """Measure ``joints`` (default: every joint of the profile) and write the result into the profile at ``path``.
 
@@ -197,7 +204,9 @@ def calibrate_profile(
     zero_pose = dict(zero_pose or {})
     robot = g1_robot_spec(profile.robot)
     if open_backend is None:
-        from g1stack.hw_drivers.registry import open_backend
+        from g1stack.hw_drivers.registry import open_backend as registry_open_backend
+
+        open_backend = registry_open_backend
     backend = open_backend(profile)
     results = []
     try:

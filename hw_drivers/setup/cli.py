@@ -22,7 +22,7 @@ def _end_progress() -> None:
         print(file=sys.stderr)
 
 
-def register_actions(actions: argparse._SubParsersAction) -> None:
+def register_actions(actions: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from g1stack.cli_format import HelpFormatter
 
     fp = actions.add_parser(

@@ -29,10 +29,25 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
-from g1stack.hw_drivers.setup.scan import BAUD_CODE, Progress, dynamixel_model_name, open_dynamixel, scan_gom8010
+from g1stack.hw_drivers.setup.scan import (
+    BAUD_CODE,
+    FoundMotor,
+    Progress,
+    SerialPort,
+    dynamixel_model_name,
+    open_dynamixel,
+    scan_gom8010,
+)
 from g1stack.hw_drivers.types import HardwareError
+
+_Packets = Any
+"""dynamixel_sdk's PacketHandler (Protocol 2.0); the SDK ships no annotations."""
+_Port = Any
+"""dynamixel_sdk's PortHandler."""
 
 ADDR_ID = 7
 ADDR_BAUD_RATE = 8
@@ -55,7 +70,7 @@ class Change:
         return f"{self.port}: {self.servo} {self.before} → {self.after} (confirmed by {self.confirmed_by})"
 
 
-def _ping(packets, handler, servo_id: int) -> int | None:
+def _ping(packets: _Packets, handler: _Port, servo_id: int) -> int | None:
     """The Model_Number of the servo answering at ``servo_id``, or None if none does."""
     from dynamixel_sdk import COMM_SUCCESS
 
@@ -63,7 +78,7 @@ def _ping(packets, handler, servo_id: int) -> int | None:
     return number if comm == COMM_SUCCESS else None
 
 
-def _write1(packets, handler, servo_id: int, address: int, value: int, what: str) -> None:
+def _write1(packets: _Packets, handler: _Port, servo_id: int, address: int, value: int, what: str) -> None:
     from dynamixel_sdk import COMM_SUCCESS
 
     comm, error = packets.write1ByteTxRx(handler, servo_id, address, value)
@@ -72,7 +87,7 @@ def _write1(packets, handler, servo_id: int, address: int, value: int, what: str
         raise HardwareError(f"dynamixel: writing {what} to servo {servo_id} failed: {reason}")
 
 
-def _present(packets, handler, port: str, servo_id: int, baudrate: int) -> int:
+def _present(packets: _Packets, handler: _Port, port: str, servo_id: int, baudrate: int) -> int:
     number = _ping(packets, handler, servo_id)
     if number is None:
         raise HardwareError(
@@ -145,11 +160,11 @@ GOM8010_CONFIRM_S = 1.0
 """How long the confirming scan is retried while the motors restart after leaving the bootloader, s."""
 
 
-def _gom8010_ids(found) -> list[int]:
+def _gom8010_ids(found: Iterable[FoundMotor]) -> list[int]:
     return [f.id for f in found]
 
 
-def _read_until(ser, want: bytes, count: int, timeout_s: float) -> bool:
+def _read_until(ser: SerialPort, want: bytes, count: int, timeout_s: float) -> bool:
     """Whether ``want`` arrives ``count`` times before the timeout."""
     buf = bytearray()
     deadline = time.monotonic() + timeout_s
@@ -164,7 +179,7 @@ def _read_until(ser, want: bytes, count: int, timeout_s: float) -> bool:
     return True
 
 
-def _leave_boot(ser) -> None:
+def _leave_boot(ser: SerialPort) -> None:
     """``swmotor`` to every id 0–14: FB 04 id BB, FB 03 id BB."""
     from g1stack.hw_drivers.codecs import gom8010 as go
 

@@ -52,7 +52,7 @@ def _target(raw: dict[str, Any], edit: Edit) -> dict[str, Any]:
     kind, joint = edit.where
     if kind == "motor":
         return motor_entries(raw)[joint]
-    extra = raw.setdefault("extra_joints", {})
+    extra: dict[str, dict[str, Any]] = raw.setdefault("extra_joints", {})
     return extra.setdefault(joint, {})
 
 

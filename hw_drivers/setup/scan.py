@@ -24,6 +24,7 @@ import select
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 from g1stack.hw_drivers.types import HardwareError
 
@@ -33,6 +34,21 @@ DYNAMIXEL_RATES = (57600, 1_000_000, 115200, 2_000_000, 3_000_000, 4_000_000, 96
 """The rates of the X-series Baud_Rate register (codes 0–6), most likely first (factory default 57600)."""
 BAUD_CODE = {9600: 0, 57600: 1, 115200: 2, 1_000_000: 3, 2_000_000: 4, 3_000_000: 5, 4_000_000: 6}
 """Baud_Rate (address 8) code of each rate (e-Manual X-series; protocols.md §4)."""
+
+
+class SerialPort(Protocol):
+    """What the setup tools use of a pyserial ``Serial`` (pyserial ships no annotations)."""
+
+    @property
+    def in_waiting(self) -> int:
+        """Bytes ready to read now."""
+        ...
+
+    def read(self, size: int = 1) -> bytes: ...
+
+    def write(self, data: bytes) -> int | None: ...
+
+    def flush(self) -> None: ...
 
 
 def _quiet(_: str) -> None:
@@ -59,8 +75,10 @@ class FoundMotor:
 # -- Dynamixel ----------------------------------------------------------------------------------------------------
 
 
-def open_dynamixel(port: str, baudrate: int):
-    """(PortHandler, PacketHandler) on ``port`` at ``baudrate``; HardwareError if it cannot be opened."""
+def open_dynamixel(port: str, baudrate: int) -> tuple[Any, Any]:
+    """(PortHandler, PacketHandler) on ``port`` at ``baudrate``; HardwareError if it cannot be opened.
+
+    dynamixel_sdk's classes, which carry no annotations (so Any here)."""
     from dynamixel_sdk import PacketHandler, PortHandler
 
     from g1stack.hw_drivers.backends.dynamixel import SDK_BAUD_RATES
@@ -119,7 +137,7 @@ def scan_dynamixel(
 # -- GO-M8010-6 ---------------------------------------------------------------------------------------------------
 
 
-def _read_reply(ser, fd: int | None, deadline: float) -> bytes | None:
+def _read_reply(ser: SerialPort, fd: int | None, deadline: float) -> bytes | None:
     """The first 16-byte reply frame (FD EE …) before ``deadline``, skipping an echo of our own command."""
     from g1stack.hw_drivers.codecs import gom8010 as go
 
@@ -217,7 +235,7 @@ def scan_can(
     bad = [i for i in ids if not 0 <= i <= 0x7FF]
     if bad:
         raise HardwareError(f"can: ids {bad} are not standard 11-bit ids (0–0x7FF)")
-    kwargs = {"bitrate": bitrate} if bitrate else {}
+    kwargs: dict[str, Any] = {"bitrate": bitrate} if bitrate else {}  # can.Bus's **config
     try:
         bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False, **kwargs)
     except Exception as exc:
