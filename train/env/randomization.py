@@ -41,19 +41,26 @@ FRICTION_GEOMS = ("feet", "all")
 # -- ranges ---------------------------------------------------------------------------------------------------------
 
 
+class _Interval:
+    """The check Range and IntRange share: each field by its annotation, then low <= high."""
+
+    low: float
+    high: float
+
+    def __post_init__(self) -> None:
+        check_fields(self, SpecError)
+        if self.low > self.high:
+            raise SpecError("low", f"must be <= high, got [{self.low}, {self.high}]")
+
+
 @dataclass(frozen=True)
-class Range:
+class Range(_Interval):
     """A closed interval [low, high] sampled uniformly; ``low == high`` is a constant."""
 
     low: Annotated[float, FINITE]
     """Lower bound, in the unit of the field holding the range."""
     high: Annotated[float, FINITE]
     """Upper bound, same unit."""
-
-    def __post_init__(self) -> None:
-        check_fields(self, SpecError)
-        if self.low > self.high:
-            raise SpecError("low", f"must be <= high, got [{self.low}, {self.high}]")
 
     @classmethod
     def symmetric(cls, half_width: float) -> Range:
@@ -66,18 +73,13 @@ class Range:
 
 
 @dataclass(frozen=True)
-class IntRange:
+class IntRange(_Interval):
     """A closed integer interval [low, high] sampled uniformly (both ends included)."""
 
     low: Annotated[int, FINITE]
     """Lower bound (inclusive)."""
     high: Annotated[int, FINITE]
     """Upper bound (inclusive)."""
-
-    def __post_init__(self) -> None:
-        check_fields(self, SpecError)
-        if self.low > self.high:
-            raise SpecError("low", f"must be <= high, got [{self.low}, {self.high}]")
 
     def sample(self, rng: np.random.Generator, size: int | tuple[int, ...]) -> np.ndarray:
         """Uniform integer draws in [low, high]. Shape: ``size``, dtype int64."""
