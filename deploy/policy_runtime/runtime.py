@@ -17,7 +17,7 @@ ActionSpec.decode's results); other policies use the ObsBuilder. The inputs buff
 ``layout``.
 
 The class is one unit on purpose: every buffer it allocates at load is a view the tick reuses, so construction and
-the tick read best side by side (about 600 lines, most of them comments on the measured cost of each copy).
+the tick read best side by side (about 600 lines, the measured cost of each copy written beside it).
 """
 
 from __future__ import annotations
