@@ -37,11 +37,17 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
 from g1stack.contract.timing_stats import median_p99
+
+if TYPE_CHECKING:
+    from g1stack.deploy.policy_runtime import PolicyRuntime
+    from g1stack.hw_drivers.types import JointCommand, RobotState
+
+_T = TypeVar("_T")
 
 GOAL_RATIO = 2.0
 """Per-tick compute over a bare onnxruntime call of the same model that the issue asks for."""
@@ -56,10 +62,17 @@ def _stats_us(ns: np.ndarray) -> dict[str, float]:
     return median_p99(ns, "us")
 
 
+def _started(part: _T | None, what: str) -> _T:
+    """A part of the daemon that ``Daemon.start`` builds (its writer, loops, rings …); RuntimeError before that."""
+    if part is None:
+        raise RuntimeError(f"bench: the daemon has no {what}: it is not started")
+    return part
+
+
 class _NanInjector:
     """Wraps a PolicyRuntime: once ``armed``, the network outputs NaN (as a diverged policy would)."""
 
-    def __init__(self, runtime: Any) -> None:
+    def __init__(self, runtime: PolicyRuntime) -> None:
         self._runtime = runtime
         self.armed = False
         self.fault_time = math.inf
@@ -67,7 +80,7 @@ class _NanInjector:
     def __getattr__(self, name: str) -> Any:
         return getattr(self._runtime, name)
 
-    def step(self, state: Any, velocity_command: Any = None) -> Any:
+    def step(self, state: RobotState, velocity_command: np.ndarray | None = None) -> JointCommand:
         cmd = self._runtime.step(state, velocity_command)
         if self.armed:
             self._runtime.raw_action.fill(np.nan)
@@ -88,11 +101,11 @@ def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int 
     """
     from g1stack.contract.g1_constants import g1_robot_spec
     from g1stack.deploy import kernels
-    from g1stack.deploy.config import RemoteConfig, SafetyConfig, StandConfig
+    from g1stack.deploy.config import RemoteConfig, StandConfig
     from g1stack.deploy.inputs import RemoteChords
     from g1stack.deploy.loop import CommandMailbox, PolicyTick, StateMailbox
     from g1stack.deploy.policy_runtime import PolicyRuntime
-    from g1stack.deploy.safety import SafetyLayer
+    from g1stack.deploy.safety import SafetyConfig, SafetyLayer
     from g1stack.deploy.state_machine import Mode, StateMachine
     from g1stack.deploy.telemetry import Blackbox
     from g1stack.hw_drivers.codecs.unitree_hg import LowCmdCodec
@@ -176,7 +189,7 @@ def measure_tick_cost(policy_path: Path, *, iterations: int = 2000, warmup: int 
     # compute: the issue's quantity, per tick the sum of that tick's stages (disjoint intervals: obs, inference and
     # decode inside PolicyRuntime.step, safety from step's return to the filtered command, the encode after the
     # tick). bookkeeping: the rest of the tick (mailbox, requests, remote, publication, blackbox row, call overhead).
-    samples["compute"] = sum(samples[name] for name in STAGES)
+    samples["compute"] = sum((samples[name] for name in STAGES), np.zeros(iterations, dtype=np.int64))
     samples["bookkeeping"] = samples["tick"] - samples["compute"]
     stats = {name: _stats_us(v) for name, v in samples.items()}
     tick_stats, compute_stats = stats["tick"], stats["compute"]
@@ -223,6 +236,7 @@ def measure_daemon(
     from g1stack.deploy.daemon import Daemon, write_standing_policy
     from g1stack.deploy.policy_runtime import PolicyRuntime
     from g1stack.deploy.state_machine import Mode
+    from g1stack.hw_drivers.backends.sim import SimBackend
 
     config = default_sim_config(hold="fixed", name="bench")
     config = config.replace(control=ControlConfig(enabled=False))
@@ -237,12 +251,16 @@ def measure_daemon(
     runtime = PolicyRuntime.load(robot_policy, backend_joint_names=backend.joint_names,
                                  backend_provides=backend.provides, robot=daemon.robot, control_dt=0.02)  # fmt: skip
     injector = _NanInjector(runtime)
-    daemon.runtime = injector
+    daemon.runtime = injector  # type: ignore[assignment]  # a stand-in forwarding every other attribute to runtime
     result: dict[str, Any] = {}
     try:
         daemon.start()
         _wait_mode(daemon, Mode.RUN, 5.0)
-        wl = daemon.writer_log
+        wl = _started(daemon.writer_log, "writer log")
+        writer_loop, policy_loop = (
+            _started(daemon.writer_loop, "writer loop"),
+            _started(daemon.policy_loop, "policy loop"),
+        )
         start_count = wl.count
         time.sleep(writer_seconds)
         rows = wl.snapshot()
@@ -256,17 +274,21 @@ def measure_daemon(
             "cycles": int(n),
             "period_error": _stats_us(err),
             "send_lateness": _stats_us(rows["w_late"].astype(np.float64) * 1e9),
-            "overruns": daemon.writer_loop.overruns,
-            "policy_overruns": daemon.policy_loop.overruns,
-            "policy_tick": _stats_us(daemon.blackbox.snapshot()["t_tick"][-int(writer_seconds * 50) :] * 1e9),
-            "realtime": daemon.writer_loop.realtime_note,
+            "overruns": writer_loop.overruns,
+            "policy_overruns": policy_loop.overruns,
+            "policy_tick": _stats_us(
+                _started(daemon.blackbox, "blackbox").snapshot()["t_tick"][-int(writer_seconds * 50) :] * 1e9
+            ),
+            "realtime": writer_loop.realtime_note,
         }
-        device = backend.device
+        if not isinstance(backend, SimBackend):
+            raise RuntimeError(f"bench: the sim configuration built a {type(backend).__name__}")
+        device = _started(backend.device, "simulated device")
         faults: dict[str, list[float]] = {"nan_action": [], "stale_state": [], "disconnected": []}
         for _ in range(fault_trials):
             for kind in faults:
                 _rearm(daemon)
-                writer = daemon.writer
+                writer = _started(daemon.writer, "writer")
                 writer.arm_damping_probe()
                 if kind == "nan_action":
                     injector.fault_time = math.inf
@@ -451,9 +473,14 @@ def measure_isolation(*, seconds: float, workdir: Path, realtime: bool = False, 
                 daemon.start()
                 _wait_mode(daemon, Mode.RUN, 10.0)
                 time.sleep(0.5)
-                wl = daemon.writer_log
-                first, trips0 = wl.count - 1, daemon.writer.watchdog_trips
-                events0, overruns0 = len(daemon.tick.safety_events), daemon.policy_loop.overruns
+                wl = _started(daemon.writer_log, "writer log")
+                writer, tick = _started(daemon.writer, "writer"), _started(daemon.tick, "tick")
+                policy_loop, writer_loop = (
+                    _started(daemon.policy_loop, "policy loop"),
+                    _started(daemon.writer_loop, "writer loop"),
+                )
+                first, trips0 = wl.count - 1, writer.watchdog_trips
+                events0, overruns0 = len(tick.safety_events), policy_loop.overruns
                 if load is not None:
                     load.start()
                 sent = collect_writer_sends(wl, first, seconds, "isolation benchmark")
@@ -469,11 +496,11 @@ def measure_isolation(*, seconds: float, workdir: Path, realtime: bool = False, 
                         "max_us": float(np.abs(gaps - period).max() * 1e6),
                     },
                     "gaps_over_4ms": int(np.count_nonzero(gaps > 0.004)),
-                    "watchdog_trips": daemon.writer.watchdog_trips - trips0,
-                    "policy_overruns": daemon.policy_loop.overruns - overruns0,
-                    "safety_events": [e.trigger for e in daemon.tick.safety_events[events0:]],
+                    "watchdog_trips": writer.watchdog_trips - trips0,
+                    "policy_overruns": policy_loop.overruns - overruns0,
+                    "safety_events": [e.trigger for e in tick.safety_events[events0:]],
                     "mode_at_end": daemon.mode.name,
-                    "realtime": daemon.writer_loop.realtime_note,
+                    "realtime": writer_loop.realtime_note,
                 }
                 if load is not None:
                     result["gil_bursts"] = len(load.held)

@@ -3,6 +3,10 @@
 Mounted by ``g1stack.cli`` through ``register(subparsers)``; ``python -m g1stack.deploy.cli …`` runs the same
 commands standalone. Heavy imports (numpy, onnxruntime, the backends) happen inside the handlers only, so
 ``g1stack ctl status`` on the robot starts in milliseconds.
+
+It stays one module past ~600 lines on purpose: it is only the command line of the deploy area (argument parsers
+and thin handlers that call the modules doing the work), and one file shows every flag of the three commands side
+by side, with the lazy-import rule kept in one place.
 """
 
 from __future__ import annotations
@@ -14,7 +18,13 @@ import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from g1stack.deploy.config import DeployConfig
+
+    # generic in typeshed only: at run time argparse's class takes no subscript
+    _Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
 
 CTL_ACTIONS: tuple[tuple[str, str], ...] = (
     ("status", "mode, policy, per-stage latency (median/p99), overruns, safety events, backend health"),
@@ -26,13 +36,13 @@ CTL_ACTIONS: tuple[tuple[str, str], ...] = (
 )
 
 
-def _formatter():
+def _formatter() -> type[argparse.HelpFormatter]:
     from g1stack.cli_format import HelpFormatter
 
     return HelpFormatter
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: _Subparsers) -> None:
     """Add ``deploy``, ``ctl`` and ``log`` to the g1stack command."""
     fmt = _formatter()
     _register_deploy(subparsers, fmt)
@@ -40,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _register_log(subparsers, fmt)
 
 
-def _register_deploy(subparsers: argparse._SubParsersAction, fmt: type) -> None:
+def _register_deploy(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) -> None:
     deploy = subparsers.add_parser(
         "deploy",
         help="run the deploy daemon: an ONNX policy on a backend, behind the safety layer",
@@ -125,7 +135,13 @@ def _register_deploy(subparsers: argparse._SubParsersAction, fmt: type) -> None:
 class _ReportAction(argparse.Action):
     """``--report``: a flag; ``--report DIR`` (the spelling before -o, kept for one release) also sets -o DIR."""
 
-    def __call__(self, parser, namespace, values, option_string=None) -> None:
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
         if values is not None:
             if namespace.output not in (None, values):
                 parser.error(f"--report {values} and -o {namespace.output} name two folders; give -o DIR --report")
@@ -133,7 +149,7 @@ class _ReportAction(argparse.Action):
         namespace.report = True
 
 
-def _register_ctl(subparsers: argparse._SubParsersAction, fmt: type) -> None:
+def _register_ctl(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) -> None:
     ctl = subparsers.add_parser(
         "ctl",
         help="control a running deploy daemon over its local socket",
@@ -196,7 +212,7 @@ def _register_ctl(subparsers: argparse._SubParsersAction, fmt: type) -> None:
     sc.set_defaults(handler=_ctl, ctl_op="set-command")
 
 
-def _register_log(subparsers: argparse._SubParsersAction, fmt: type) -> None:
+def _register_log(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) -> None:
     lg = subparsers.add_parser(
         "log",
         help="deploy session logs: summaries, plots, sim2sim renders, the 3D replay, MCAP for Foxglove",
@@ -374,7 +390,7 @@ def _deploy_profile(name_or_path: str) -> Path:
     return path
 
 
-def _start_view(config: Any, port: int = 8080) -> subprocess.Popen:
+def _start_view(config: DeployConfig, port: int = 8080) -> subprocess.Popen[bytes]:
     """``g1stack view`` in a child process attached to ``config``'s control socket: the view never shares the
     daemon's interpreter (nor its GIL)."""
     from g1stack.contract.errors import G1StackError
@@ -387,7 +403,7 @@ def _start_view(config: Any, port: int = 8080) -> subprocess.Popen:
     return subprocess.Popen(argv, stdin=subprocess.DEVNULL)
 
 
-def _run_daemon(args: argparse.Namespace, config: Any) -> int:
+def _run_daemon(args: argparse.Namespace, config: DeployConfig) -> int:
     if args.report:
         import signal
 

@@ -21,7 +21,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 
@@ -60,7 +60,7 @@ def parse_schedule(text: str) -> tuple[Segment, ...]:
             raise DeployConfigError("schedule", f"segment {i} {part!r}: expected START:VX,VY,WZ") from None
         if len(cmd) != 3 or not all(math.isfinite(v) for v in (*cmd, start)):
             raise DeployConfigError("schedule", f"segment {i} {part!r}: expected START:VX,VY,WZ, finite numbers")
-        segments.append(Segment(start, cmd))  # type: ignore[arg-type]
+        segments.append(Segment(start, (cmd[0], cmd[1], cmd[2])))
     return _checked(segments)
 
 
@@ -80,19 +80,37 @@ def default_schedule() -> tuple[Segment, ...]:
 def _yaw(quat: np.ndarray) -> np.ndarray:
     """Heading (rad) of (T, 4) w, x, y, z orientations."""
     w, x, y, z = quat.T
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    heading: np.ndarray = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return heading
 
 
-def segment_figures(t: np.ndarray, pos: np.ndarray, quat: np.ndarray, segments: Sequence[Segment], end_s: float):
+class SegmentFigures(TypedDict):
+    """What ``segment_figures`` measured of one segment (a row of the report's ``command_following.segments``)."""
+
+    start_s: float
+    end_s: float
+    command: list[float]
+    """Commanded (vx m/s, vy m/s, yaw rate rad/s)."""
+    measured: NotRequired[list[float]]
+    """Mean heading-frame (forward m/s, lateral m/s, yaw rate rad/s) over the segment's second half (≥ 3 samples)."""
+    error: NotRequired[list[float]]
+    """measured − command, element by element."""
+    travel_m: NotRequired[float]
+    """Straight-line distance the pelvis covered in the segment, m (≥ 2 samples)."""
+
+
+def segment_figures(
+    t: np.ndarray, pos: np.ndarray, quat: np.ndarray, segments: Sequence[Segment], end_s: float
+) -> list[SegmentFigures]:
     """Per segment: measured heading-frame velocity over its second half, error, travel. ``t`` s from the start of
     the schedule; ``pos`` (T, 3) m; ``quat`` (T, 4)."""
     yaw = np.unwrap(_yaw(quat))
-    out = []
+    out: list[SegmentFigures] = []
     bounds = [*[s.start_s for s in segments[1:]], end_s]
     for seg, stop in zip(segments, bounds, strict=True):
         inside = (t >= seg.start_s) & (t < stop)
         late = inside & (t >= seg.start_s + 0.5 * (stop - seg.start_s))
-        figures: dict[str, Any] = {"start_s": seg.start_s, "end_s": stop, "command": list(seg.command)}
+        figures: SegmentFigures = {"start_s": seg.start_s, "end_s": stop, "command": list(seg.command)}
         idx = np.flatnonzero(late)
         if idx.size >= 3:
             dt = np.diff(t[idx])

@@ -242,17 +242,17 @@ class ControlServer:
                 conn.close()
                 continue
             with self._lock:
-                reserved = False
+                reserved = refused = False
                 if len(self._clients) < MAX_CLIENTS:
                     self._clients.add(conn)
                 elif len(self._reserved) < RESERVED_SLOTS:
                     self._reserved.add(conn)
                     reserved = True
                 else:
-                    refused, conn = conn, None
-            if conn is None:
-                _send(refused, _error(f"too many control connections (max {MAX_CLIENTS} + {RESERVED_SLOTS} reserved)"))
-                refused.close()
+                    refused = True
+            if refused:
+                _send(conn, _error(f"too many control connections (max {MAX_CLIENTS} + {RESERVED_SLOTS} reserved)"))
+                conn.close()
                 continue
             threading.Thread(
                 target=self._serve, args=(conn, reserved), name="deploy-control-client", daemon=True
@@ -373,7 +373,7 @@ def _peer_uid(conn: socket.socket) -> int | None:
     if option is None:
         return None
     _pid, uid, _gid = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, option, struct.calcsize("3i")))
-    return uid
+    return int(uid)
 
 
 def _peer_allowed(conn: socket.socket) -> bool:

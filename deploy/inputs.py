@@ -30,6 +30,7 @@ import select
 import sys
 import threading
 from collections.abc import Callable
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -97,12 +98,12 @@ class KeyboardInput:
     Does nothing (and says so) when stdin is not a terminal. The terminal settings are restored on ``stop``.
     """
 
-    def __init__(self, on_request: Callable[[str], None], *, stream=None) -> None:
+    def __init__(self, on_request: Callable[[str], None], *, stream: TextIO | None = None) -> None:
         self.on_request = on_request
         self.stream = stream if stream is not None else sys.stdin
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._saved: list | None = None
+        self._saved: list[Any] | None = None  # termios.tcgetattr's [iflag, oflag, cflag, lflag, speeds, cc]
 
     def start(self) -> bool:
         """Start reading; False (with a logged note) when stdin is not a terminal."""

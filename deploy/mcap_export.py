@@ -44,6 +44,10 @@ Exactness: the metadata record ``g1stack.layout`` names, for every array, its dt
 it is read back from, or the attachment (``arrays/<key>.npy``) holding an array that fits no topic (an unknown key,
 a row count that differs from its topic's). The record ``g1stack.meta`` holds the meta as JSON. Rows are placed by
 the message ``sequence`` (the row index), so ties in time never reorder them.
+
+The writer and the reader stay one module past ~600 lines on purpose: they are the two halves of one file format,
+and the topic table, the codecs and the layout record above are read by both; apart, a change to one half could
+no longer be checked against the other by reading one file.
 """
 
 from __future__ import annotations
@@ -242,7 +246,7 @@ def write_mcap_blackbox(path: str | Path, arrays: dict[str, np.ndarray], meta: d
             record = {"format_version": FORMAT_VERSION, "clock": CLOCK, "arrays": layout}
             writer.add_metadata(LAYOUT_RECORD, {"json": json.dumps(record)})
             writer.add_metadata(META_RECORD, {"json": json.dumps(meta)})
-            writer.finish()
+            writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer.finish carries no annotations
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -267,11 +271,11 @@ def _layout(arrays: dict[str, np.ndarray]) -> tuple[dict[str, dict[str, Any]], d
     layout: dict[str, dict[str, Any]] = {}
     for key, a in arrays.items():
         entry: dict[str, Any] = {"dtype": a.dtype.str, "shape": list(a.shape)}
-        f = carried.get(key)
-        if f is None:
+        on_topic = carried.get(key)
+        if on_topic is None:
             entry["attachment"] = f"{ATTACHMENT_PREFIX}{key}.npy"
         else:
-            entry.update(topic=f.topic, field=f.field, codec=f.codec)
+            entry.update(topic=on_topic.topic, field=on_topic.field, codec=on_topic.codec)
         layout[key] = entry
     return layout, carried
 
@@ -289,13 +293,16 @@ def _fits(a: np.ndarray, codec: str, rows: int) -> bool:
 def json_values(a: np.ndarray) -> list[Any]:
     """``a.tolist()`` made JSON-safe: NaN → None, +inf → "Infinity", −inf → "-Infinity" (other values as they are;
     Python's float repr reads back to the same float64, so float32 values survive exactly)."""
+    plain: list[Any]
     if a.dtype.kind != "f" or np.isfinite(a).all():
-        return a.tolist()
+        plain = a.tolist()
+        return plain
     values = a.astype(object)
     values[np.isnan(a)] = None
     values[a == np.inf] = "Infinity"
     values[a == -np.inf] = "-Infinity"
-    return values.tolist()
+    plain = values.tolist()
+    return plain
 
 
 def _encode(a: np.ndarray, codec: str) -> list[Any]:

@@ -49,11 +49,16 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes  # the plot extra; read for its types only
+    from matplotlib.figure import Figure
 
 log = logging.getLogger(__name__)
 
@@ -181,6 +186,33 @@ SCALAR_DTYPE = np.dtype([(name, dtype) for name, dtype, _ in SCALAR_COLUMNS], al
 class Blackbox(_Ring):
     """The policy tick's ring (see the module docstring for the arrays)."""
 
+    # Every named column, an attribute set by _view in __init__ (the module docstring says what each holds).
+    # Per-tick scalars, views of the fields of ``scalars``. Shape: (N,).
+    t: np.ndarray
+    tick: np.ndarray
+    mode: np.ndarray
+    seq: np.ndarray
+    state_age: np.ndarray
+    verdict: np.ndarray
+    verdict_action: np.ndarray
+    lateness: np.ndarray
+    t_obs: np.ndarray
+    t_inference: np.ndarray
+    t_safety: np.ndarray
+    t_tick: np.ndarray
+    overrun: np.ndarray
+    ref_frame: np.ndarray
+    # Column blocks of ``wide``. Shape: (N, n) per joint, (N, 4) imu_quat, (N, 3) imu_gyro.
+    q: np.ndarray
+    dq: np.ndarray
+    imu_quat: np.ndarray
+    imu_gyro: np.ndarray
+    cmd_q: np.ndarray
+    cmd_dq: np.ndarray
+    cmd_kp: np.ndarray
+    cmd_kd: np.ndarray
+    cmd_tau: np.ndarray
+
     def __init__(self, capacity: int, num_joints: int, obs_dim: int, num_actions: int) -> None:
         super().__init__(capacity)
         n = num_joints
@@ -233,6 +265,14 @@ class Blackbox(_Ring):
 
 class WriterLog(_Ring):
     """The command writer's ring: one row per cycle."""
+
+    # The named columns, attributes set by _add in __init__. Shape: (N,).
+    w_t: np.ndarray
+    w_late: np.ndarray
+    w_read: np.ndarray
+    w_write: np.ndarray
+    w_kind: np.ndarray
+    w_tick: np.ndarray
 
     def __init__(self, capacity: int) -> None:
         super().__init__(capacity)
@@ -300,7 +340,8 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any], *
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "wb") as f:
-            np.savez(f, meta_json=np.array(json.dumps(meta, default=_json_default)), **arrays)
+            # numpy's stubs type **kwds beside the allow_pickle flag (no column is named so): the arrays as written
+            np.savez(f, meta_json=np.array(json.dumps(meta, default=_json_default)), **arrays)  # type: ignore[arg-type]
             f.flush()
             if durable:
                 os.fsync(f.fileno())
@@ -342,7 +383,13 @@ def _json_default(value: Any) -> Any:
 class TelemetryWorker:
     """A background thread that writes blackbox dumps on request (the tick only calls ``request_dump``)."""
 
-    def __init__(self, session_dir: Path, collect, *, max_fault_dumps: int = 20) -> None:
+    def __init__(
+        self,
+        session_dir: Path,
+        collect: Callable[[], tuple[dict[str, np.ndarray], dict[str, Any]]],
+        *,
+        max_fault_dumps: int = 20,
+    ) -> None:
         """``collect()`` → (arrays, meta) for a dump, called on this worker's thread."""
         self.session_dir = session_dir
         self._collect = collect
@@ -445,7 +492,7 @@ PLOTS: tuple[str, ...] = ("joint_tracking", "commands_vs_limits", "loop_timing",
 _MODE_COLOURS = {0: "#dddddd", 1: "#f6d8a8", 2: "#cfe3f7", 3: "#d3f0d0", 4: "#f4b6b6"}
 
 
-def _pyplot():
+def _pyplot() -> ModuleType:
     """matplotlib with the Agg backend, imported only here (it is not a core dependency of g1stack)."""
     try:
         import matplotlib
@@ -459,7 +506,7 @@ def _pyplot():
     return plt
 
 
-def _shade_modes(ax, t: np.ndarray, mode: np.ndarray) -> None:
+def _shade_modes(ax: Axes, t: np.ndarray, mode: np.ndarray) -> None:
     if t.size == 0:
         return
     change = np.flatnonzero(np.diff(mode.astype(np.int64))) + 1
@@ -593,7 +640,7 @@ def plot_log(source: str | Path, out_dir: str | Path, *, joints: Sequence[str] |
     return written
 
 
-def _save(fig, path: Path, plt) -> Path:
+def _save(fig: Figure, path: Path, plt: ModuleType) -> Path:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path

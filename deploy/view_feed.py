@@ -52,9 +52,10 @@ MAX_EVENTS = 10
 """Events one reply carries (the newest)."""
 
 
-def _floats(values: np.ndarray) -> list:
+def _floats(values: np.ndarray) -> list[Any]:
     """JSON-ready nested lists with NaN and ±inf as null (JSON has no NaN)."""
-    return json_safe(np.asarray(values, dtype=np.float64))
+    nested: list[Any] = json_safe(np.asarray(values, dtype=np.float64))  # an array's plain form is a list
+    return nested
 
 
 def _encode(values: np.ndarray) -> str:
@@ -160,7 +161,7 @@ def _base_pose(daemon: Daemon) -> dict[str, list[float]] | None:
 
 
 def _jsonable_event(event: dict[str, Any]) -> dict[str, Any]:
-    out = {}
+    out: dict[str, str | int | float | None] = {}
     for key, value in event.items():
         if isinstance(value, float):
             out[key] = json_float(value)

@@ -108,9 +108,10 @@ class SharedBlock:
         self.map = mmap.mmap(-1, total)  # anonymous, MAP_SHARED: the forked child sees the same pages
         raw = np.frombuffer(self.map, dtype=np.uint8)
 
-        def view(name: str, dtype: Any, shape: tuple[int, ...]) -> np.ndarray:
+        def view(name: str, dtype: type[np.generic], shape: tuple[int, ...]) -> np.ndarray:
             count = int(np.prod(shape))
-            return raw[offsets[name] : offsets[name] + count * np.dtype(dtype).itemsize].view(dtype).reshape(shape)
+            section = raw[offsets[name] : offsets[name] + count * np.dtype(dtype).itemsize]
+            return section.view(dtype).reshape(shape)
 
         self.ctl = view("ctl", np.int64, (_CTL,))
         self.f64 = view("f64", np.float64, (_F64,))
@@ -153,10 +154,11 @@ class SharedStateMailbox(StateMailbox):
         self._block = block
         self._packed = PackedState(joint_names, has_imu=has_imu, buffer=block.state)
         self._state = self._packed.state
+        # A process-shared lock and flag where StateMailbox (deploy.loop) declares threading's: the same methods.
         self._lock = block.state_lock  # type: ignore[assignment]
         self.fresh = _SharedFlag(block, _READY)  # type: ignore[assignment]
 
-    @property  # type: ignore[override]
+    @property
     def version(self) -> int:
         return int(self._block.ctl[_STATE_VERSION])
 
@@ -239,7 +241,7 @@ class SharedCommandMailbox(CommandMailbox):
             self._lock.release()
         return self._last
 
-    @property  # type: ignore[override]
+    @property
     def published_at(self) -> float:
         return float(self._shared.f64[_PUBLISHED]) if hasattr(self, "_shared") else -math.inf
 
@@ -259,7 +261,7 @@ class SharedWriterLog(WriterLog):
             array[...] = self._arrays[name]  # the initial fill values
             self._view(name, array)
 
-    @property  # type: ignore[override]
+    @property
     def count(self) -> int:
         return int(self._shared.ctl[_RING_COUNT])
 
@@ -302,14 +304,37 @@ class WriterProxy:
         self.commands = commands
         self._sent = JointCommand(tuple(joint_names), *block.sent)
 
-    watchdog_tripped = property(lambda self: bool(self._block.ctl[_TRIPPED]))
-    watchdog_trips = property(lambda self: int(self._block.ctl[_TRIPS]))
-    write_failures = property(lambda self: int(self._block.ctl[_WRITE_FAILURES]))
-    consecutive_write_failures = property(lambda self: int(self._block.ctl[_CONSECUTIVE]))
-    heartbeat = property(lambda self: float(self._block.f64[_HEARTBEAT]))
-    first_damping_time = property(lambda self: float(self._block.f64[_FIRST_DAMP]))
-    skipped_states = property(lambda self: int(self._block.ctl[_SKIPPED_STATE]))
-    skipped_commands = property(lambda self: int(self._block.ctl[_SKIPPED_CMD]))
+    @property
+    def watchdog_tripped(self) -> bool:
+        return bool(self._block.ctl[_TRIPPED])
+
+    @property
+    def watchdog_trips(self) -> int:
+        return int(self._block.ctl[_TRIPS])
+
+    @property
+    def write_failures(self) -> int:
+        return int(self._block.ctl[_WRITE_FAILURES])
+
+    @property
+    def consecutive_write_failures(self) -> int:
+        return int(self._block.ctl[_CONSECUTIVE])
+
+    @property
+    def heartbeat(self) -> float:
+        return float(self._block.f64[_HEARTBEAT])
+
+    @property
+    def first_damping_time(self) -> float:
+        return float(self._block.f64[_FIRST_DAMP])
+
+    @property
+    def skipped_states(self) -> int:
+        return int(self._block.ctl[_SKIPPED_STATE])
+
+    @property
+    def skipped_commands(self) -> int:
+        return int(self._block.ctl[_SKIPPED_CMD])
 
     @property
     def watchdog_reason(self) -> str:

@@ -8,9 +8,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``policy`` to the g1stack command."""
     from g1stack.cli_format import HelpFormatter
 
@@ -111,11 +112,12 @@ def _import(args: argparse.Namespace) -> int:
 
     if args.output is None and not args.print_contract:
         raise PolicyImportError("say where to write the policy (-o OUT.onnx), or --print-contract for a dry run")
-    contract = None
+    contract: dict[str, Any] | None = None
     if args.contract:
-        contract = _read_yaml(resolve_preset("contracts", args.contract))
-        if not isinstance(contract, dict):
+        document = _read_yaml(resolve_preset("contracts", args.contract))
+        if not isinstance(document, dict):
             raise PolicyImportError(f"{args.contract}: a declared contract is a mapping")
+        contract = document
     result = import_policy(args.source, stack=args.stack, contract=contract, out=args.output, sidecar=args.stack_config)
     for note in result.notes:
         print(f"note: {note}", file=sys.stderr)
@@ -135,7 +137,7 @@ def _import(args: argparse.Namespace) -> int:
 def _declare(args: argparse.Namespace) -> int:
     import onnx
     import yaml
-    from google.protobuf.message import DecodeError
+    from google.protobuf.message import DecodeError  # type: ignore[import-untyped]  # protobuf ships no stubs
 
     from g1stack.contract.declared_contract import declare_from_policy_spec, declared_contract_to_mapping
     from g1stack.contract.errors import G1StackError

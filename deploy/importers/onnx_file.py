@@ -10,10 +10,14 @@ import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from g1stack.contract.metadata import policy_spec_to_metadata
 from g1stack.contract.policy_spec import PolicySpec
 from g1stack.deploy.errors import PolicyImportError
+
+if TYPE_CHECKING:
+    import onnx
 
 MAX_SOURCE_BYTES = 256 << 20
 """Largest source file read, bytes (holosoma's tracking exports with baked-in motions are ~3 MB)."""
@@ -29,11 +33,11 @@ class SourcePolicy:
     """Graph input name → shape (ints, or the symbolic name of a free dimension)."""
     outputs: dict[str, tuple[int | str, ...]]
     metadata: dict[str, str]
-    model: object
-    """The parsed onnx.ModelProto."""
+    model: onnx.ModelProto
+    """The parsed model."""
 
 
-def _shape(value_info) -> tuple[int | str, ...]:
+def _shape(value_info: onnx.ValueInfoProto) -> tuple[int | str, ...]:
     return tuple(d.dim_value if d.HasField("dim_value") else d.dim_param for d in value_info.type.tensor_type.shape.dim)
 
 

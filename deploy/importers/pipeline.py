@@ -77,7 +77,7 @@ def _same(a: Any, b: Any) -> bool:
     numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in (a, b))
     if numbers:
         return float(a) == float(b)
-    return a == b
+    return bool(a == b)  # parsed documents: plain values, whose == is a bool
 
 
 def _merge(inferred: Mapping[str, Any], declared: Mapping[str, Any]) -> dict[str, Any]:
@@ -103,7 +103,7 @@ def _missing_keys(cls: type, data: Any, path: str = "") -> list[str]:
             continue
         inner = hints[f.name]
         args = [a for a in typing.get_args(inner) if a is not type(None)] or [inner]
-        nested = next((a for a in args if dataclasses.is_dataclass(a)), None)
+        nested = next((a for a in args if isinstance(a, type) and dataclasses.is_dataclass(a)), None)
         if nested is not None and data[f.name] is not None:
             out += _missing_keys(nested, data[f.name], key)
     return out

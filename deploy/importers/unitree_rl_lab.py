@@ -123,7 +123,7 @@ def _check_agent_clip(sidecar: Path) -> None:
     *and* observes as last_action; deploy.yaml does not record it. Refuse a run that used it."""
     import yaml
 
-    class Loader(yaml.SafeLoader):
+    class Loader(yaml.SafeLoader):  # type: ignore[misc]  # PyYAML ships no annotations: its classes are Any
         """Isaac Lab's dump_yaml writes tuples as ``!!python/tuple``: read any python tag as its plain value."""
 
     def plain(loader: yaml.SafeLoader, suffix: str, node: yaml.Node) -> Any:
