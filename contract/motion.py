@@ -36,7 +36,7 @@ import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, SupportsFloat, SupportsIndex
 
 import numpy as np
 
@@ -225,7 +225,9 @@ class MotionClip:
         if isinstance(given_fps, np.ndarray):
             given_fps = given_fps.reshape(-1)[0] if given_fps.size == 1 else given_fps
         try:
-            fps = float(given_fps)  # type: ignore[arg-type]  # untrusted input: float() decides, its TypeError is caught
+            if not isinstance(given_fps, (str, bytes, bytearray, SupportsFloat, SupportsIndex)):
+                raise TypeError  # what float() itself raises for such a value
+            fps = float(given_fps)
         except (TypeError, ValueError):
             raise MotionError("fps", f"must be a number, got {self.fps!r}") from None
         if not math.isfinite(fps) or fps <= 0.0:
