@@ -12,7 +12,7 @@ import queue
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -55,22 +55,6 @@ class SafetyEvent:
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
-
-
-class _BlackboxColumns(Protocol):
-    """The ``Blackbox`` columns the step-by-step row writes one by one (views of ``state_rows`` and ``cmd_rows``
-    that the ring makes at run time, by name, where a type checker cannot see them). Shape: (N, n), the quaternion
-    (N, 4), the gyro (N, 3)."""
-
-    q: np.ndarray
-    dq: np.ndarray
-    imu_quat: np.ndarray
-    imu_gyro: np.ndarray
-    cmd_q: np.ndarray
-    cmd_dq: np.ndarray
-    cmd_kp: np.ndarray
-    cmd_kd: np.ndarray
-    cmd_tau: np.ndarray
 
 
 class PolicyTick:
@@ -116,7 +100,6 @@ class PolicyTick:
         self.commands = commands
         self.writer = writer
         self.blackbox = blackbox
-        self._columns = cast(_BlackboxColumns, blackbox)  # the same object, its named views typed
         self.chords = chords
         self.on_event = on_event
         if states.joint_names == tuple(machine.joint_names):
@@ -345,15 +328,15 @@ class PolicyTick:
         self, i: int, cmd: JointCommand, block: np.ndarray | None, obs: np.ndarray | None, action: np.ndarray | None
     ) -> None:
         """Fill the array columns of blackbox row ``i`` (not committed); ``block``: ``cmd``'s (5, n) rows or None."""
-        bb, columns, state = self.blackbox, self._columns, self.state
+        bb, state = self.blackbox, self.state
         packed = self._packed
         if packed is not None and self.states.read_packed:  # checked intact by this tick's read_into
             bb.state_rows[i] = packed.state_columns  # q, dq, imu_quat, imu_gyro in one copy
         else:
-            np.copyto(columns.q[i], state.q)
-            np.copyto(columns.dq[i], state.dq)
-            np.copyto(columns.imu_quat[i], state.imu_quat)
-            np.copyto(columns.imu_gyro[i], state.imu_gyro)
+            np.copyto(bb.q[i], state.q)
+            np.copyto(bb.dq[i], state.dq)
+            np.copyto(bb.imu_quat[i], state.imu_quat)
+            np.copyto(bb.imu_gyro[i], state.imu_gyro)
         if obs is not None and bb.obs.shape[1] == obs.shape[1]:
             bb.obs[i] = obs  # (1, D) into a (D,) row: numpy drops the leading 1
             bb.action[i] = action
@@ -363,11 +346,11 @@ class PolicyTick:
         if block is not None:
             bb.cmd_rows[i] = block  # the five command fields in one copy
         else:
-            np.copyto(columns.cmd_q[i], cmd.q)
-            np.copyto(columns.cmd_dq[i], cmd.dq)
-            np.copyto(columns.cmd_kp[i], cmd.kp)
-            np.copyto(columns.cmd_kd[i], cmd.kd)
-            np.copyto(columns.cmd_tau[i], cmd.tau)
+            np.copyto(bb.cmd_q[i], cmd.q)
+            np.copyto(bb.cmd_dq[i], cmd.dq)
+            np.copyto(bb.cmd_kp[i], cmd.kp)
+            np.copyto(bb.cmd_kd[i], cmd.kd)
+            np.copyto(bb.cmd_tau[i], cmd.tau)
 
     def _safety_event(self, verdict: SafetyVerdict, now: float) -> None:
         machine = self.machine

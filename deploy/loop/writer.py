@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import Protocol, cast
+from typing import Protocol
 
 import numpy as np
 
@@ -72,22 +72,6 @@ class CommandWriterLike(Protocol):
     def send_damping_once(self) -> bool: ...
 
 
-class _WriterColumns(Protocol):
-    """The ``WriterLog`` columns one cycle writes, one row per cycle (the ring makes them at run time, by name,
-    where a type checker cannot see them). Each of shape (N,)."""
-
-    w_t: np.ndarray
-    w_late: np.ndarray
-    w_write: np.ndarray
-    w_read: np.ndarray
-    w_kind: np.ndarray
-    w_tick: np.ndarray
-
-    def next_row(self) -> int: ...
-
-    def commit(self) -> None: ...
-
-
 class CommandWriter:
     """The I/O cycle at the backend's rate: write the latest command (or the watchdog's), read, publish the state.
 
@@ -127,7 +111,6 @@ class CommandWriter:
         """A command older than this trips the watchdog, s (K periods plus half a period of scheduling grace)."""
         self.decay_s = float(decay_s)
         self.ring = log_ring
-        self._columns = cast(_WriterColumns, log_ring)  # the same object, its columns typed
         self.policy_alive = policy_alive
         self.on_event = on_event
         names = backend.joint_names
@@ -242,7 +225,7 @@ class CommandWriter:
         elif state.joint_fault.any():
             # Nothing new, and something is wrong: pass the fault codes on, with the age of the data they hold.
             self.states.publish(state, self._last_fresh_time)
-        ring = self._columns
+        ring = self.ring
         i = ring.next_row()
         ring.w_t[i] = now - lateness
         ring.w_late[i] = lateness
