@@ -44,12 +44,11 @@ from g1stack.hw_drivers.backends.can_mit import (
     CanMitBackend,
     CanMitConfig,
     MotorConfig,
-    joint_to_motor,
-    motor_to_joint,
     reply_id_byte,
     reply_keys,
     resolve_layout,
 )
+from g1stack.hw_drivers.backends.joint_map import joint_to_motor, motor_to_joint
 from g1stack.hw_drivers.base import BackendTiming
 from g1stack.hw_drivers.codecs import mit_can as mit
 from g1stack.hw_drivers.plant import JointSpacePlant, Plant
@@ -351,8 +350,9 @@ class CanMotorDevice:
         for k, i in enumerate(answer):
             if faults.drop():
                 continue
-            if faults.stale and self._last_frame[i] is not None:
-                frame = self._last_frame[i]
+            last = self._last_frame[i]
+            if faults.stale and last is not None:
+                frame = last
             else:
                 error = self.joint_names[i] in error_joints
                 frame = self._encode(i, float(p[k]), float(v[k]), float(t[k]), error)

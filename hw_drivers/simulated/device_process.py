@@ -38,12 +38,13 @@ import threading
 import time
 from multiprocessing.connection import Connection
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from g1stack.hw_drivers.base import HardwareBackend
-from g1stack.hw_drivers.simulated.pair import SimPair
+from g1stack.hw_drivers.plant import Plant
+from g1stack.hw_drivers.simulated.pair import SimPair, SimulatedDevice
 from g1stack.hw_drivers.types import HardwareError
 
 START_TIMEOUT_S = 120.0
@@ -231,7 +232,8 @@ class DeviceProcess:
     @property
     def received(self) -> SimpleNamespace:
         """A snapshot of the child device's CommandLog (count, last, min, max, enabled, non_finite)."""
-        return self.call("received")
+        snapshot: SimpleNamespace = self.call("received")
+        return snapshot
 
     def cpu_ns(self) -> tuple[int, int]:
         """The child's CPU time so far, ns: (all its threads, the part spent stepping the plant)."""
@@ -239,7 +241,8 @@ class DeviceProcess:
 
     def errors(self) -> list[str]:
         """The exceptions the child's device and server threads caught, as text."""
-        return self.call("errors")
+        errors: list[str] = self.call("errors")
+        return errors
 
     def call(self, op: str | None, arg: Any = None, timeout: float = CALL_TIMEOUT_S) -> Any:
         """Send request ``op`` (None: only wait for the start report) and return the child's answer."""
@@ -283,7 +286,8 @@ def _rebuild(recipe: tuple[Any, ...]) -> HardwareBackend:
         _, parts, opts = recipe
         return CompositeBackend([_rebuild(p) for p in parts], **opts)
     _, cls, limits, config, timing = recipe
-    return cls(limits, config, timing=timing)
+    backend: HardwareBackend = cls(limits, config, timing=timing)
+    return backend
 
 
 def device_process_pair(kind: str, **options: Any) -> SimPair:
@@ -305,7 +309,10 @@ def device_process_pair(kind: str, **options: Any) -> SimPair:
         device.stop()
         raise
     notes = {**device.ready["notes"], "device_process_pid": device.pid}
-    return SimPair(backend=backend, device=device, plant=_RemotePlant(device, device.ready["dt"]), lock_step=True,
+    # The device and plant here stand in for the child's: faults forwards assignments, received returns snapshots and
+    # the plant only steps (all SimPair.advance needs), where SimPair's protocols describe the in-process objects.
+    remote_device, remote_plant = cast(SimulatedDevice, device), cast(Plant, _RemotePlant(device, device.ready["dt"]))
+    return SimPair(backend=backend, device=remote_device, plant=remote_plant, lock_step=True,
                    settle_s=device.ready["settle_s"], notes=notes)  # fmt: skip
 
 

@@ -33,7 +33,8 @@ from g1stack.hw_drivers.codecs import gom8010 as go
 from g1stack.hw_drivers.codecs.crc import crc16_kermit
 from g1stack.hw_drivers.plant import JointSpacePlant
 from g1stack.hw_drivers.profile import load_profile, parse_options
-from g1stack.hw_drivers.simulated.gom8010_bus import _Motor, default_port_split, pair_for_motors
+from g1stack.hw_drivers.simulated.gom8010_bus import default_port_split, pair_for_motors
+from g1stack.hw_drivers.simulated.gom8010_bus.motor import _Motor
 from g1stack.hw_drivers.simulated.pair import SimPair
 from g1stack.hw_drivers.types import HardwareError, JointCommand, JointFault, JointLimits, RobotState
 

@@ -1,26 +1,5 @@
-"""A simulated Dynamixel bus: X-series servos behind a raw pseudo-terminal, for the unmodified dynamixel_sdk.
-
-The bus is ``os.openpty()`` with the slave in raw mode (``tty.setraw``): the backend opens the slave's path with
-``PortHandler`` exactly as it opens /dev/ttyUSB0, and one emulator thread on the master fd parses the SDK's
-instruction packets (codecs.dynamixel) and answers with status packets. Implemented instructions: Ping (also
-broadcast), Read, Write, Sync Read, Sync Write (no reply) and Reboot; anything else addressed to a servo gets an
-Instruction error. Each servo has a 256-byte X-series control table with the real access rules (read-only items,
-EEPROM locked while Torque_Enable is 1, Goal_Position within the position limits, ID ≤ 252, Baud_Rate a known
-code). A Write to the ID register (7) is answered from the old ID and the servo answers to the new one from then
-on; with ``baud_check`` a servo hears only packets sent at the rate of its Baud_Rate register (8), so a Write
-there moves it to another rate, as on a real bus (the setup tools' tests use both).
-
-Physics: each servo's firmware position loop is modelled as a PD on its plant joint, saturating at the model's
-stall torque ``SERVO_SATURATION_RAD`` from the goal and critically damped for ``SERVO_LINK_INERTIA``; torque off
-is a free shaft. Present values come from the plant when a Read or Sync Read asks for them; Realtime_Tick is the
-servo's own millisecond clock (wall time, like a real servo: it runs whether or not the test steps the plant).
-
-Faults (``device.faults``, applied per status packet): ``drop_rate`` (no status packet), ``corrupt_crc_rate``
-(inverted CRC), ``delay_s`` (the packet is sent that much later, in order, like a USB adapter holding it),
-``stale`` (present values and the tick stop updating), ``stuck_joints`` (Present_Position/Velocity freeze),
-``disconnected`` (nothing is received or sent), ``motor_error_joints`` (Hardware_Error_Status overload bit and the
-alert bit in every status packet; a real servo would also shut down until rebooted, this one keeps driving).
-"""
+"""DynamixelBus: the simulated servos of one bus behind a raw pseudo-terminal, one emulator thread answering the
+SDK's instruction packets (Ping, Read, Write, Sync Read/Write, Reboot) with status packets, and the faults."""
 
 from __future__ import annotations
 
@@ -31,135 +10,23 @@ import termios
 import threading
 import time
 import tty
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from g1stack.contract.g1_constants import g1_robot_spec
 from g1stack.hw_drivers.backends import dynamixel as dxl
 from g1stack.hw_drivers.codecs import dynamixel as proto
 from g1stack.hw_drivers.codecs.frames import FrameError
-from g1stack.hw_drivers.plant import JointSpacePlant, Plant
-from g1stack.hw_drivers.profile import load_profile, parse_options
+from g1stack.hw_drivers.plant import Plant
+from g1stack.hw_drivers.simulated.dynamixel_bus.servo import (
+    BAUD_CODES,
+    OPERATING_MODES,
+    READ_ONLY,
+    SERVO_LINK_INERTIA,
+    SERVO_SATURATION_RAD,
+    TABLE_SIZE,
+    SimServo,
+)
 from g1stack.hw_drivers.simulated.faults import CommandLog, FaultConfig
-from g1stack.hw_drivers.simulated.pair import SimPair
-from g1stack.hw_drivers.types import HardwareError
-
-TABLE_SIZE = 256
-"""Control-table bytes simulated per servo (the XM series has indirect data up to 661; not simulated)."""
-READ_ONLY = frozenset(range(0, 7)) | {69, 70} | frozenset(range(120, 148))
-"""Model number/information, firmware, Registered_Instruction, Hardware_Error_Status and the Present values."""
-OPERATING_MODES = frozenset({0, 1, 3, 4, 5, 16})
-BAUD_CODES = {9600: 0, 57600: 1, 115200: 2, 1_000_000: 3, 2_000_000: 4, 3_000_000: 5, 4_000_000: 6}
-FIRMWARE_VERSION = 46
-AMBIENT_C = 32
-
-SERVO_SATURATION_RAD = 0.1
-"""The simulated position loop reaches stall torque at this goal error, rad (servo side)."""
-SERVO_LINK_INERTIA = 1e-3
-"""kg·m² of a finger link behind its servo: the default plant's inertia and the inertia the loop is damped for."""
-SERVO_FRICTION = 0.01
-SIM_READ_TIMEOUT_S = 0.02
-"""The pair's default timing.read_timeout_s, s. The replies of this bus arrive in ~0.3 ms, but its emulator is a
-thread of the test process: on shared CI cores it is sometimes descheduled for more than the 5 ms a real profile
-uses, which would read as a servo timeout. (A stalled backend thread is harmless: replies already waiting are
-parsed whatever the deadline.) Pass ``timing={"read_timeout_s": …}`` to test with another."""
-"""Viscous friction of the default plant, N·m·s/rad."""
-
-# Dex3-1-style hand joints (Unitree's G1 hand naming), 7 per hand. Ranges are Dex3-like, rad, not official
-# figures: check them against your hand's URDF.
-DEX3_STYLE_JOINTS: dict[str, tuple[float, float]] = {
-    "left_hand_thumb_0_joint": (-1.0472, 1.0472),
-    "left_hand_thumb_1_joint": (-0.7243, 1.0472),
-    "left_hand_thumb_2_joint": (0.0, 1.7453),
-    "left_hand_middle_0_joint": (-1.5708, 0.0),
-    "left_hand_middle_1_joint": (-1.7453, 0.0),
-    "left_hand_index_0_joint": (-1.5708, 0.0),
-    "left_hand_index_1_joint": (-1.7453, 0.0),
-    "right_hand_thumb_0_joint": (-1.0472, 1.0472),
-    "right_hand_thumb_1_joint": (-1.0472, 0.7243),
-    "right_hand_thumb_2_joint": (-1.7453, 0.0),
-    "right_hand_middle_0_joint": (0.0, 1.5708),
-    "right_hand_middle_1_joint": (0.0, 1.7453),
-    "right_hand_index_0_joint": (0.0, 1.5708),
-    "right_hand_index_1_joint": (0.0, 1.7453),
-}
-
-
-G1_JOINT_MODEL = "xm540-w270"
-"""Servo model for G1 joints put on a Dynamixel bus (a wrist, say): 10.6 N·m, the strongest in the table."""
-
-
-def default_servos(joint_names: tuple[str, ...]) -> list[dict[str, Any]]:
-    """Servo entries (profile form) for ``joint_names``: the left hand on ids 1–7, the right on 11–17 (mirrored,
-    direction −1), all XL330-M288; other joints on ids 21, 22, … (G1 joints on G1_JOINT_MODEL)."""
-    names, g1 = list(DEX3_STYLE_JOINTS), set(g1_robot_spec().joint_names)
-    servos, extra_id = [], 21
-    for joint in joint_names:
-        model = G1_JOINT_MODEL if joint in g1 else "xl330-m288"
-        if joint in DEX3_STYLE_JOINTS:
-            k = names.index(joint)
-            sid, direction = (1 + k, 1) if k < 7 else (11 + k - 7, -1)
-        else:
-            sid, direction, extra_id = extra_id, 1, extra_id + 1
-        servos.append({"joint": joint, "id": sid, "model": model, "direction": direction})
-    return servos
-
-
-@dataclass(eq=False)
-class SimServo:
-    """One simulated servo: its control table and where it sits in the plant and the command log."""
-
-    config: dxl.ServoConfig
-    model: dxl.ServoModel
-    log_index: int
-    table: bytearray = field(default_factory=lambda: bytearray(TABLE_SIZE))
-
-    @property
-    def id(self) -> int:
-        """The ID the servo answers to: its ID register (7), which a Write may change (EEPROM, torque off)."""
-        return self.table[dxl.ADDR_ID]
-
-    def u8(self, address: int) -> int:
-        return self.table[address]
-
-    def i32(self, address: int) -> int:
-        return int.from_bytes(self.table[address : address + 4], "little", signed=True)
-
-    def put(self, address: int, value: int, size: int) -> None:
-        self.table[address : address + size] = int(value).to_bytes(size, "little", signed=value < 0)
-
-    @property
-    def torque_on(self) -> bool:
-        return self.table[dxl.ADDR_TORQUE_ENABLE] == 1
-
-    def factory_table(self, baudrate: int) -> None:
-        m = self.model
-        self.put(dxl.ADDR_MODEL_NUMBER, m.model_number, 2)
-        self.put(dxl.ADDR_FIRMWARE_VERSION, FIRMWARE_VERSION, 1)
-        self.put(dxl.ADDR_ID, self.config.id, 1)
-        self.put(dxl.ADDR_BAUD_RATE, BAUD_CODES.get(baudrate, 3), 1)
-        self.put(dxl.ADDR_RETURN_DELAY_TIME, 0, 1)  # 0, as a deployment should set it (factory: 250 = 500 µs)
-        self.put(dxl.ADDR_OPERATING_MODE, dxl.OPERATING_MODE_POSITION, 1)
-        self.put(12, 255, 1)  # Secondary (Shadow) ID: none
-        self.put(13, 2, 1)  # Protocol Type 2.0
-        self.put(24, 10, 4)  # Moving Threshold, 0.229 rev/min
-        self.put(dxl.ADDR_TEMPERATURE_LIMIT, 70 if m.current_unit_a == 1e-3 else 80, 1)
-        self.put(32, round(m.rated_voltage_v * 14), 2)  # Max/Min Voltage Limit, 0.1 V
-        self.put(34, round(m.rated_voltage_v * 7), 2)
-        self.put(36, 885, 2)  # PWM Limit
-        self.put(dxl.ADDR_CURRENT_LIMIT, min(2047, round(m.stall_current_a / m.current_unit_a)), 2)
-        self.put(dxl.ADDR_VELOCITY_LIMIT, round(m.no_load_speed_rpm / dxl.VELOCITY_UNIT_RPM), 4)
-        self.put(dxl.ADDR_MAX_POSITION_LIMIT, 4095, 4)
-        self.put(dxl.ADDR_MIN_POSITION_LIMIT, 0, 4)
-        self.put(dxl.ADDR_SHUTDOWN, 52, 1)  # overheating, electrical shock, overload
-        self.put(dxl.ADDR_STATUS_RETURN_LEVEL, dxl.STATUS_RETURN_ALL, 1)
-        self.put(84, 800, 2)  # Position P Gain (not used by the simulated loop; there to be read)
-        self.put(dxl.ADDR_GOAL_POSITION, dxl.CENTRE_TICK, 4)
-        self.put(dxl.ADDR_PRESENT_POSITION, dxl.CENTRE_TICK, 4)
-        self.put(144, round(m.rated_voltage_v * 10), 2)  # Present Input Voltage, 0.1 V
-        self.put(dxl.ADDR_PRESENT_TEMPERATURE, AMBIENT_C, 1)
 
 
 class DynamixelBus:
@@ -372,7 +239,7 @@ class DynamixelBus:
         try:
             if inst == proto.Instruction.PING:
                 for s in [servo] if servo else listening:
-                    self._reply(s, 0, s.table[0:2] + bytes([s.table[dxl.ADDR_FIRMWARE_VERSION]]))
+                    self._reply(s, 0, bytes(s.table[0:2]) + bytes([s.table[dxl.ADDR_FIRMWARE_VERSION]]))
             elif inst == proto.Instruction.READ and servo:
                 address, length = proto.parse_read(packet.params)
                 self._read_reply(servo, address, length)
@@ -537,82 +404,3 @@ class DynamixelBus:
         zeros = np.zeros(len(k))
         self.plant.set_motor_command(self._plant_idx[k], q_goal, zeros, kp, kd, zeros)
         self.received.record(self._log_idx[k], q=q_goal, kp=kp, kd=kd)
-
-
-# -- the pair ----------------------------------------------------------------------------------------------------
-
-_OPTIONS = {"baudrate", "servos", "timing", "inertia", "friction", "extra_joints", "backend_options", "baud_check"}
-
-
-def simulated_pair(
-    *, joint_names: tuple[str, ...] | None = None, seed: int = 0, plant: Plant | None = None, **options: Any
-) -> SimPair:
-    """A DynamixelBackend (built, not configured) on a started simulated bus.
-
-    Default: the 14 Dex3-style hand joints of DEX3_STYLE_JOINTS on one bus (XL330-M288 servos), a JointSpacePlant
-    for them (inertia SERVO_LINK_INERTIA, effort the stall torque). G1 joints keep their RobotSpec limits, and
-    when every joint is a G1 joint the default plant is the fixed-base MuJoCo G1 (make_g1_plant).
-
-    Options: ``baudrate``, ``servos`` (the profile's servo list, replacing the defaults), ``timing`` (profile
-    timing keys; read_timeout_s defaults to SIM_READ_TIMEOUT_S), ``extra_joints`` (limits of joints that are
-    neither Dex3-style nor G1 joints), ``inertia`` and ``friction`` (of the default plant), ``backend_options``
-    (other keys of the profile's ``options``, e.g. ``slow_poll_s``), ``baud_check`` (see DynamixelBus).
-    """
-    unknown = sorted(set(options) - _OPTIONS)
-    if unknown:
-        raise HardwareError(f"dynamixel simulated_pair: unknown option(s) {unknown}; known: {sorted(_OPTIONS)}")
-    names = tuple(joint_names) if joint_names is not None else tuple(DEX3_STYLE_JOINTS)
-    raw_servos = options.get("servos") or default_servos(names)
-    servos = [parse_options(dxl.ServoConfig, s, f"simulated_pair servos[{k}]") for k, s in enumerate(raw_servos)]
-    robot = g1_robot_spec()
-    extra = {n: {"lower": lo, "upper": hi} for n, (lo, hi) in DEX3_STYLE_JOINTS.items() if n in names}
-    extra.update({n: {"lower": -1.5, "upper": 1.5} for n in names if n not in extra and n not in robot.joint_names})
-    by_joint = {s.joint: s for s in servos}
-    for n, limits in extra.items():
-        model = dxl.X_SERIES_MODELS[by_joint[n].model] if n in by_joint else dxl.X_SERIES_MODELS["xl330-m288"]
-        scale = by_joint[n].scale if n in by_joint else 1.0
-        limits.update(velocity=model.no_load_speed_rad_s * scale, effort=model.stall_torque_nm / scale)
-    extra.update(options.get("extra_joints", {}))
-    if plant is None and all(n in robot.joint_names for n in names):
-        from g1stack.hw_drivers.mujoco_plant import make_g1_plant  # imports mujoco: only for G1 joints
-
-        plant = make_g1_plant(names)
-    if plant is None:
-        figures = {n: extra.get(n) or {"lower": float(robot.joint(n).lower), "upper": float(robot.joint(n).upper),
-                                       "effort": float(robot.joint(n).effort)} for n in names}  # fmt: skip
-        lower = np.array([figures[n]["lower"] for n in names])
-        upper = np.array([figures[n]["upper"] for n in names])
-        # Reflected through the joint's scale, so a linear gripper (scale in m/rad) behaves like a finger.
-        scale2 = np.array([by_joint[n].scale if n in by_joint else 1.0 for n in names]) ** 2
-        plant = JointSpacePlant(
-            names,
-            inertia=options.get("inertia", SERVO_LINK_INERTIA) / scale2,
-            effort=np.array([figures[n]["effort"] for n in names]),
-            friction=options.get("friction", SERVO_FRICTION) / scale2,
-            dt=0.001,
-            q0=np.clip(0.0, lower, upper),
-        )
-    baudrate = int(options.get("baudrate", 4_000_000))
-    device = DynamixelBus(
-        servos, plant, joint_names=names, baudrate=baudrate, seed=seed, baud_check=bool(options.get("baud_check"))
-    )
-    device.start()
-    try:
-        profile = load_profile({
-            "backend": "dynamixel",
-            "joints": list(names),
-            "extra_joints": extra,
-            "timing": {"read_timeout_s": SIM_READ_TIMEOUT_S, **options.get("timing", {})},
-            "options": {"device": device.port, "baudrate": baudrate, "servos": list(raw_servos),
-                        **options.get("backend_options", {})},
-        })  # fmt: skip
-        backend = dxl.DynamixelBackend.from_profile(profile)
-    except BaseException:
-        device.stop()
-        raise
-    scale = max(s.scale for s in servos)
-    notes = {"port": device.port, "q_tolerance": dxl.RAD_PER_TICK * scale, "quantum_rad": dxl.RAD_PER_TICK}
-    return SimPair(backend=backend, device=device, plant=plant, lock_step=True, notes=notes)
-
-
-__all__ = ["DEX3_STYLE_JOINTS", "DynamixelBus", "SimServo", "default_servos", "simulated_pair"]
