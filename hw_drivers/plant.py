@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Protocol
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -60,6 +61,39 @@ class Plant(Protocol):
     @property
     def time(self) -> float:
         """Simulated time since start, s."""
+        ...
+
+
+@runtime_checkable
+class SteppedPlant(Plant, Protocol):
+    """A plant that calls back before each physics step (the sim device's command latency ring needs it)."""
+
+    def add_step_callback(self, callback: Callable[[float], None]) -> None:
+        """Call ``callback(t)`` before every step, t = the simulated time the step starts at, s."""
+        ...
+
+    def remove_step_callback(self, callback: Callable[[float], None]) -> None: ...
+
+
+@runtime_checkable
+class BufferedReadPlant(Plant, Protocol):
+    """A plant that reads joints and IMU into preallocated arrays (no allocation on a device tick)."""
+
+    def read_joints_into(self, idx: np.ndarray, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> None:
+        """:meth:`Plant.read_joints` into arrays of shape (len(idx),)."""
+        ...
+
+    def read_imu_into(self, quat: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """:meth:`Plant.read_imu` into arrays of shapes (4,), (3,), (3,)."""
+        ...
+
+
+@runtime_checkable
+class VelocimeterPlant(Plant, Protocol):
+    """A plant that knows the pelvis linear velocity (privileged: no real sensor measures it)."""
+
+    def read_base_lin_vel(self, out: np.ndarray | None = None) -> np.ndarray:
+        """Pelvis linear velocity in the pelvis frame, m/s, (3,); written into ``out`` when given."""
         ...
 
 

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from g1stack.hw_drivers.plant import Plant, PlantRunner
+from g1stack.hw_drivers.plant import BufferedReadPlant, Plant, PlantRunner, SteppedPlant, VelocimeterPlant
 from g1stack.hw_drivers.simulated.faults import CommandLog, FaultConfig
 from g1stack.hw_drivers.types import HardwareError, JointCommand
 
@@ -134,7 +134,11 @@ class SimG1Device:
         self._enabled = False
         self._lock = threading.Lock()  # enable state vs. commands
         self._last = DeviceReply(n)  # the last reply sent (what a stale firmware repeats)
-        self.has_lin_vel = hasattr(plant, "read_base_lin_vel")
+        # The plant's optional capabilities, found once (isinstance on a Protocol is too slow for every tick).
+        self._velocimeter = plant if isinstance(plant, VelocimeterPlant) else None
+        self._buffered = plant if isinstance(plant, BufferedReadPlant) else None
+        self._stepped = plant if isinstance(plant, SteppedPlant) else None
+        self.has_lin_vel = self._velocimeter is not None
         """The plant has a velocimeter (MuJoCoPlant): replies carry the pelvis linear velocity."""
         # Faults by joint, recomputed only when the test changes the tuple of names.
         self._stuck_names: tuple[str, ...] = ()
@@ -146,7 +150,7 @@ class SimG1Device:
         self._ring: _CommandRing | None = None
         self._due = np.zeros((5, n))
         if self.latency_s > 0.0:
-            if not hasattr(plant, "add_step_callback"):
+            if self._stepped is None:
                 raise HardwareError("sim: latency_s > 0 needs a plant with add_step_callback (a MuJoCoPlant)")
             self._latency_steps = math.ceil(self.latency_s / plant.dt - 1e-9)
             self._ring = _CommandRing(n, self._latency_steps + 2)
@@ -159,7 +163,8 @@ class SimG1Device:
         if not self._started:
             self._started = True
             if self._ring is not None:
-                self.plant.add_step_callback(self._release)
+                assert self._stepped is not None  # __init__ refuses a latency without one
+                self._stepped.add_step_callback(self._release)
             if self.realtime:
                 self._runner = PlantRunner(self.plant, realtime_factor=self.realtime_factor).start()
 
@@ -167,8 +172,8 @@ class SimG1Device:
         """Stop the physics thread (real time) and detach from the plant. Idempotent."""
         if self._runner is not None:
             self._runner.stop()
-        if self._started and self._ring is not None:
-            self.plant.remove_step_callback(self._release)
+        if self._started and self._ring is not None and self._stepped is not None:
+            self._stepped.remove_step_callback(self._release)
         self._started = False
 
     @property
@@ -262,14 +267,15 @@ class SimG1Device:
         plant, faults = self.plant, self.faults
         lock = getattr(plant, "lock", None)
         with lock if lock is not None else _NO_LOCK:
-            if hasattr(plant, "read_joints_into"):
-                plant.read_joints_into(self.idx, out.q, out.dq, out.tau)
-                plant.read_imu_into(out.quat, out.gyro, out.accel)
+            buffered = self._buffered
+            if buffered is not None:
+                buffered.read_joints_into(self.idx, out.q, out.dq, out.tau)
+                buffered.read_imu_into(out.quat, out.gyro, out.accel)
             else:
                 out.q[:], out.dq[:], out.tau[:] = plant.read_joints(self.idx)
                 out.quat[:], out.gyro[:], out.accel[:] = plant.read_imu()
-            if self.has_lin_vel:
-                plant.read_base_lin_vel(out.lin_vel)
+            if self._velocimeter is not None:
+                self._velocimeter.read_base_lin_vel(out.lin_vel)
             out.tick_ms = round(plant.time * 1000.0)
         out.seq += 1
         if faults.stuck_joints != self._stuck_names:
