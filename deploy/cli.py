@@ -20,8 +20,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from g1stack.cli_format import add_command
-
 if TYPE_CHECKING:
     from g1stack.deploy.config import DeployConfig
 
@@ -38,30 +36,36 @@ CTL_ACTIONS: tuple[tuple[str, str], ...] = (
 )
 
 
+def _formatter() -> type[argparse.HelpFormatter]:
+    from g1stack.cli_format import HelpFormatter
+
+    return HelpFormatter
+
+
 def register(subparsers: _Subparsers) -> None:
     """Add ``deploy``, ``ctl`` and ``log`` to the g1stack command."""
-    _register_deploy(subparsers)
-    _register_ctl(subparsers)
-    _register_log(subparsers)
+    fmt = _formatter()
+    _register_deploy(subparsers, fmt)
+    _register_ctl(subparsers, fmt)
+    _register_log(subparsers, fmt)
 
 
-def _register_deploy(subparsers: _Subparsers) -> None:
-    deploy = add_command(
-        subparsers,
+def _register_deploy(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) -> None:
+    deploy = subparsers.add_parser(
         "deploy",
         help="run the deploy daemon: an ONNX policy on a backend, behind the safety layer",
-        description="""
-            Run the realtime controller: the policy loop at the policy's rate, a 500 Hz command writer, the
-            safety layer, the PASSIVE/DAMP/STAND/RUN/ESTOP state machine, the control socket (`g1stack ctl`)
-            and the blackbox. SIGINT/SIGTERM stop it with the damping command. docs/deploy/daemon.md.
-
-            examples:
-              g1stack deploy --profile configs/deploy/g1_real.yaml
-              g1stack deploy --profile configs/deploy/sim_standing.yaml --keyboard
-              g1stack deploy --sim --headless --duration 60 -o out/sim2sim --report
-              g1stack deploy --sim --policy walk.onnx --headless --duration 20 -o out/walk --report
-              g1stack deploy --profile unitree_dds_pair --headless --duration 5 -o out/dds --report
-        """,
+        formatter_class=fmt,
+        description=(
+            "Run the realtime controller: the policy loop at the policy's rate, a 500 Hz command writer, the\n"
+            "safety layer, the PASSIVE/DAMP/STAND/RUN/ESTOP state machine, the control socket (`g1stack ctl`)\n"
+            "and the blackbox. SIGINT/SIGTERM stop it with the damping command. docs/deploy/daemon.md.\n\n"
+            "examples:\n"
+            "  g1stack deploy --profile configs/deploy/g1_real.yaml\n"
+            "  g1stack deploy --profile configs/deploy/sim_standing.yaml --keyboard\n"
+            "  g1stack deploy --sim --headless --duration 60 -o out/sim2sim --report\n"
+            "  g1stack deploy --sim --policy walk.onnx --headless --duration 20 -o out/walk --report\n"
+            "  g1stack deploy --profile unitree_dds_pair --headless --duration 5 -o out/dds --report"
+        ),
     )
     source = deploy.add_mutually_exclusive_group(required=True)
     source.add_argument(
@@ -145,22 +149,21 @@ class _ReportAction(argparse.Action):
         namespace.report = True
 
 
-def _register_ctl(subparsers: _Subparsers) -> None:
-    ctl = add_command(
-        subparsers,
+def _register_ctl(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) -> None:
+    ctl = subparsers.add_parser(
         "ctl",
         help="control a running deploy daemon over its local socket",
-        description="""
-            Talk to the deploy daemon on its Unix socket (JSON lines, mode 0600; docs/deploy/daemon.md).
-            Exit status 0 when the daemon accepted the request, 1 when it refused it, 2 when none is running.
-
-            examples:
-              g1stack ctl status
-              g1stack ctl stand && g1stack ctl run
-              g1stack ctl set-command --velocity 0.5 0 0
-              g1stack ctl stop
-              g1stack ctl load-policy runs/export/walk.onnx --json
-        """,
+        formatter_class=fmt,
+        description=(
+            "Talk to the deploy daemon on its Unix socket (JSON lines, mode 0600; docs/deploy/daemon.md).\n"
+            "Exit status 0 when the daemon accepted the request, 1 when it refused it, 2 when none is running.\n\n"
+            "examples:\n"
+            "  g1stack ctl status\n"
+            "  g1stack ctl stand && g1stack ctl run\n"
+            "  g1stack ctl set-command --velocity 0.5 0 0\n"
+            "  g1stack ctl stop\n"
+            "  g1stack ctl load-policy runs/export/walk.onnx --json"
+        ),
     )
     actions = ctl.add_subparsers(dest="ctl_action", metavar="ACTION", required=True)
 
@@ -170,37 +173,33 @@ def _register_ctl(subparsers: _Subparsers) -> None:
         p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the reply (5)")
 
     for name, text in CTL_ACTIONS:
-        p = add_command(actions, name, help=text, description=f"{text}.\n\nexample:\n  g1stack ctl {name}")  # fmt: skip
+        p = actions.add_parser(name, help=text, formatter_class=fmt,
+                               description=f"{text}.\n\nexample:\n  g1stack ctl {name}")  # fmt: skip
         common(p)
         p.set_defaults(handler=_ctl, ctl_op=name)
-    lp = add_command(
-        actions,
+    lp = actions.add_parser(
         "load-policy",
         help="load and check a policy, then swap it in (only in DAMP or PASSIVE)",
-        description="""
-            Load an ONNX policy with its PolicySpec, run every contract check against the robot and backend,
-            and swap it in. Refused (with the field that differs) unless the daemon is in DAMP or PASSIVE.
-
-            example:
-              g1stack ctl load-policy runs/export/walk.onnx
-        """,
+        formatter_class=fmt,
+        description=(
+            "Load an ONNX policy with its PolicySpec, run every contract check against the robot and backend,\n"
+            "and swap it in. Refused (with the field that differs) unless the daemon is in DAMP or PASSIVE.\n\n"
+            "example:\n  g1stack ctl load-policy runs/export/walk.onnx"
+        ),
     )
     lp.add_argument("path", help="the ONNX file (resolved here, so a relative path works)")
     common(lp)
     lp.set_defaults(handler=_ctl, ctl_op="load-policy")
-    sc = add_command(
-        actions,
+    sc = actions.add_parser(
         "set-command",
         help="set the velocity command of a policy that reads one",
-        description="""
-            Velocity command for policies with a velocity_command observation term: vx m/s, vy m/s, yaw rate
-            rad/s, clipped to the profile's run.max_velocity. --motion is refused: a policy tracks the one
-            motion its contract names.
-
-            examples:
-              g1stack ctl set-command --velocity 0.5 0 0
-              g1stack ctl set-command --velocity 0 0 0
-        """,
+        formatter_class=fmt,
+        description=(
+            "Velocity command for policies with a velocity_command observation term: vx m/s, vy m/s, yaw rate\n"
+            "rad/s, clipped to the profile's run.max_velocity. --motion is refused: a policy tracks the one\n"
+            "motion its contract names.\n\n"
+            "examples:\n  g1stack ctl set-command --velocity 0.5 0 0\n  g1stack ctl set-command --velocity 0 0 0"
+        ),
     )
     group = sc.add_mutually_exclusive_group(required=True)
     group.add_argument("--velocity", nargs=3, type=float, metavar=("VX", "VY", "WZ"), help="m/s, m/s, rad/s")
@@ -213,69 +212,63 @@ def _register_ctl(subparsers: _Subparsers) -> None:
     sc.set_defaults(handler=_ctl, ctl_op="set-command")
 
 
-def _register_log(subparsers: _Subparsers) -> None:
-    lg = add_command(
-        subparsers,
+def _register_log(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) -> None:
+    lg = subparsers.add_parser(
         "log",
         help="deploy session logs: summaries, plots, sim2sim renders, the 3D replay, MCAP for Foxglove",
-        description="""
-            Read a deploy session (its folder or a blackbox*.npz) back.
-
-            examples:
-              g1stack log plot runs/deploy/20250101-120000-sim2sim -o out/plots
-              g1stack log render out/sim2sim
-              g1stack log export runs/deploy/20250101-120000-sim2sim --mcap -o out/session.mcap
-        """,
+        formatter_class=fmt,
+        description=(
+            "Read a deploy session (its folder or a blackbox*.npz) back.\n\n"
+            "examples:\n  g1stack log plot runs/deploy/20250101-120000-sim2sim -o out/plots\n"
+            "  g1stack log render out/sim2sim\n"
+            "  g1stack log export runs/deploy/20250101-120000-sim2sim --mcap -o out/session.mcap"
+        ),
     )
     actions = lg.add_subparsers(dest="log_action", metavar="ACTION", required=True)
-    plot = add_command(
-        actions,
+    plot = actions.add_parser(
         "plot",
         help="PNG plots: joint tracking, commands vs limits, loop timing histogram, safety events",
-        description="""
-            Write joint_tracking.png, commands_vs_limits.png, loop_timing.png and safety_events.png from a
-            session folder (its blackbox.npz, else the newest fault dump) or a blackbox*.npz. Needs matplotlib.
-
-            examples:
-              g1stack log plot runs/deploy/20250101-120000-sim2sim -o out/plots
-              g1stack log plot runs/deploy/…/blackbox-1-safety-fall.npz -o out/fall --joints left_knee_joint
-        """,
+        formatter_class=fmt,
+        description=(
+            "Write joint_tracking.png, commands_vs_limits.png, loop_timing.png and safety_events.png from a\n"
+            "session folder (its blackbox.npz, else the newest fault dump) or a blackbox*.npz. Needs matplotlib.\n\n"
+            "examples:\n"
+            "  g1stack log plot runs/deploy/20250101-120000-sim2sim -o out/plots\n"
+            "  g1stack log plot runs/deploy/…/blackbox-1-safety-fall.npz -o out/fall --joints left_knee_joint"
+        ),
     )
     plot.add_argument("source", help="session folder or blackbox*.npz")
     plot.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the PNGs")
     plot.add_argument("--joints", nargs="+", metavar="JOINT", help="only these joints in the per-joint plots")
     plot.set_defaults(handler=_log_plot)
-    show = add_command(
-        actions,
+    show = actions.add_parser(
         "show",
         help="what a session recorded: time span, rows, modes, events (a killed session: from its journal)",
-        description="""
-            Summarise a session folder, a blackbox*.npz or a journal folder. A session without its final
-            blackbox.npz (SIGKILL, OOM, power loss) is read from journal/, fsynced every second.
-
-            examples:
-              g1stack log show runs/deploy/20250101-120000-sim2sim --json
-        """,
+        formatter_class=fmt,
+        description=(
+            "Summarise a session folder, a blackbox*.npz or a journal folder. A session without its final\n"
+            "blackbox.npz (SIGKILL, OOM, power loss) is read from journal/, fsynced every second.\n\n"
+            "examples:\n  g1stack log show runs/deploy/20250101-120000-sim2sim --json"
+        ),
     )
     show.add_argument("source", help="session folder, blackbox*.npz or journal folder")
     show.add_argument("--json", action="store_true", help="one JSON object on stdout")
     show.set_defaults(handler=_log_show)
-    export = add_command(
-        actions,
+    export = actions.add_parser(
         "export",
         help="the blackbox and events as MCAP for Foxglove (lossless: read back to the same arrays and meta)",
-        description="""
-            Write a session folder's blackbox (its blackbox.npz, else its journal, else the newest fault dump),
-            a blackbox*.npz or a journal folder as MCAP: JSON messages with jsonschema schemas on /joint_states,
-            /imu, /command, /policy, /loop_timing, /writer_timing, /tick, /mode (changes), /events and
-            /safety_events (foxglove.Log), timed by the robot's time.monotonic(). Open the file in Foxglove
-            (Open local file(s), Ctrl+O, or drag it in). The default output is the npz's path with .mcap (a journal:
-            SESSION/blackbox.mcap); an existing file is kept unless --force. docs/deploy/daemon.md.
-
-            examples:
-              g1stack log export runs/deploy/20250101-120000-sim2sim --mcap
-              g1stack log export runs/deploy/…/blackbox-1-safety-fall.npz --mcap -o out/fall.mcap --force
-        """,
+        formatter_class=fmt,
+        description=(
+            "Write a session folder's blackbox (its blackbox.npz, else its journal, else the newest fault dump),\n"
+            "a blackbox*.npz or a journal folder as MCAP: JSON messages with jsonschema schemas on /joint_states,\n"
+            "/imu, /command, /policy, /loop_timing, /writer_timing, /tick, /mode (changes), /events and\n"
+            "/safety_events (foxglove.Log), timed by the robot's time.monotonic(). Open the file in Foxglove\n"
+            "(Open local file(s), Ctrl+O, or drag it in). The default output is the npz's path with .mcap (a journal:\n"
+            "SESSION/blackbox.mcap); an existing file is kept unless --force. docs/deploy/daemon.md.\n\n"
+            "examples:\n"
+            "  g1stack log export runs/deploy/20250101-120000-sim2sim --mcap\n"
+            "  g1stack log export runs/deploy/…/blackbox-1-safety-fall.npz --mcap -o out/fall.mcap --force"
+        ),
     )
     export.add_argument("source", help="session folder, blackbox*.npz or journal folder")
     export_format = export.add_mutually_exclusive_group(required=True)
@@ -283,41 +276,39 @@ def _register_log(subparsers: _Subparsers) -> None:
     export.add_argument("-o", "--output", metavar="OUT.mcap", help="file to write (default: beside the npz)")
     export.add_argument("--force", action="store_true", help="overwrite an existing output file")
     export.set_defaults(handler=_log_export)
-    render = add_command(
-        actions,
+    render = actions.add_parser(
         "render",
         help="replay a sim2sim report folder offscreen: PNG frames, contact sheet, GIF (MP4 with ffmpeg)",
-        description="""
-            Rebuild the robot's motion of a sim2sim report folder (`deploy --sim --duration S --report`: the
-            simulator's pelvis.npz joined by time with the blackbox's joints) and render it offscreen into
-            DIR: frames/, contact_sheet.png, run.gif and run.mp4 (with the ffmpeg of the sim extra). Needs mujoco
-            and EGL or OSMesa without a display. Was `python -m g1stack.sim.replay REPORT_DIR`.
-
-            examples:
-              g1stack log render out/sim2sim                  # into out/sim2sim/render/
-              g1stack log render out/sim2sim -o out/replay --fps 20
-        """,
+        formatter_class=fmt,
+        description=(
+            "Rebuild the robot's motion of a sim2sim report folder (`deploy --sim --duration S --report`: the\n"
+            "simulator's pelvis.npz joined by time with the blackbox's joints) and render it offscreen into\n"
+            "DIR: frames/, contact_sheet.png, run.gif and run.mp4 (with the ffmpeg of the sim extra). Needs mujoco\n"
+            "and EGL or OSMesa without a display. Was `python -m g1stack.sim.replay REPORT_DIR`.\n\n"
+            "examples:\n"
+            "  g1stack log render out/sim2sim                  # into out/sim2sim/render/\n"
+            "  g1stack log render out/sim2sim -o out/replay --fps 20"
+        ),
     )
     render.add_argument("source", metavar="REPORT_DIR", help="a sim2sim report folder (pelvis.npz + blackbox.npz)")
     render.add_argument("-o", "--output", metavar="DIR", help="folder to write into (default REPORT_DIR/render)")
     render.add_argument("--fps", type=float, default=10.0, help="frames per second of the replay (default 10)")
     render.add_argument("--json", action="store_true", help="print the result as JSON")
     render.set_defaults(handler=_log_render)
-    view = add_command(
-        actions,
+    view = actions.add_parser(
         "view",
         help="replay a session or an eval episode in the browser's 3D view, with a timeline",
-        description="""
-            Serve the 3D view (the same as `g1stack view`) of a recording at http://127.0.0.1:8080, with a
-            timeline, play/pause and speed: a deploy session folder or blackbox*.npz (the measured robot, the
-            commanded targets as an orange ghost, the policy's reference as a blue ghost where its clip is still
-            on disk, modes and events; the simulator's pelvis too for a sim2sim report), or an eval episode
-            (episode.npz, written by `g1stack eval --view` and `--render`). Needs the view extra and mujoco.
-
-            examples:
-              g1stack log view runs/deploy/20250101-120000-sim2sim
-              g1stack log view eval_g1_squat_deepmimic/episode.npz --port 8090 --joints left_knee_joint
-        """,
+        formatter_class=fmt,
+        description=(
+            "Serve the 3D view (the same as `g1stack view`) of a recording at http://127.0.0.1:8080, with a\n"
+            "timeline, play/pause and speed: a deploy session folder or blackbox*.npz (the measured robot, the\n"
+            "commanded targets as an orange ghost, the policy's reference as a blue ghost where its clip is still\n"
+            "on disk, modes and events; the simulator's pelvis too for a sim2sim report), or an eval episode\n"
+            "(episode.npz, written by `g1stack eval --view` and `--render`). Needs the view extra and mujoco.\n\n"
+            "examples:\n"
+            "  g1stack log view runs/deploy/20250101-120000-sim2sim\n"
+            "  g1stack log view eval_g1_squat_deepmimic/episode.npz --port 8090 --joints left_knee_joint"
+        ),
     )
     view.add_argument("source", help="session folder, blackbox*.npz, eval folder or episode.npz")
     from g1stack.sim.view.cli import add_server_options
@@ -603,9 +594,7 @@ def _log_export(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """A standalone parser with only these commands (``python -m g1stack.deploy.cli``)."""
-    from g1stack.cli_format import HelpFormatter
-
-    parser = argparse.ArgumentParser(prog="g1stack", formatter_class=HelpFormatter,
+    parser = argparse.ArgumentParser(prog="g1stack", formatter_class=_formatter(),
                                      description="g1stack deploy commands (standalone entry point).")  # fmt: skip
     sub = parser.add_subparsers(dest="area", metavar="COMMAND", required=True)
     register(sub)

@@ -13,50 +13,44 @@ if TYPE_CHECKING:
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from g1stack.cli_format import add_command
+    from g1stack.cli_format import HelpFormatter
 
-    hw = add_command(
-        subparsers,
+    hw = subparsers.add_parser(
         "hw",
         help="hardware backends: list, self-test, monitor; set-up tools: find-port, scan, set-id/baud, calibrate",
-        description="""
-            Backends drive the robot's buses: sim (MuJoCo), unitree_dds (the G1's rt/lowcmd + rt/lowstate),
-            can (MIT motors), serial (GO-M8010-6 on RS-485), dynamixel (X-series servos) and composite.
-            Each has a simulated device speaking the real protocol, used by `selftest` and the tests.
-
-            examples:
-              g1stack hw list
-              g1stack hw selftest --backend can --json
-              g1stack hw monitor --profile configs/hw/can_g1.yaml
-              g1stack hw monitor --simulated serial --duration 5
-              g1stack hw find-port
-              g1stack hw scan --bus dynamixel --port /dev/ttyUSB0 --baud 57600
-              g1stack hw calibrate --profile my_hands.yaml --dry-run
-        """,
+        formatter_class=HelpFormatter,
+        description=(
+            "Backends drive the robot's buses: sim (MuJoCo), unitree_dds (the G1's rt/lowcmd + rt/lowstate),\n"
+            "can (MIT motors), serial (GO-M8010-6 on RS-485), dynamixel (X-series servos) and composite.\n"
+            "Each has a simulated device speaking the real protocol, used by `selftest` and the tests.\n\n"
+            "examples:\n"
+            "  g1stack hw list\n"
+            "  g1stack hw selftest --backend can --json\n"
+            "  g1stack hw monitor --profile configs/hw/can_g1.yaml\n"
+            "  g1stack hw monitor --simulated serial --duration 5\n"
+            "  g1stack hw find-port\n"
+            "  g1stack hw scan --bus dynamixel --port /dev/ttyUSB0 --baud 57600\n"
+            "  g1stack hw calibrate --profile my_hands.yaml --dry-run"
+        ),
     )
     actions = hw.add_subparsers(dest="action", metavar="ACTION", required=True)
 
-    ls = add_command(
-        actions,
-        "list",
-        help="backends and whether their extras are installed",
-        description="""
-            List every backend, what it drives, and the pip extra it needs.
-        """,
-    )
+    ls = actions.add_parser("list", help="backends and whether their extras are installed",
+                            formatter_class=HelpFormatter,
+                            description="List every backend, what it drives, and the pip extra it needs.")  # fmt: skip
     ls.add_argument("--json", action="store_true", help="print JSON")
     ls.set_defaults(handler=_list)
 
-    st = add_command(
-        actions,
+    st = actions.add_parser(
         "selftest",
         help="open a backend against its simulated device and run a scripted exchange",
-        description="""
-            Configure and activate the backend against its simulated device, hold, run --duration (1 s) of a
-            ±0.05 rad sine on every joint at 500 Hz (round-trip times), inject dropped replies, corrupted frames
-            and a disconnect for 0.1 s each (detected? recovered?), close, and check every motor was disabled
-            and no command beyond the limits reached the device. Exit status 0 only if all of that holds.
-        """,
+        formatter_class=HelpFormatter,
+        description=(
+            "Configure and activate the backend against its simulated device, hold, run --duration (1 s) of a\n"
+            "±0.05 rad sine on every joint at 500 Hz (round-trip times), inject dropped replies, corrupted frames\n"
+            "and a disconnect for 0.1 s each (detected? recovered?), close, and check every motor was disabled\n"
+            "and no command beyond the limits reached the device. Exit status 0 only if all of that holds."
+        ),
     )
     st.add_argument("--backend", required=True, help="backend name (see `g1stack hw list`)")
     st.add_argument(
@@ -66,14 +60,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     st.add_argument("--json", action="store_true", help="print the full JSON report")
     st.set_defaults(handler=_selftest)
 
-    mon = add_command(
-        actions,
+    mon = actions.add_parser(
         "monitor",
         help="live joint table from any backend (read-only: never enables a motor)",
-        description="""
-            Configure a backend (without activating it: nothing is commanded) and print its joint table —
-            position, velocity, torque, temperature, fault — refreshed at --rate until Ctrl-C or --duration.
-        """,
+        formatter_class=HelpFormatter,
+        description=(
+            "Configure a backend (without activating it: nothing is commanded) and print its joint table —\n"
+            "position, velocity, torque, temperature, fault — refreshed at --rate until Ctrl-C or --duration."
+        ),
     )
     source = mon.add_mutually_exclusive_group(required=True)
     source.add_argument(

@@ -30,42 +30,42 @@ _ERROR_ROWS = (
 )
 
 
+def _formatter() -> type:
+    from g1stack.cli_format import HelpFormatter
+
+    return HelpFormatter
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``eval`` to the g1stack command."""
-    from g1stack.cli_format import add_command
-
-    p = add_command(
-        subparsers,
+    p = subparsers.add_parser(
         "eval",
         help="evaluate a trained tracking policy: success rate, tracking errors, optional sim2sim",
-        description="""
-            Evaluate an exported tracking policy (an ONNX file, or a run folder: its export/policy.onnx and
-            config.yaml). Every episode starts at the clip's first frame without reset noise and runs until
-            the robot falls or the clip ends; the ONNX runs batched over --episodes envs of the training env,
-            whose observation and action must equal the policy's contract (else the differing field is named).
-            Prints success rate, fall rate and the tracking errors (mean / median / p90 over episodes) and
-            writes DIR/eval.json with per-joint and per-body errors, plus their bar charts.
-
-            --sim2sim then also runs the policy in the deploy daemon against the MuJoCo backend (real time,
-            headless, the clip + 1 s), optionally on a robot it never saw (--perturb), into DIR/sim2sim/.
-
-            A policy that tracks no motion but reads a velocity command (a walk, e.g. one imported with
-            `g1stack policy import`) is evaluated through the deploy daemon on the sim backend instead, under
-            --schedule: per segment the commanded and measured velocity, the travel, falls, and the smoothness of
-            its targets.
-
-            --render replays env 0's episode offscreen into DIR/render/ (frames/, contact_sheet.png, run.gif;
-            the reference motion as a translucent green ghost) and, with --sim2sim, the sim2sim run into
-            DIR/sim2sim/render/. run.mp4 only when ffmpeg is installed. Needs EGL or OSMesa without a display.
-
-            examples:
-              g1stack eval --policy g1_squat_deepmimic              # the policy that ships with g1stack
-              g1stack eval runs/stand_01
-              g1stack eval runs/stand_01/export/policy.onnx --episodes 64 --seed 3 --randomization none
-              g1stack eval runs/stand_01 --randomization no_actuator_latency --pushes --json
-              g1stack eval runs/stand_01 --sim2sim --perturb mass=1.1,friction=0.6,kp=0.9,latency=0.02 -o out/ev
-              g1stack eval runs/stand_01 --sim2sim --render
-        """,
+        formatter_class=_formatter(),
+        description=(
+            "Evaluate an exported tracking policy (an ONNX file, or a run folder: its export/policy.onnx and\n"
+            "config.yaml). Every episode starts at the clip's first frame without reset noise and runs until\n"
+            "the robot falls or the clip ends; the ONNX runs batched over --episodes envs of the training env,\n"
+            "whose observation and action must equal the policy's contract (else the differing field is named).\n"
+            "Prints success rate, fall rate and the tracking errors (mean / median / p90 over episodes) and\n"
+            "writes DIR/eval.json with per-joint and per-body errors, plus their bar charts.\n\n"
+            "--sim2sim then also runs the policy in the deploy daemon against the MuJoCo backend (real time,\n"
+            "headless, the clip + 1 s), optionally on a robot it never saw (--perturb), into DIR/sim2sim/.\n\n"
+            "A policy that tracks no motion but reads a velocity command (a walk, e.g. one imported with\n"
+            "`g1stack policy import`) is evaluated through the deploy daemon on the sim backend instead, under\n"
+            "--schedule: per segment the commanded and measured velocity, the travel, falls, and the smoothness of\n"
+            "its targets.\n\n"
+            "--render replays env 0's episode offscreen into DIR/render/ (frames/, contact_sheet.png, run.gif;\n"
+            "the reference motion as a translucent green ghost) and, with --sim2sim, the sim2sim run into\n"
+            "DIR/sim2sim/render/. run.mp4 only when ffmpeg is installed. Needs EGL or OSMesa without a display.\n\n"
+            "examples:\n"
+            "  g1stack eval --policy g1_squat_deepmimic              # the policy that ships with g1stack\n"
+            "  g1stack eval runs/stand_01\n"
+            "  g1stack eval runs/stand_01/export/policy.onnx --episodes 64 --seed 3 --randomization none\n"
+            "  g1stack eval runs/stand_01 --randomization no_actuator_latency --pushes --json\n"
+            "  g1stack eval runs/stand_01 --sim2sim --perturb mass=1.1,friction=0.6,kp=0.9,latency=0.02 -o out/ev\n"
+            "  g1stack eval runs/stand_01 --sim2sim --render"
+        ),
     )
     p.add_argument(
         "policy",

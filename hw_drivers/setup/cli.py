@@ -23,22 +23,21 @@ def _end_progress() -> None:
 
 
 def register_actions(actions: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from g1stack.cli_format import add_command
+    from g1stack.cli_format import HelpFormatter
 
-    fp = add_command(
-        actions,
+    fp = actions.add_parser(
         "find-port",
         help="which serial or CAN port a device is on: list, unplug it, list again",
-        description="""
-            List the serial ports (with their /dev/serial/by-id names) and CAN interfaces, ask you to unplug the
-            device (or plug it in), list again and name the one port that changed. --list prints a listing;
-            --before/--after diff two saved listings instead of asking.
-
-            examples:
-              g1stack hw find-port
-              g1stack hw find-port --list > before.txt   # unplug, then:
-              g1stack hw find-port --list > after.txt && g1stack hw find-port --before before.txt --after after.txt
-        """,
+        formatter_class=HelpFormatter,
+        description=(
+            "List the serial ports (with their /dev/serial/by-id names) and CAN interfaces, ask you to unplug the\n"
+            "device (or plug it in), list again and name the one port that changed. --list prints a listing;\n"
+            "--before/--after diff two saved listings instead of asking.\n\n"
+            "examples:\n"
+            "  g1stack hw find-port\n"
+            "  g1stack hw find-port --list > before.txt   # unplug, then:\n"
+            "  g1stack hw find-port --list > after.txt && g1stack hw find-port --before before.txt --after after.txt"
+        ),
     )
     fp.add_argument("--list", action="store_true", help="print the ports present now, one a line, and exit")
     fp.add_argument("--before", metavar="FILE", help="a listing taken with the device in (or out)")
@@ -46,21 +45,20 @@ def register_actions(actions: argparse._SubParsersAction[argparse.ArgumentParser
     fp.add_argument("--json", action="store_true", help="print JSON")
     fp.set_defaults(handler=_find_port)
 
-    sc = add_command(
-        actions,
+    sc = actions.add_parser(
         "scan",
         help="the motor ids (and models) that answer on a bus",
-        description="""
-            dynamixel: a broadcast ping at each --baud (default: every Baud_Rate register rate), ids, models,
-            firmware. gom8010: a BRAKE command to each id 0-14 (the motor stays passive), ids, mode, temperature.
-            can: an exit-motor-mode frame to each id (never enables a motor), ids and reply layout. Run it on a
-            bus no controller is driving. Exit status 2 when nothing answers.
-
-            examples:
-              g1stack hw scan --bus dynamixel --port /dev/ttyUSB0 --baud 57600
-              g1stack hw scan --bus gom8010 --port /dev/ttyUSB1
-              g1stack hw scan --bus can --port can0 --ids 1-32
-        """,
+        formatter_class=HelpFormatter,
+        description=(
+            "dynamixel: a broadcast ping at each --baud (default: every Baud_Rate register rate), ids, models,\n"
+            "firmware. gom8010: a BRAKE command to each id 0-14 (the motor stays passive), ids, mode, temperature.\n"
+            "can: an exit-motor-mode frame to each id (never enables a motor), ids and reply layout. Run it on a\n"
+            "bus no controller is driving. Exit status 2 when nothing answers.\n\n"
+            "examples:\n"
+            "  g1stack hw scan --bus dynamixel --port /dev/ttyUSB0 --baud 57600\n"
+            "  g1stack hw scan --bus gom8010 --port /dev/ttyUSB1\n"
+            "  g1stack hw scan --bus can --port can0 --ids 1-32"
+        ),
     )
     sc.add_argument("--bus", required=True, choices=("dynamixel", "gom8010", "can"), help="the bus's protocol")
     sc.add_argument("--port", required=True, help="serial device (dynamixel, gom8010) or CAN channel (can)")
@@ -73,10 +71,10 @@ def register_actions(actions: argparse._SubParsersAction[argparse.ArgumentParser
     sc.set_defaults(handler=_scan)
 
     for name, what, item, example in _SET_COMMANDS:
-        p = add_command(
-            actions,
+        p = actions.add_parser(
             name,
             help=f"change a motor's {what} over its bus (Dynamixel{'; GO-M8010-6' if name == 'set-id' else ''})",
+            formatter_class=HelpFormatter,
             description=(
                 f"Dynamixel: ping the servo{', refuse a new id that already answers' if name == 'set-id' else ''}, "
                 f"turn its torque off, write\nits {item} EEPROM item and ping it again to confirm. "
@@ -100,21 +98,20 @@ def register_actions(actions: argparse._SubParsersAction[argparse.ArgumentParser
             p.add_argument("--new-baud", type=int, required=True, help="its new rate, baud")
         p.set_defaults(handler=_set_id if name == "set-id" else _set_baud)
 
-    cal = add_command(
-        actions,
+    cal = actions.add_parser(
         "calibrate",
         help="zero offsets and joint limits measured by moving each joint by hand, written into the profile",
-        description="""
-            Configure the profile's backend (never activated: every motor stays passive), then for each joint:
-            hold it at its zero pose, press Enter; move it to both ends of its range, press Enter. The new
-            zero_offset goes into the joint's motor entry and the measured range into extra_joints (robot-model
-            joints keep the model's limits and are checked against them). Shows the diff, then asks before
-            writing; --dry-run only shows it. Nothing is written if any joint is refused.
-
-            examples:
-              g1stack hw calibrate --profile my_hands.yaml --dry-run
-              g1stack hw calibrate --profile my_hands.yaml --joints left_hand_thumb_0_joint --yes
-        """,
+        formatter_class=HelpFormatter,
+        description=(
+            "Configure the profile's backend (never activated: every motor stays passive), then for each joint:\n"
+            "hold it at its zero pose, press Enter; move it to both ends of its range, press Enter. The new\n"
+            "zero_offset goes into the joint's motor entry and the measured range into extra_joints (robot-model\n"
+            "joints keep the model's limits and are checked against them). Shows the diff, then asks before\n"
+            "writing; --dry-run only shows it. Nothing is written if any joint is refused.\n\n"
+            "examples:\n"
+            "  g1stack hw calibrate --profile my_hands.yaml --dry-run\n"
+            "  g1stack hw calibrate --profile my_hands.yaml --joints left_hand_thumb_0_joint --yes"
+        ),
     )
     cal.add_argument("--profile", required=True, metavar="YAML", help="the hardware profile to calibrate and update")
     cal.add_argument("--joints", nargs="+", metavar="JOINT", help="joints to calibrate (default: all of the profile's)")
