@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from g1stack.cli_format import HelpFormatter, add_command, add_json_flag, run_main
+
 if TYPE_CHECKING:
     from g1stack.deploy.config import DeployConfig
 
@@ -36,25 +38,18 @@ CTL_ACTIONS: tuple[tuple[str, str], ...] = (
 )
 
 
-def _formatter() -> type[argparse.HelpFormatter]:
-    from g1stack.cli_format import HelpFormatter
-
-    return HelpFormatter
-
-
 def register(subparsers: _Subparsers) -> None:
     """Add ``deploy``, ``ctl`` and ``log`` to the g1stack command."""
-    fmt = _formatter()
-    _register_deploy(subparsers, fmt)
-    _register_ctl(subparsers, fmt)
-    _register_log(subparsers, fmt)
+    _register_deploy(subparsers)
+    _register_ctl(subparsers)
+    _register_log(subparsers)
 
 
-def _register_deploy(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) -> None:
-    deploy = subparsers.add_parser(
+def _register_deploy(subparsers: _Subparsers) -> None:
+    deploy = add_command(
+        subparsers,
         "deploy",
         help="run the deploy daemon: an ONNX policy on a backend, behind the safety layer",
-        formatter_class=fmt,
         description=(
             "Run the realtime controller: the policy loop at the policy's rate, a 500 Hz command writer, the\n"
             "safety layer, the PASSIVE/DAMP/STAND/RUN/ESTOP state machine, the control socket (`g1stack ctl`)\n"
@@ -149,11 +144,11 @@ class _ReportAction(argparse.Action):
         namespace.report = True
 
 
-def _register_ctl(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) -> None:
-    ctl = subparsers.add_parser(
+def _register_ctl(subparsers: _Subparsers) -> None:
+    ctl = add_command(
+        subparsers,
         "ctl",
         help="control a running deploy daemon over its local socket",
-        formatter_class=fmt,
         description=(
             "Talk to the deploy daemon on its Unix socket (JSON lines, mode 0600; docs/deploy/daemon.md).\n"
             "Exit status 0 when the daemon accepted the request, 1 when it refused it, 2 when none is running.\n\n"
@@ -169,18 +164,17 @@ def _register_ctl(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) ->
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--socket", metavar="PATH", help="control socket (default: the daemon's default path)")
-        p.add_argument("--json", action="store_true", help="print the daemon's JSON reply")
+        add_json_flag(p, "print the daemon's JSON reply")
         p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the reply (5)")
 
     for name, text in CTL_ACTIONS:
-        p = actions.add_parser(name, help=text, formatter_class=fmt,
-                               description=f"{text}.\n\nexample:\n  g1stack ctl {name}")  # fmt: skip
+        p = add_command(actions, name, help=text, description=f"{text}.\n\nexample:\n  g1stack ctl {name}")
         common(p)
         p.set_defaults(handler=_ctl, ctl_op=name)
-    lp = actions.add_parser(
+    lp = add_command(
+        actions,
         "load-policy",
         help="load and check a policy, then swap it in (only in DAMP or PASSIVE)",
-        formatter_class=fmt,
         description=(
             "Load an ONNX policy with its PolicySpec, run every contract check against the robot and backend,\n"
             "and swap it in. Refused (with the field that differs) unless the daemon is in DAMP or PASSIVE.\n\n"
@@ -190,10 +184,10 @@ def _register_ctl(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) ->
     lp.add_argument("path", help="the ONNX file (resolved here, so a relative path works)")
     common(lp)
     lp.set_defaults(handler=_ctl, ctl_op="load-policy")
-    sc = actions.add_parser(
+    sc = add_command(
+        actions,
         "set-command",
         help="set the velocity command of a policy that reads one",
-        formatter_class=fmt,
         description=(
             "Velocity command for policies with a velocity_command observation term: vx m/s, vy m/s, yaw rate\n"
             "rad/s, clipped to the profile's run.max_velocity. --motion is refused: a policy tracks the one\n"
@@ -212,11 +206,11 @@ def _register_ctl(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) ->
     sc.set_defaults(handler=_ctl, ctl_op="set-command")
 
 
-def _register_log(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) -> None:
-    lg = subparsers.add_parser(
+def _register_log(subparsers: _Subparsers) -> None:
+    lg = add_command(
+        subparsers,
         "log",
         help="deploy session logs: summaries, plots, sim2sim renders, the 3D replay, MCAP for Foxglove",
-        formatter_class=fmt,
         description=(
             "Read a deploy session (its folder or a blackbox*.npz) back.\n\n"
             "examples:\n  g1stack log plot runs/deploy/20250101-120000-sim2sim -o out/plots\n"
@@ -225,10 +219,10 @@ def _register_log(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) ->
         ),
     )
     actions = lg.add_subparsers(dest="log_action", metavar="ACTION", required=True)
-    plot = actions.add_parser(
+    plot = add_command(
+        actions,
         "plot",
         help="PNG plots: joint tracking, commands vs limits, loop timing histogram, safety events",
-        formatter_class=fmt,
         description=(
             "Write joint_tracking.png, commands_vs_limits.png, loop_timing.png and safety_events.png from a\n"
             "session folder (its blackbox.npz, else the newest fault dump) or a blackbox*.npz. Needs matplotlib.\n\n"
@@ -241,10 +235,10 @@ def _register_log(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) ->
     plot.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the PNGs")
     plot.add_argument("--joints", nargs="+", metavar="JOINT", help="only these joints in the per-joint plots")
     plot.set_defaults(handler=_log_plot)
-    show = actions.add_parser(
+    show = add_command(
+        actions,
         "show",
         help="what a session recorded: time span, rows, modes, events (a killed session: from its journal)",
-        formatter_class=fmt,
         description=(
             "Summarise a session folder, a blackbox*.npz or a journal folder. A session without its final\n"
             "blackbox.npz (SIGKILL, OOM, power loss) is read from journal/, fsynced every second.\n\n"
@@ -252,12 +246,12 @@ def _register_log(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) ->
         ),
     )
     show.add_argument("source", help="session folder, blackbox*.npz or journal folder")
-    show.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    add_json_flag(show, "one JSON object on stdout")
     show.set_defaults(handler=_log_show)
-    export = actions.add_parser(
+    export = add_command(
+        actions,
         "export",
         help="the blackbox and events as MCAP for Foxglove (lossless: read back to the same arrays and meta)",
-        formatter_class=fmt,
         description=(
             "Write a session folder's blackbox (its blackbox.npz, else its journal, else the newest fault dump),\n"
             "a blackbox*.npz or a journal folder as MCAP: JSON messages with jsonschema schemas on /joint_states,\n"
@@ -276,10 +270,10 @@ def _register_log(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) ->
     export.add_argument("-o", "--output", metavar="OUT.mcap", help="file to write (default: beside the npz)")
     export.add_argument("--force", action="store_true", help="overwrite an existing output file")
     export.set_defaults(handler=_log_export)
-    render = actions.add_parser(
+    render = add_command(
+        actions,
         "render",
         help="replay a sim2sim report folder offscreen: PNG frames, contact sheet, GIF (MP4 with ffmpeg)",
-        formatter_class=fmt,
         description=(
             "Rebuild the robot's motion of a sim2sim report folder (`deploy --sim --duration S --report`: the\n"
             "simulator's pelvis.npz joined by time with the blackbox's joints) and render it offscreen into\n"
@@ -293,12 +287,12 @@ def _register_log(subparsers: _Subparsers, fmt: type[argparse.HelpFormatter]) ->
     render.add_argument("source", metavar="REPORT_DIR", help="a sim2sim report folder (pelvis.npz + blackbox.npz)")
     render.add_argument("-o", "--output", metavar="DIR", help="folder to write into (default REPORT_DIR/render)")
     render.add_argument("--fps", type=float, default=10.0, help="frames per second of the replay (default 10)")
-    render.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_json_flag(render, "print the result as JSON")
     render.set_defaults(handler=_log_render)
-    view = actions.add_parser(
+    view = add_command(
+        actions,
         "view",
         help="replay a session or an eval episode in the browser's 3D view, with a timeline",
-        formatter_class=fmt,
         description=(
             "Serve the 3D view (the same as `g1stack view`) of a recording at http://127.0.0.1:8080, with a\n"
             "timeline, play/pause and speed: a deploy session folder or blackbox*.npz (the measured robot, the\n"
@@ -562,9 +556,7 @@ def _log_plot(args: argparse.Namespace) -> int:
 
     try:
         paths = plot_log(args.source, args.output, joints=args.joints)
-    except FileNotFoundError as exc:
-        raise G1StackError(f"log plot: {exc}") from None
-    except ValueError as exc:
+    except (FileNotFoundError, ValueError) as exc:
         raise G1StackError(f"log plot: {exc}") from None
     for p in paths:
         print(p)
@@ -594,7 +586,7 @@ def _log_export(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """A standalone parser with only these commands (``python -m g1stack.deploy.cli``)."""
-    parser = argparse.ArgumentParser(prog="g1stack", formatter_class=_formatter(),
+    parser = argparse.ArgumentParser(prog="g1stack", formatter_class=HelpFormatter,
                                      description="g1stack deploy commands (standalone entry point).")  # fmt: skip
     sub = parser.add_subparsers(dest="area", metavar="COMMAND", required=True)
     register(sub)
@@ -602,17 +594,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from g1stack.contract.errors import G1StackError
-
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.handler(args) or 0)
-    except G1StackError as exc:
-        print(f"g1stack: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("g1stack: interrupted", file=sys.stderr)
-        return 130
+    return run_main(build_parser(), argv)
 
 
 if __name__ == "__main__":

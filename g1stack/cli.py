@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 from collections.abc import Sequence
 
-from g1stack.cli_format import HelpFormatter
-from g1stack.errors import G1StackError
+from g1stack.cli_format import HelpFormatter, run_main
 from g1stack.version import __version__
 
 __all__ = ["AREAS", "HelpFormatter", "build_parser", "main"]
@@ -58,21 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.handler(args) or 0)
-    except G1StackError as exc:
-        print(f"g1stack: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("g1stack: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        # The reader went away (`g1stack robot info | head`): not an error; keep Python quiet at exit.
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        return 0
+    return run_main(build_parser(), argv)
 
 
 if __name__ == "__main__":

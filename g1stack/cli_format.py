@@ -1,14 +1,19 @@
-"""What every area's command-line module shares: a leaf module (stdlib only, imports no area).
+"""What every area's command-line module shares: a leaf module (the stdlib and g1stack.errors, imports no area).
 
-g1stack/cli.py mounts the areas; the areas take their help formatter from here, never from g1stack.cli, so no area
-imports the module that imports it.
+g1stack/cli.py mounts the areas; the areas take their help formatter, their shared options and the entry point's
+error handling from here, never from g1stack.cli, so no area imports the module that imports it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import textwrap
+from collections.abc import Iterator, Sequence
 from typing import Any
+
+from g1stack.errors import G1StackError
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -32,3 +37,45 @@ def add_command(
     if description is not None:
         description = textwrap.dedent(description).strip("\n")
     return actions.add_parser(name, help=help, description=description, formatter_class=HelpFormatter, **options)
+
+
+def add_json_flag(parser: argparse.ArgumentParser, help: str = "print JSON") -> None:
+    """``--json``: the command prints JSON on stdout instead of its text (the handler reads ``args.json``)."""
+    parser.add_argument("--json", action="store_true", help=help)
+
+
+def add_variant_option(parser: argparse.ArgumentParser, variants: Sequence[str]) -> None:
+    """``--variant``: one of the robot variants ``variants``, the first by default."""
+    parser.add_argument("--variant", choices=variants, default=variants[0], help="robot variant (default: %(default)s)")
+
+
+def walk_commands(
+    parser: argparse.ArgumentParser, path: tuple[str, ...] = ()
+) -> Iterator[tuple[tuple[str, ...], argparse.ArgumentParser]]:
+    """Every parser below ``parser`` (itself first, at ``path``) with its command path, depth first."""
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from walk_commands(sub, (*path, name))
+
+
+def run_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` and run the chosen command's ``handler``: the exit status of a ``g1stack`` entry point.
+
+    A G1StackError prints as one line, ``g1stack: error: …``, and exits 2; Ctrl-C exits 130 quietly.
+    """
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except G1StackError as exc:
+        print(f"g1stack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("g1stack: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # The reader went away (`g1stack robot info | head`): not an error; keep Python quiet at exit.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0

@@ -8,17 +8,17 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
+from g1stack.cli_format import add_command, add_json_flag
+
 if TYPE_CHECKING:
     from g1stack.hw_drivers.types import BusHealth, RobotState
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from g1stack.cli_format import HelpFormatter
-
-    hw = subparsers.add_parser(
+    hw = add_command(
+        subparsers,
         "hw",
         help="hardware backends: list, self-test, monitor; set-up tools: find-port, scan, set-id/baud, calibrate",
-        formatter_class=HelpFormatter,
         description=(
             "Backends drive the robot's buses: sim (MuJoCo), unitree_dds (the G1's rt/lowcmd + rt/lowstate),\n"
             "can (MIT motors), serial (GO-M8010-6 on RS-485), dynamixel (X-series servos) and composite.\n"
@@ -35,16 +35,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     actions = hw.add_subparsers(dest="action", metavar="ACTION", required=True)
 
-    ls = actions.add_parser("list", help="backends and whether their extras are installed",
-                            formatter_class=HelpFormatter,
-                            description="List every backend, what it drives, and the pip extra it needs.")  # fmt: skip
-    ls.add_argument("--json", action="store_true", help="print JSON")
+    ls = add_command(actions, "list", help="backends and whether their extras are installed",
+                     description="List every backend, what it drives, and the pip extra it needs.")  # fmt: skip
+    add_json_flag(ls)
     ls.set_defaults(handler=_list)
 
-    st = actions.add_parser(
+    st = add_command(
+        actions,
         "selftest",
         help="open a backend against its simulated device and run a scripted exchange",
-        formatter_class=HelpFormatter,
         description=(
             "Configure and activate the backend against its simulated device, hold, run --duration (1 s) of a\n"
             "±0.05 rad sine on every joint at 500 Hz (round-trip times), inject dropped replies, corrupted frames\n"
@@ -57,13 +56,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--duration", type=float, default=1.0, metavar="S", help="the sine exchange's length, s (default 1)"
     )
     st.add_argument("--seconds", dest="duration", type=float, help=argparse.SUPPRESS)  # old --duration, one release
-    st.add_argument("--json", action="store_true", help="print the full JSON report")
+    add_json_flag(st, "print the full JSON report")
     st.set_defaults(handler=_selftest)
 
-    mon = actions.add_parser(
+    mon = add_command(
+        actions,
         "monitor",
         help="live joint table from any backend (read-only: never enables a motor)",
-        formatter_class=HelpFormatter,
         description=(
             "Configure a backend (without activating it: nothing is commanded) and print its joint table —\n"
             "position, velocity, torque, temperature, fault — refreshed at --rate until Ctrl-C or --duration."

@@ -7,18 +7,11 @@ import argparse
 import pytest
 
 from g1stack.cli import build_parser, main
-
-
-def _walk(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
-    yield path, parser
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for name, sub in action.choices.items():
-                yield from _walk(sub, (*path, name))
+from g1stack.cli_format import walk_commands
 
 
 def _commands() -> list[tuple[str, ...]]:
-    return [path for path, _ in _walk(build_parser())]
+    return [path for path, _ in walk_commands(build_parser())]
 
 
 def test_expected_commands_exist() -> None:
@@ -39,7 +32,7 @@ def test_help_on_every_level(path: tuple[str, ...], capsys: pytest.CaptureFixtur
 
 
 def test_leaf_commands_have_handlers() -> None:
-    for path, parser in _walk(build_parser()):
+    for path, parser in walk_commands(build_parser()):
         has_sub = any(isinstance(a, argparse._SubParsersAction) for a in parser._actions)
         if path and not has_sub:
             assert callable(parser.get_default("handler")), f"g1stack {' '.join(path)} has no handler"

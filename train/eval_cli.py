@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from g1stack.cli_format import add_command, add_json_flag
+
 RANDOMIZATION_CHOICES = ("trained", "default", "none", "no_actuator_latency")
 """``--randomization``: ``trained`` (the run's own), then the presets of ``train.env.randomization.DR_PRESETS``
 (spelled out here so the parser needs no MuJoCo; a test checks they agree with ``train.eval.RANDOMIZATIONS``)."""
@@ -30,18 +32,12 @@ _ERROR_ROWS = (
 )
 
 
-def _formatter() -> type:
-    from g1stack.cli_format import HelpFormatter
-
-    return HelpFormatter
-
-
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``eval`` to the g1stack command."""
-    p = subparsers.add_parser(
+    p = add_command(
+        subparsers,
         "eval",
         help="evaluate a trained tracking policy: success rate, tracking errors, optional sim2sim",
-        formatter_class=_formatter(),
         description=(
             "Evaluate an exported tracking policy (an ONNX file, or a run folder: its export/policy.onnx and\n"
             "config.yaml). Every episode starts at the clip's first frame without reset noise and runs until\n"
@@ -137,7 +133,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--view-for", type=float, metavar="S", help="--view: serve the replay S seconds, then exit (default: Ctrl-C)"
     )
-    p.add_argument("--json", action="store_true", help="print the whole report as JSON instead of the table")
+    add_json_flag(p, "print the whole report as JSON instead of the table")
     p.set_defaults(handler=_eval)
 
 

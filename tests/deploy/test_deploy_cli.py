@@ -12,20 +12,13 @@ from pathlib import Path
 
 import pytest
 
+from g1stack.cli_format import walk_commands
 from g1stack.deploy import cli
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _walk(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
-    yield path, parser
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for name, sub in action.choices.items():
-                yield from _walk(sub, (*path, name))
-
-
-COMMANDS = [path for path, _ in _walk(cli.build_parser()) if path]
+COMMANDS = [path for path, _ in walk_commands(cli.build_parser()) if path]
 
 
 def test_the_three_commands_and_every_ctl_action_exist() -> None:
@@ -45,7 +38,7 @@ def test_help_on_every_level_with_examples(path: tuple[str, ...], capsys: pytest
 
 
 def test_leaf_commands_have_handlers() -> None:
-    for path, parser in _walk(cli.build_parser()):
+    for path, parser in walk_commands(cli.build_parser()):
         has_sub = any(isinstance(a, argparse._SubParsersAction) for a in parser._actions)
         if path and not has_sub:
             assert callable(parser.get_default("handler")), path
