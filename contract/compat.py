@@ -7,8 +7,11 @@ first. Each optional argument left as None skips its check (e.g. ``available_inp
 from __future__ import annotations
 
 import dataclasses
+import functools
+import inspect
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import ParamSpec
 
 import numpy as np
 
@@ -366,43 +369,6 @@ def collect_mismatches(
     return out
 
 
-def check_policy_matches(
-    policy: PolicySpec,
-    robot: RobotSpec,
-    *,
-    control_dt: float | None = None,
-    physics_dt: float | None = None,
-    available_inputs: Iterable[str] | None = None,
-    motion_sha256: str | None = None,
-    onnx_inputs: Mapping[str, Shape] | None = None,
-    onnx_outputs: Mapping[str, Shape] | None = None,
-    obs: ObsSpec | None = None,
-    action: ActionSpec | None = None,
-    runner: str = "deploy",
-    allow_reorder: bool = False,
-    rtol: float = 1e-6,
-    atol: float = 1e-9,
-) -> None:
-    """Raise the first ContractMismatch of ``collect_mismatches`` (its message names how many more there are)."""
-    found = collect_mismatches(
-        policy,
-        robot,
-        control_dt=control_dt,
-        physics_dt=physics_dt,
-        available_inputs=available_inputs,
-        motion_sha256=motion_sha256,
-        onnx_inputs=onnx_inputs,
-        onnx_outputs=onnx_outputs,
-        obs=obs,
-        action=action,
-        runner=runner,
-        allow_reorder=allow_reorder,
-        rtol=rtol,
-        atol=atol,
-    )
-    raise_first(found)
-
-
 def raise_first(problems: Sequence[ContractMismatch]) -> None:
     """Raise the first mismatch, its message counting and naming the others (``… (and 2 more: a, b)``); nothing
     when there are none. The one way every check in g1stack reports a list of contract mismatches."""
@@ -413,3 +379,28 @@ def raise_first(problems: Sequence[ContractMismatch]) -> None:
     if len(problems) > 1:
         message += f" (and {len(problems) - 1} more: {', '.join(p.field for p in problems[1:])})"
     raise ContractMismatch(first.field, message)
+
+
+_P = ParamSpec("_P")
+
+
+def _raising_first(collect: Callable[_P, Sequence[ContractMismatch]], name: str, doc: str) -> Callable[_P, None]:
+    """The check that takes ``collect``'s very arguments and raises the first mismatch it finds (``raise_first``):
+    one signature for the collecting and the raising form, so the two cannot drift apart."""
+
+    @functools.wraps(collect)
+    def check(*args: _P.args, **kwargs: _P.kwargs) -> None:
+        raise_first(collect(*args, **kwargs))
+
+    check.__name__ = check.__qualname__ = name
+    check.__doc__ = doc
+    check.__signature__ = inspect.signature(collect).replace(return_annotation="None")  # type: ignore[attr-defined]
+    return check
+
+
+check_policy_matches = _raising_first(
+    collect_mismatches,
+    "check_policy_matches",
+    "Raise the first ContractMismatch of ``collect_mismatches`` (its message names how many more there are); "
+    "the same arguments.",
+)
