@@ -12,9 +12,9 @@ into ``out``) and add an ``ObsTermDef`` to ``_BUILTIN`` below, or call ``registe
 
 Each term also declares, next to its numpy function, its compiled form: a ``CompiledForm`` naming one of
 ``COMPILED_OPS`` and the inputs it reads, or ``compiled=None`` (deploy then builds that policy's observation with the
-ObsBuilder). deploy/kernels.py implements each op once and deploy builds its compiled observation from these
-declarations; tests/deploy/test_obs_compiled.py walks the whole registry and compares every declared compiled form
-with the numpy function bit for bit, so a term whose declaration no kernel implements, or that the test cannot
+ObsBuilder). deploy/kernels/observation.py implements each op once and deploy builds its compiled observation from
+these declarations; tests/deploy/test_obs_compiled.py walks the whole registry and compares every declared compiled
+form with the numpy function bit for bit, so a term whose declaration no kernel implements, or that the test cannot
 feed, fails it. contract itself never imports numba: a declaration is data.
 """
 
@@ -269,7 +269,7 @@ def motion_anchor_ori_b_floats(
 
     The same float64 operations in the same order as ``quat_mul(quat_conjugate(robot), ref)`` and the batched
     matrix columns below. Self-contained arithmetic on floats and tuples, so deploy compiles this very function
-    (deploy/kernels.py) instead of a copy of it.
+    (deploy/kernels/observation.py) instead of a copy of it.
     """
     aw, ax, ay, az = robot
     ax, ay, az = -ax, -ay, -az  # quat_conjugate
@@ -326,9 +326,9 @@ COMPILED_OPS: Mapping[str, str] = types.MappingProxyType(
         "tabulated": "the term's own numpy function of the motion phase, evaluated at load for every tick, then copied",
     }
 )
-"""The ops a ``CompiledForm`` may name, and what each computes; deploy/kernels.py implements each one (``OBS_OPS``).
-The two rotation ops compile the very ``*_floats`` functions named here; "tabulated" exists because a compiled
-sin/cos is not bit-identical to numpy's."""
+"""The ops a ``CompiledForm`` may name, and what each computes; deploy/kernels/observation.py implements each one
+(``OBS_OPS``). The two rotation ops compile the very ``*_floats`` functions named here; "tabulated" exists because a
+compiled sin/cos is not bit-identical to numpy's."""
 
 TABULATED_FROM = ("phase",)
 """The reads a "tabulated" op may have: inputs deploy knows for every tick at load (the motion phase k / K)."""
