@@ -33,6 +33,9 @@ integer (never a bool); ``tuple``/``list`` elements and ``dict`` values are chec
 the bounds and the unit: ``loop.decay_s: must be >= 0 and <= 5 s, got 6.0``. ``POSITIVE``, ``NON_NEGATIVE`` and
 ``FINITE`` are the common ones without a unit. Checks run at construction and load time, never on a hot path.
 
+Numbers in text (``parse_float``): a field of a text file or a command line read as ``float()`` reads it, None when
+it is no number, so each reader words its own error (and its own check of NaN and infinity).
+
 Reports (``json_float``, ``json_safe``): JSON has no NaN or infinity, so a non-finite float is written as null
 (``json.dumps`` would write the invalid token ``NaN``); numpy arrays and scalars become lists and numbers.
 numpy + stdlib only, like the rest of contract/: the YAML file reader that uses this module is
@@ -65,6 +68,7 @@ __all__ = [
     "from_mapping",
     "json_float",
     "json_safe",
+    "parse_float",
     "to_plain",
 ]
 
@@ -230,6 +234,18 @@ def check_fields(obj: object, error: FieldErrorType | None = None, prefix: str =
                                for k, v in value.items()})  # fmt: skip
 
 
+# -- numbers in text -----------------------------------------------------------------------------------------------
+
+
+def parse_float(text: str) -> float | None:
+    """The number ``text`` spells, as ``float()`` reads it (white space around it allowed; ``"nan"`` and ``"inf"``
+    are numbers too: a caller that needs a finite one checks ``math.isfinite``), or None when it spells none."""
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
 # -- JSON-safe numbers for reports ---------------------------------------------------------------------------------
 
 
@@ -357,10 +373,10 @@ def _convert(tp: Any, value: Any, where: str, error: ErrorType, lenient: bool) -
         return dict(value)
     if inner is float:
         if lenient and isinstance(value, str):
-            try:
-                value = float(value)
-            except ValueError:
-                raise error(f"{where}: expected a number, got {value!r}") from None
+            number = parse_float(value)
+            if number is None:
+                raise error(f"{where}: expected a number, got {value!r}")
+            value = number
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise error(f"{where}: expected a number, got {value!r}")
         return float(value)

@@ -12,7 +12,7 @@ import os
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from g1stack.contract.dataclass_io import Range, check_number
+from g1stack.contract.dataclass_io import Range, check_number, parse_float
 from g1stack.train.eval.errors import EvalError
 from g1stack.train.eval.policy_files import resolve_policy
 from g1stack.train.eval.recorder import render_or_error
@@ -49,10 +49,9 @@ def parse_perturbation(text: str) -> dict[str, float]:
             )
         if key in out:
             raise EvalError(f"--perturb: {key} is given twice")
-        try:
-            number = float(value)
-        except ValueError:
-            raise EvalError(f"--perturb: {key}={value.strip()!r} is not a number") from None
+        number = parse_float(value)
+        if number is None:
+            raise EvalError(f"--perturb: {key}={value.strip()!r} is not a number")
         if not math.isfinite(number):
             raise EvalError(f"--perturb: {key} must be a finite number, got {value.strip()!r}")
         out[key] = number

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from g1stack.contract.dataclass_io import parse_float
 from g1stack.contract.errors import JointMapError
 from g1stack.contract.g1_constants import G1_JOINT_NAMES_SDK_ORDER
 from g1stack.contract.joint_map import JointMap
@@ -116,7 +117,7 @@ def read_g1_csv(
             except ValueError:
                 if not rows and number == 1:
                     continue  # a header line
-                bad = next(i for i, v in enumerate(fields) if not _is_float(v))
+                bad = next(i for i, v in enumerate(fields) if parse_float(v) is None)
                 raise MotionImportError(
                     "csv", f"{path.name} line {number}, column {bad + 1}: {fields[bad]!r} is not a number"
                 ) from None
@@ -151,14 +152,6 @@ def read_g1_csv(
         )
     wxyz = np.concatenate([xyzw[:, 3:4], xyzw[:, :3]], axis=1)  # xyzw → wxyz (BeyondMimic: [3, 0, 1, 2])
     return data[:, :3].copy(), quat_normalize(wxyz), data[:, 7:].copy()
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def import_g1_csv(

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from g1stack.contract.dataclass_io import Range, check_number
+from g1stack.contract.dataclass_io import Range, check_number, parse_float
 from g1stack.contract.errors import G1StackError
 from g1stack.train.retarget.source import SourceMotion
 
@@ -251,10 +251,9 @@ class _Tokens:
     def number(self, what: str) -> float:
         where = self.where()
         tok = self.next(what)
-        try:
-            value = float(tok)
-        except ValueError:
-            raise BvhError(f"{where}: {what} must be a number, got {tok!r}") from None
+        value = parse_float(tok)
+        if value is None:
+            raise BvhError(f"{where}: {what} must be a number, got {tok!r}")
         if not math.isfinite(value):
             raise BvhError(f"{where}: {what} is not finite ({tok!r})")
         return value
@@ -354,12 +353,9 @@ def parse_bvh(text: str, *, path: str = "<bvh>", unit_m: float = 1.0, up: str = 
         raise BvhError(f"{path}:{motion_at + 2}: 'Frames:' must be a whole number, got {frames_text!r}")
     num_frames = int(frames_text)
     time_text = header(motion_at + 2, "Frame Time:")
-    try:
-        frame_time = float(time_text)
-    except ValueError:
-        raise BvhError(
-            f"{path}:{motion_at + 3}: 'Frame Time:' must be a number of seconds, got {time_text!r}"
-        ) from None
+    frame_time = parse_float(time_text)
+    if frame_time is None:
+        raise BvhError(f"{path}:{motion_at + 3}: 'Frame Time:' must be a number of seconds, got {time_text!r}")
     if not (math.isfinite(frame_time) and frame_time > 0.0):
         raise BvhError(f"{path}:{motion_at + 3}: 'Frame Time:' must be > 0 s, got {time_text!r}")
 
@@ -386,7 +382,7 @@ def parse_bvh(text: str, *, path: str = "<bvh>", unit_m: float = 1.0, up: str = 
         try:
             values[k] = [float(v) for v in parts]
         except ValueError:
-            bad = next(v for v in parts if not _is_float(v))
+            bad = next(v for v in parts if parse_float(v) is None)
             raise BvhError(f"{path}:{first + k + 1}: frame {k}: {bad!r} is not a number") from None
     bad = ~np.isfinite(values)
     if bad.any():
@@ -413,14 +409,6 @@ def read_bvh(path: str | os.PathLike[str], *, unit_m: float = 1.0, up: str = "y"
     except UnicodeDecodeError as exc:
         raise BvhError(f"{p}: not a text file ({exc})") from None
     return parse_bvh(text, path=str(p), unit_m=unit_m, up=up)
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def _channel_owner(skeleton: BvhSkeleton, column: int) -> tuple[str, str]:
