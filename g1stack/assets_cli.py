@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 
+from g1stack.cli_format import add_command, add_json_flag
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import add_command
-
     assets = add_command(
         subparsers,
         "assets",
@@ -52,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     info.add_argument("--cache-dir", help="cache folder to inspect")
     info.add_argument("--verify", action="store_true", help="re-hash every file (slower) instead of sizes")
-    info.add_argument("--json", action="store_true", help="print JSON instead of text")
+    add_json_flag(info, "print JSON instead of text")
     info.set_defaults(handler=_info)
 
 

@@ -10,13 +10,13 @@ from __future__ import annotations
 import argparse
 import json
 
+from g1stack.cli_format import add_command, add_json_flag
+
 SHIPPED_POLICY = "g1_squat_deepmimic"  # by name: g1stack.presets
 """``bench train`` also measures the env driven by this policy when it exists (relative to the working folder)."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import add_command
-
     bench = add_command(
         subparsers,
         "bench",
@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     hw.add_argument("--iterations", type=int, default=5000, help="timed calls per codec path (default 5000)")
     hw.add_argument("--cycles", type=int, default=500, help="timed bus exchanges per backend (default 500)")
-    hw.add_argument("--json", action="store_true", help="print JSON (the default output is a short table)")
+    add_json_flag(hw, "print JSON (the default output is a short table)")
     hw.add_argument(
         "--no-device-process", action="store_true", help="skip host_side (the devices in their own process)"
     )
@@ -82,7 +82,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "without and with a GIL-holding thread (50 ms bursts) and two status pollers, SECONDS each (issue: 60)",
     )
     dep.add_argument("--only-isolation", action="store_true", help="with --isolation: skip parts 1-3")
-    dep.add_argument("--json", action="store_true", help="print the whole report as JSON (default: a short table)")
+    add_json_flag(dep, "print the whole report as JSON (default: a short table)")
     dep.set_defaults(handler=_deploy)
 
     tr = add_command(
@@ -127,7 +127,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         help="also report the env's rate and MB per env at each of these env counts (e.g. 16 64 256 1024)",
     )
-    tr.add_argument("--json", action="store_true", help="print the whole report as JSON (default: a short table)")
+    add_json_flag(tr, "print the whole report as JSON (default: a short table)")
     tr.set_defaults(handler=_train)
 
     me = add_command(
@@ -166,7 +166,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="override one field of the preset for every method, value parsed as YAML (repeatable)",
     )
-    me.add_argument("--json", action="store_true", help="print the JSON report instead of the table")
+    add_json_flag(me, "print the JSON report instead of the table")
     me.set_defaults(handler=_methods)
 
     vw = add_command(
@@ -189,7 +189,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     vw.add_argument("--seconds", type=float, default=15.0, help="measured s per block (default 15)")
     vw.add_argument("--rounds", type=int, default=2, help="rounds of (without, with, watched) blocks (default 2)")
     vw.add_argument("--writer-process", action="store_true", help="the writer in its own process (loop.writer_process)")
-    vw.add_argument("--json", action="store_true", help="print the whole report as JSON (default: a short table)")
+    add_json_flag(vw, "print the whole report as JSON (default: a short table)")
     vw.set_defaults(handler=_view)
 
 

@@ -7,6 +7,7 @@ error handling from here, never from g1stack.cli, so no area imports the module 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import textwrap
@@ -37,6 +38,30 @@ def add_command(
     if description is not None:
         description = textwrap.dedent(description).strip("\n")
     return actions.add_parser(name, help=help, description=description, formatter_class=HelpFormatter, **options)
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = float(text)
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
 
 
 def add_json_flag(parser: argparse.ArgumentParser, help: str = "print JSON") -> None:

@@ -12,11 +12,12 @@ import os
 import platform
 import sys
 
+from g1stack.cli_format import add_command, add_json_flag, add_variant_option, positive_int
+
 DEFAULT_RENDER_PATH = "out/g1_default_pose.png"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import add_command
     from g1stack.contract.g1_constants import g1_variants
 
     variants = g1_variants()
@@ -53,8 +54,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
               g1stack robot info --json | python -c 'import json,sys; print(json.load(sys.stdin)["joints"][3])'
         """,
     )
-    info.add_argument("--variant", choices=variants, default=variants[0], help="robot variant (default: %(default)s)")
-    info.add_argument("--json", action="store_true", help="print JSON (full float precision) instead of a table")
+    add_variant_option(info, variants)
+    add_json_flag(info, "print JSON (full float precision) instead of a table")
     info.set_defaults(handler=_info)
 
     view = add_command(
@@ -87,8 +88,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "  MUJOCO_GL=osmesa g1stack robot render        # force the software renderer",
     )
     render.add_argument("-o", "--output", default=DEFAULT_RENDER_PATH, help="PNG file to write (default: %(default)s)")
-    render.add_argument("--width", type=_positive_int, default=640, help="image width, pixels (default: %(default)s)")
-    render.add_argument("--height", type=_positive_int, default=480, help="image height, pixels (default: %(default)s)")
+    render.add_argument("--width", type=positive_int, default=640, help="image width, pixels (default: %(default)s)")
+    render.add_argument("--height", type=positive_int, default=480, help="image height, pixels (default: %(default)s)")
     _model_arguments(render, variants)
     render.set_defaults(handler=_render)
 
@@ -98,14 +99,7 @@ def _model_arguments(parser: argparse.ArgumentParser, variants: tuple[str, ...])
         "--mjcf",
         help="G1 MJCF to load (default: $G1STACK_MJCF, the user config, then the installed official model)",
     )
-    parser.add_argument("--variant", choices=variants, default=variants[0], help="robot variant (default: %(default)s)")
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return value
+    add_variant_option(parser, variants)
 
 
 # -- info ------------------------------------------------------------------------------------------------

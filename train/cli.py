@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from g1stack.cli_format import add_command, nonnegative_int, positive_int
+
 if TYPE_CHECKING:
     from g1stack.train.training import TrainConfig
 
@@ -37,7 +39,6 @@ RANDOMIZATION_CHOICES = ("default", "none", "no_actuator_latency")
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``train`` and ``export`` to the g1stack command."""
-    from g1stack.cli_format import add_command
 
     train = add_command(
         subparsers,
@@ -98,9 +99,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="DIR",
         help=f"run folder (default {DEFAULT_RUNS_DIR}/<motion>-<timestamp>); one holding a run needs --resume",
     )
-    train.add_argument("--iterations", type=_positive_int, metavar="N", help="total PPO iterations (runner)")
-    train.add_argument("--num-envs", type=_positive_int, metavar="N", help="parallel envs (env.num_envs)")
-    train.add_argument("--seed", type=_nonnegative_int, metavar="S", help="seed of the networks, noise and envs")
+    train.add_argument("--iterations", type=positive_int, metavar="N", help="total PPO iterations (runner)")
+    train.add_argument("--num-envs", type=positive_int, metavar="N", help="parallel envs (env.num_envs)")
+    train.add_argument("--seed", type=nonnegative_int, metavar="S", help="seed of the networks, noise and envs")
     train.add_argument("--reward", choices=REWARD_CHOICES, help="imitation reward preset (env.reward)")
     train.add_argument(
         "--randomization",
@@ -117,7 +118,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     train.add_argument(
         "--eval-every",
-        type=_nonnegative_int,
+        type=nonnegative_int,
         metavar="N",
         help="evaluate from frame 0 every N iterations into RUN/eval.jsonl (eval.every; 0 = off)",
     )
@@ -145,26 +146,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     export.add_argument("run", metavar="RUN", help="run folder (holds config.yaml and checkpoints/)")
     export.add_argument("-o", "--output", metavar="DIR", help="folder to write into (default RUN/export)")
     export.add_argument(
-        "--iteration", type=_nonnegative_int, metavar="N", help="export the checkpoint of iteration N (default: latest)"
+        "--iteration", type=nonnegative_int, metavar="N", help="export the checkpoint of iteration N (default: latest)"
     )
     export.set_defaults(handler=_export)
 
 
 # -- argument types -------------------------------------------------------------------------------------------------
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
-    return value
-
-
-def _nonnegative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
-    return value
 
 
 # -- config resolution ----------------------------------------------------------------------------------------------

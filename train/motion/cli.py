@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from g1stack.cli_format import add_command, add_json_flag, add_variant_option, positive_float, positive_int
+
 if TYPE_CHECKING:
     from g1stack.contract.motion import MotionClip
     from g1stack.train.motion.fk import MotionKinematics
@@ -26,7 +28,6 @@ PROGRESS_MIN_FRAMES = 1000
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import add_command
     from g1stack.contract.g1_constants import g1_variants
 
     variants = g1_variants()
@@ -57,7 +58,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             List the bundled motions, what they are and whether they are generated in the cache yet.
         """,
     )
-    lst.add_argument("--json", action="store_true", help="print JSON")
+    add_json_flag(lst)
     lst.set_defaults(handler=_list)
 
     info = add_command(
@@ -74,7 +75,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         """,
     )
     info.add_argument("clip", metavar="CLIP", help="motion file (.npz) or bundled motion name")
-    info.add_argument("--json", action="store_true", help="print JSON (full float precision)")
+    add_json_flag(info, "print JSON (full float precision)")
     info.set_defaults(handler=_info)
 
     validate = add_command(
@@ -94,12 +95,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         """,
     )
     validate.add_argument("clip", metavar="CLIP", help="motion file (.npz) or bundled motion name")
-    validate.add_argument("--pos-tol", type=_positive_float, default=None, help="FK position tolerance, m (0.01)")
-    validate.add_argument("--rot-tol", type=_positive_float, default=None, help="FK orientation tolerance, rad (0.05)")
-    validate.add_argument("--lin-vel-tol", type=_positive_float, help="also compare body linear velocities, m/s")
-    validate.add_argument("--ang-vel-tol", type=_positive_float, help="also compare body angular velocities, rad/s")
+    validate.add_argument("--pos-tol", type=positive_float, default=None, help="FK position tolerance, m (0.01)")
+    validate.add_argument("--rot-tol", type=positive_float, default=None, help="FK orientation tolerance, rad (0.05)")
+    validate.add_argument("--lin-vel-tol", type=positive_float, help="also compare body linear velocities, m/s")
+    validate.add_argument("--ang-vel-tol", type=positive_float, help="also compare body angular velocities, rad/s")
     validate.add_argument("--no-fk", action="store_true", help="skip the forward-kinematics check")
-    validate.add_argument("--json", action="store_true", help="print JSON")
+    add_json_flag(validate)
     _model_arguments(validate, variants)
     validate.set_defaults(handler=_validate)
 
@@ -129,8 +130,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     imp.add_argument("src", metavar="SRC", help="file to import")
     imp.add_argument("--format", choices=("csv", "npz"), help="input format (default: from the file suffix)")
     imp.add_argument("-o", "--output", required=True, help="g1stack motion file to write (.npz)")
-    imp.add_argument("--fps", type=_positive_float, default=None, help="CSV frame rate, Hz (default 30)")
-    imp.add_argument("--fps-out", type=_positive_float, help="resample to this rate, Hz (lerp/slerp)")
+    imp.add_argument("--fps", type=positive_float, default=None, help="CSV frame rate, Hz (default 30)")
+    imp.add_argument("--fps-out", type=positive_float, help="resample to this rate, Hz (lerp/slerp)")
     imp.add_argument("--body-names", help="NPZ body order when the file has none: isaac, mujoco or NAME,NAME,…")
     imp.add_argument("--joint-names", help="NPZ joint order when the file has none: isaac, mujoco or NAME,NAME,…")
     imp.add_argument("--drop-unknown-bodies", action="store_true", help="drop NPZ bodies the G1 model lacks")
@@ -143,10 +144,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "written from it",
     )
     imp.add_argument(
-        "--pos-tol", type=_positive_float, help="--other-model: shared-body position tolerance, m (default 0.02)"
+        "--pos-tol", type=positive_float, help="--other-model: shared-body position tolerance, m (default 0.02)"
     )
     imp.add_argument(
-        "--rot-tol", type=_positive_float, help="--other-model: shared-body orientation tolerance, rad (default 0.05)"
+        "--rot-tol", type=positive_float, help="--other-model: shared-body orientation tolerance, rad (default 0.05)"
     )
     imp.add_argument("--source", help="source text to record (default: file name, hash and format)")
     _model_arguments(imp, variants)
@@ -166,7 +167,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         """,
     )
     view.add_argument("clip", metavar="CLIP", help="motion file (.npz) or bundled motion name")
-    view.add_argument("--speed", type=_positive_float, default=1.0, help="playback speed factor (default 1)")
+    view.add_argument("--speed", type=positive_float, default=1.0, help="playback speed factor (default 1)")
     _model_arguments(view, variants)
     view.set_defaults(handler=_view)
 
@@ -184,10 +185,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     render.add_argument("clip", metavar="CLIP", help="motion file (.npz) or bundled motion name")
     render.add_argument("-o", "--output", help=f"PNG to write (default: {DEFAULT_RENDER_DIR}/motion_<name>.png)")
-    render.add_argument("--frames", type=_positive_int, default=6, help="frames to render (default: %(default)s)")
-    render.add_argument("--columns", type=_positive_int, help="frames per row (default: up to 3)")
-    render.add_argument("--width", type=_positive_int, default=320, help="width of one frame, px (default: 320)")
-    render.add_argument("--height", type=_positive_int, default=320, help="height of one frame, px (default: 320)")
+    render.add_argument("--frames", type=positive_int, default=6, help="frames to render (default: %(default)s)")
+    render.add_argument("--columns", type=positive_int, help="frames per row (default: up to 3)")
+    render.add_argument("--width", type=positive_int, default=320, help="width of one frame, px (default: 320)")
+    render.add_argument("--height", type=positive_int, default=320, help="height of one frame, px (default: 320)")
     render.add_argument("--separate", action="store_true", help="one PNG per frame (<output stem>_NNN.png)")
     _model_arguments(render, variants)
     render.set_defaults(handler=_render)
@@ -223,21 +224,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _model_arguments(parser: argparse.ArgumentParser, variants: tuple[str, ...]) -> None:
     parser.add_argument("--mjcf", help="G1 MJCF (default: $G1STACK_MJCF, the user config, the installed model)")
-    parser.add_argument("--variant", choices=variants, default=variants[0], help="robot variant (default: %(default)s)")
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
+    add_variant_option(parser, variants)
 
 
 def _kinematics(args: argparse.Namespace) -> MotionKinematics:

@@ -15,15 +15,10 @@ import math
 import sys
 from pathlib import Path
 
+from g1stack.cli_format import positive_float
+
 FORMATS = ("bvh", "keypoints")
 _SUFFIX_FORMATS = {".bvh": "bvh", ".npz": "keypoints"}
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
 
 
 def _time(text: str) -> float:
@@ -50,10 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report", dest="report_dir", metavar="DIR", help=argparse.SUPPRESS)  # old name, one release
     parser.add_argument("--start", type=_time, default=0.0, help="first source time to use, s (default 0)")
     parser.add_argument("--end", type=_time, help="last source time to use, s (default: the end)")
-    parser.add_argument("--fps", type=_positive_float, help="output frame rate, Hz (default: the map's, 50)")
-    parser.add_argument("--unit-m", type=_positive_float, help="metres per source unit (default: the map's)")
+    parser.add_argument("--fps", type=positive_float, help="output frame rate, Hz (default: the map's, 50)")
+    parser.add_argument("--unit-m", type=positive_float, help="metres per source unit (default: the map's)")
     parser.add_argument("--up", choices=("y", "z"), help="up axis of the source file (default: the map's)")
-    parser.add_argument("--lowpass-hz", type=_positive_float, help="zero-phase low-pass of joints and root, Hz")
+    parser.add_argument("--lowpass-hz", type=positive_float, help="zero-phase low-pass of joints and root, Hz")
     parser.add_argument("--no-plots", action="store_true", help="skip the quality PNG")
     parser.add_argument("--render", action="store_true", help="also render side-by-side PNG frames (slow, GL)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
