@@ -57,6 +57,7 @@ import numpy as np
 from g1stack.contract.dataclass_io import NON_NEGATIVE, POSITIVE, Range, check_fields
 from g1stack.contract.g1_constants import g1_robot_spec
 from g1stack.contract.robot_spec import RobotSpec
+from g1stack.hw_drivers.plant import joint_positions
 from g1stack.hw_drivers.types import HardwareError
 from g1stack.sim.g1_model import DEFAULT_POSE_KEY, ROOT_BODY, G1Indices, build_g1_spec, robot_collision_geoms
 from g1stack.sim.sensors import FOOT_BODIES, PELVIS_ACCEL, PELVIS_GYRO, PELVIS_LINVEL, PELVIS_QUAT, sensor_slice
@@ -396,10 +397,7 @@ class MuJoCoPlant:
         return self._band_anchor.copy()
 
     def joint_index(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
-        missing = [n for n in names if n not in self._index]
-        if missing:
-            raise HardwareError(f"plant has no joint(s) {missing}; it has {list(self.joint_names)}")
-        return np.array([self._index[n] for n in names], dtype=np.int64)
+        return joint_positions(self._index, names)
 
     # -- commands ------------------------------------------------------------------------------------------
 

@@ -97,6 +97,17 @@ class VelocimeterPlant(Plant, Protocol):
         ...
 
 
+def joint_positions(index: dict[str, int], names: tuple[str, ...] | list[str]) -> np.ndarray:
+    """Each of ``names``' position in a plant's joint order (``index``: joint name → position), for ``joint_index``.
+
+    Shape: (len(names),), int64. HardwareError naming the joints the plant does not have.
+    """
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise HardwareError(f"plant has no joint(s) {missing}; it has {list(index)}")
+    return np.array([index[n] for n in names], dtype=np.int64)
+
+
 class JointSpacePlant:
     """Independent joints: I·q̈ = τ_motor − b·q̇, semi-implicit Euler (damping integrated implicitly).
 
@@ -136,10 +147,7 @@ class JointSpacePlant:
         self._lock = threading.Lock()
 
     def joint_index(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
-        missing = [n for n in names if n not in self._index]
-        if missing:
-            raise HardwareError(f"plant has no joint(s) {missing}; it has {list(self.joint_names)}")
-        return np.array([self._index[n] for n in names], dtype=np.int64)
+        return joint_positions(self._index, names)
 
     def set_motor_command(
         self, idx: np.ndarray, q: np.ndarray, dq: np.ndarray, kp: np.ndarray, kd: np.ndarray, tau: np.ndarray

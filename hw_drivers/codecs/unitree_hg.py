@@ -27,7 +27,7 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -141,6 +141,29 @@ def _slot_index(slots: ArrayLike | None) -> tuple[slice | np.ndarray, int]:
     return idx.astype(np.intp), int(idx.size)
 
 
+class _SlotCodec:
+    """What the LowCmd_ and LowState_ codecs share: the slot index, the CRC switch and one preallocated message."""
+
+    SIZE: ClassVar[int]
+    """Bytes of the message."""
+
+    def __init__(self, slots: ArrayLike | None = None, *, check_crc: bool = True) -> None:
+        self._idx, self.num_joints = _slot_index(slots)
+        self.check_crc = check_crc
+        self._raw = bytearray(self.SIZE)
+        self._frame = memoryview(self._raw).toreadonly()
+
+    @classmethod
+    def for_robot(cls, spec: RobotSpec, *, check_crc: bool = True) -> Self:
+        """A codec whose arrays follow ``spec``'s canonical joint order (slots = ``spec.sdk_indices``)."""
+        return cls(spec.sdk_indices, check_crc=check_crc)
+
+    @property
+    def frame(self) -> memoryview:
+        """The last message encoded or decoded (``SIZE`` bytes), read-only view of the codec's buffer."""
+        return self._frame
+
+
 def _check_u8(name: str, value: int) -> None:
     if not 0 <= value <= 255:
         raise ValueError(f"{name} is a u8: 0..255, got {value}")
@@ -188,18 +211,17 @@ class LowCmd:
         )
 
 
-class LowCmdCodec:
+class LowCmdCodec(_SlotCodec):
     """Packs LowCmd_ into a preallocated 1004-byte buffer with its CRC (host side); unpacks one (robot side).
 
     ``slots``: SDK motor slot of each array entry, shape ``(n,)``; ``None`` = all 35 slots in order.
     ``check_crc``: ``decode`` refuses a frame whose CRC does not match (turn off only for peers that send none).
     """
 
+    SIZE = LOWCMD_SIZE
+
     def __init__(self, slots: ArrayLike | None = None, *, check_crc: bool = True) -> None:
-        self._idx, self.num_joints = _slot_index(slots)
-        self.check_crc = check_crc
-        self._raw = bytearray(LOWCMD_SIZE)
-        self._frame = memoryview(self._raw).toreadonly()
+        super().__init__(slots, check_crc=check_crc)
         msg = np.frombuffer(self._raw, dtype=LOWCMD_DTYPE)[0]
         motors = msg["motor_cmd"]  # (35,) structured view into _raw
         self._mode = motors["mode"]
@@ -213,16 +235,6 @@ class LowCmdCodec:
         self._f32_words = np.frombuffer(self._raw, dtype="<f4")
         self._slots = np.arange(NUM_MOTOR_SLOTS, dtype=np.int64)[self._idx]
         self._accepted: tuple[object, ...] = ()
-
-    @classmethod
-    def for_robot(cls, spec: RobotSpec, *, check_crc: bool = True) -> LowCmdCodec:
-        """A codec whose arrays follow ``spec``'s canonical joint order (slots = ``spec.sdk_indices``)."""
-        return cls(spec.sdk_indices, check_crc=check_crc)
-
-    @property
-    def frame(self) -> memoryview:
-        """The last encoded message, 1004 bytes, read-only view of the codec's buffer."""
-        return self._frame
 
     def encode(
         self,
@@ -409,18 +421,17 @@ _STATE_MOTOR_ATTRS = ("motor_mode", "q", "dq", "ddq", "tau_est", "temperature", 
 _IMU_FIELDS = ("quaternion", "gyroscope", "accelerometer", "rpy")
 
 
-class LowStateCodec:
+class LowStateCodec(_SlotCodec):
     """Unpacks LowState_ from bytes with its CRC checked (host side); packs one (simulated robot side).
 
     ``slots`` and ``check_crc`` as for :class:`LowCmdCodec`. State values are passed through as they are, NaN
     included: judging them is the safety layer's job, and a simulated robot must be able to inject such faults.
     """
 
+    SIZE = LOWSTATE_SIZE
+
     def __init__(self, slots: ArrayLike | None = None, *, check_crc: bool = True) -> None:
-        self._idx, self.num_joints = _slot_index(slots)
-        self.check_crc = check_crc
-        self._raw = bytearray(LOWSTATE_SIZE)
-        self._frame = memoryview(self._raw).toreadonly()
+        super().__init__(slots, check_crc=check_crc)
         msg = np.frombuffer(self._raw, dtype=LOWSTATE_DTYPE)[0]
         motors = msg["motor_state"]
         self._motor_views = tuple(motors[f] for f in _STATE_MOTOR_FIELDS)
@@ -428,16 +439,6 @@ class LowStateCodec:
         self._imu_views = tuple(imu[f] for f in _IMU_FIELDS)
         self._remote = msg["wireless_remote"]
         self._out = LowState.zeros(self.num_joints)
-
-    @classmethod
-    def for_robot(cls, spec: RobotSpec, *, check_crc: bool = True) -> LowStateCodec:
-        """A codec whose arrays follow ``spec``'s canonical joint order (slots = ``spec.sdk_indices``)."""
-        return cls(spec.sdk_indices, check_crc=check_crc)
-
-    @property
-    def frame(self) -> memoryview:
-        """The last packed or unpacked message, 2092 bytes, read-only view of the codec's buffer."""
-        return self._frame
 
     def decode(self, data: bytes | bytearray | memoryview) -> LowState:
         """Unpack a 2092-byte LowState_ (CRC checked) into the codec's ``LowState`` (overwritten by the next call).

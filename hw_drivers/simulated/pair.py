@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
 from g1stack.hw_drivers.base import HardwareBackend
 from g1stack.hw_drivers.plant import Plant
 from g1stack.hw_drivers.simulated.faults import CommandLog, FaultConfig
+from g1stack.hw_drivers.types import JointCommand, JointFault, RobotState
+
+CYCLE_S = 0.002
+"""One exchange, s (the 500 Hz command rate of the G1)."""
 
 
 class SimulatedDevice(Protocol):
@@ -48,6 +53,29 @@ class SimPair:
                 time.sleep(self.settle_s)
         else:
             time.sleep(seconds)
+
+    def exchange(self, cmd: JointCommand, seconds: float = CYCLE_S) -> RobotState:
+        """One cycle: write ``cmd``, let ``seconds`` pass, read the state."""
+        self.backend.write(cmd)
+        self.advance(seconds)
+        return self.backend.read()
+
+    def exchange_until(
+        self, cmd: JointCommand, predicate: Callable[[RobotState], bool], timeout_s: float, seconds: float = CYCLE_S
+    ) -> RobotState:
+        """Exchange ``cmd`` every ``seconds`` until ``predicate(state)``; AssertionError after ``timeout_s``.
+
+        The error names the last state's per-joint faults and the backend's health counters.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            state = self.exchange(cmd, seconds)
+            if predicate(state):
+                return state
+            if time.monotonic() > deadline:
+                faults = {n: JointFault(int(f)).name for n, f in zip(state.joint_names, state.joint_fault, strict=True)}
+                raise AssertionError(f"condition not reached in {timeout_s} s; healthy={state.healthy}, "
+                                     f"faults={faults}, health={self.backend.health}")  # fmt: skip
 
     def close(self) -> None:
         try:

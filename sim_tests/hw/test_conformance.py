@@ -13,7 +13,7 @@ from __future__ import annotations
 import itertools
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -21,13 +21,11 @@ import pytest
 from g1stack.hw_drivers import registry
 from g1stack.hw_drivers.base import Lifecycle
 from g1stack.hw_drivers.selftest import moderate_gains
-from g1stack.hw_drivers.simulated.pair import SimPair
+from g1stack.hw_drivers.simulated.pair import CYCLE_S, SimPair
 from g1stack.hw_drivers.types import JointCommand, JointFault, LifecycleError, RobotState
 
 BACKENDS = ("sim", pytest.param("unitree_dds", marks=pytest.mark.dds), "can", "serial", "dynamixel", "composite",
             "composite_can_4_buses")  # fmt: skip
-CYCLE_S = 0.002
-"""One exchange, s (the 500 Hz command rate of the G1)."""
 
 # Decoded commands pass through each protocol's fixed-point encoding and the joint↔motor transform, so a value
 # clamped exactly to a limit may come back a quantum beyond it. These tolerances are far below anything that
@@ -52,25 +50,6 @@ def pair(request: pytest.FixtureRequest) -> Iterator[SimPair]:
         p.close()
 
 
-def _exchange(pair: SimPair, cmd: JointCommand) -> RobotState:
-    pair.backend.write(cmd)
-    pair.advance(CYCLE_S)
-    return pair.backend.read()
-
-
-def _until(pair: SimPair, cmd: JointCommand, predicate: Callable[[RobotState], bool], timeout_s: float) -> RobotState:
-    """Exchange at 500 Hz until ``predicate(state)``; fail with the last state's faults after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        state = _exchange(pair, cmd)
-        if predicate(state):
-            return state
-        if time.monotonic() > deadline:
-            faults = {n: JointFault(int(f)).name for n, f in zip(state.joint_names, state.joint_fault, strict=True)}
-            pytest.fail(f"condition not reached in {timeout_s} s; healthy={state.healthy}, faults={faults}, "
-                        f"health={pair.backend.health}")  # fmt: skip
-
-
 def _hold_command(pair: SimPair, state: RobotState) -> JointCommand:
     cmd = JointCommand.zeros(pair.backend.joint_names)
     cmd.q[:] = state.q
@@ -87,7 +66,7 @@ def active(pair: SimPair) -> Iterator[tuple[SimPair, JointCommand]]:
     pair.backend.configure()
     pair.backend.activate()
     damping = JointCommand.damping(pair.backend.joint_names, 0.5)
-    state = _until(pair, damping, lambda s: s.healthy, timeout_s=2.0)
+    state = pair.exchange_until(damping, lambda s: s.healthy, timeout_s=2.0)
     yield pair, _hold_command(pair, state)
     lower, upper = _bounds(pair)
     assert pair.device.received.within(lower, upper) == []
@@ -127,12 +106,12 @@ def test_command_moves_every_joint_and_state_reports_it(active: tuple[SimPair, J
     pair, cmd = active
     b, limits = pair.backend, pair.backend.limits
     for _ in range(round(0.3 / CYCLE_S)):
-        state = _exchange(pair, cmd)
+        state = pair.exchange(cmd)
     q0 = state.q.copy()
     sign = np.where(q0 + 0.1 < limits.upper - 0.05, 1.0, -1.0)
     cmd.q[:] = q0 + 0.1 * sign
     for _ in range(round(0.5 / CYCLE_S)):
-        state = _exchange(pair, cmd)
+        state = pair.exchange(cmd)
     assert state.healthy, b.health
     moved = (state.q - q0) * sign
     lagging = [n for n, m in zip(b.joint_names, moved, strict=True) if m < 0.05]
@@ -148,7 +127,7 @@ def test_timestamps_increase_and_seq_counts_fresh_reads(active: tuple[SimPair, J
     pair, cmd = active
     stamps, seqs = [], []
     for _ in range(30):
-        state = _exchange(pair, cmd)
+        state = pair.exchange(cmd)
         stamps.append(state.timestamp)
         seqs.append(state.seq)
     assert all(b > a for a, b in itertools.pairwise(stamps))
@@ -184,7 +163,7 @@ def test_commands_beyond_limits_are_clamped_before_reaching_the_device(active: t
     pair.advance(CYCLE_S)
     b.read()
     for _ in range(5):
-        _exchange(pair, hold)
+        pair.exchange(hold)
     lower, upper = _bounds(pair)
     assert pair.device.received.count > 0
     assert pair.device.received.within(lower, upper) == []
@@ -199,7 +178,7 @@ def test_non_finite_command_is_rejected_and_never_reaches_the_device(active: tup
     assert result.rejected
     assert pair.backend.health.rejected_commands == 1
     for _ in range(5):
-        _exchange(pair, hold)
+        pair.exchange(hold)
     assert pair.device.received.non_finite == 0
 
 
@@ -214,7 +193,7 @@ def test_clean_shutdown_disables_motors_and_leaves_no_threads(name: str) -> None
         pair.backend.configure()
         pair.backend.activate()
         hold = JointCommand.damping(pair.backend.joint_names, 0.5)
-        _until(pair, hold, lambda s: s.healthy, timeout_s=2.0)
+        pair.exchange_until(hold, lambda s: s.healthy, timeout_s=2.0)
         assert pair.device.received.enabled.any()
         pair.backend.close()
         deadline = time.monotonic() + 1.0
@@ -242,62 +221,62 @@ def _faulted(state: RobotState, *codes: JointFault) -> bool:
 def test_dropped_replies_are_reported_and_recovered_from(active: tuple[SimPair, JointCommand]) -> None:
     pair, hold = active
     pair.device.faults.drop_rate = 1.0
-    _until(pair, hold, lambda s: _faulted(s, JointFault.TIMEOUT, JointFault.STALE), timeout_s=0.1 + 0.1)
+    pair.exchange_until(hold, lambda s: _faulted(s, JointFault.TIMEOUT, JointFault.STALE), timeout_s=0.1 + 0.1)
     h = pair.backend.health
     assert h.timeouts + h.stale_reads > 0
     pair.device.faults.drop_rate = 0.0
-    _until(pair, hold, lambda s: s.healthy, timeout_s=0.2 + 0.1)
+    pair.exchange_until(hold, lambda s: s.healthy, timeout_s=0.2 + 0.1)
 
 
 def test_corrupted_frames_are_rejected_and_counted(active: tuple[SimPair, JointCommand]) -> None:
     pair, hold = active
     pair.device.faults.corrupt_crc_rate = 1.0
-    _until(pair, hold, lambda s: not s.healthy, timeout_s=0.3)
+    pair.exchange_until(hold, lambda s: not s.healthy, timeout_s=0.3)
     h = pair.backend.health
     assert h.crc_errors + h.malformed_frames > 0
     pair.device.faults.corrupt_crc_rate = 0.0
-    _until(pair, hold, lambda s: s.healthy, timeout_s=0.5)
+    pair.exchange_until(hold, lambda s: s.healthy, timeout_s=0.5)
 
 
 def test_stale_replies_are_reported(active: tuple[SimPair, JointCommand]) -> None:
     pair, hold = active
     pair.device.faults.stale = True
     stale_after = pair.backend.timing.stale_after_s
-    _until(pair, hold, lambda s: _faulted(s, JointFault.STALE), timeout_s=stale_after + 0.2)
+    pair.exchange_until(hold, lambda s: _faulted(s, JointFault.STALE), timeout_s=stale_after + 0.2)
     pair.device.faults.stale = False
-    _until(pair, hold, lambda s: s.healthy, timeout_s=0.5)
+    pair.exchange_until(hold, lambda s: s.healthy, timeout_s=0.5)
 
 
 def test_delayed_replies_time_out(active: tuple[SimPair, JointCommand]) -> None:
     pair, hold = active
     timing = pair.backend.timing
     pair.device.faults.delay_s = max(3.0 * timing.read_timeout_s, 2.0 * timing.stale_after_s)
-    _until(pair, hold, lambda s: _faulted(s, JointFault.TIMEOUT, JointFault.STALE), timeout_s=0.5)
+    pair.exchange_until(hold, lambda s: _faulted(s, JointFault.TIMEOUT, JointFault.STALE), timeout_s=0.5)
     h = pair.backend.health
     assert h.timeouts + h.stale_reads > 0
     pair.device.faults.delay_s = 0.0
-    _until(pair, hold, lambda s: s.healthy, timeout_s=1.0)
+    pair.exchange_until(hold, lambda s: s.healthy, timeout_s=1.0)
 
 
 def test_a_device_that_disappears_and_comes_back(active: tuple[SimPair, JointCommand]) -> None:
     pair, hold = active
     pair.device.faults.disconnected = True
-    _until(pair, hold, lambda s: _faulted(s, JointFault.TIMEOUT, JointFault.DISCONNECTED, JointFault.STALE), 0.3)
+    pair.exchange_until(hold, lambda s: _faulted(s, JointFault.TIMEOUT, JointFault.DISCONNECTED, JointFault.STALE), 0.3)
     pair.device.faults.disconnected = False
-    _until(pair, hold, lambda s: s.healthy, timeout_s=1.0)
+    pair.exchange_until(hold, lambda s: s.healthy, timeout_s=1.0)
 
 
 def test_motor_error_bits_are_reported_per_joint(active: tuple[SimPair, JointCommand]) -> None:
     pair, hold = active
     joint = pair.backend.joint_names[0]
     pair.device.faults.motor_error_joints = (joint,)
-    state = _until(pair, hold, lambda s: s.joint_fault[0] == JointFault.MOTOR_ERROR, timeout_s=0.3)
+    state = pair.exchange_until(hold, lambda s: s.joint_fault[0] == JointFault.MOTOR_ERROR, timeout_s=0.3)
     assert state.motor_error[0] != 0
     assert not state.healthy
     assert not np.any(state.joint_fault[1:] == JointFault.MOTOR_ERROR)
     assert pair.backend.health.motor_errors > 0
     pair.device.faults.motor_error_joints = ()
-    _until(pair, hold, lambda s: s.healthy, timeout_s=0.5)
+    pair.exchange_until(hold, lambda s: s.healthy, timeout_s=0.5)
 
 
 def test_a_stuck_value_is_reported_as_the_device_sends_it(active: tuple[SimPair, JointCommand]) -> None:
@@ -309,16 +288,16 @@ def test_a_stuck_value_is_reported_as_the_device_sends_it(active: tuple[SimPair,
     pair, hold = active
     joint = pair.backend.joint_names[-1]
     for _ in range(10):
-        state = _exchange(pair, hold)
+        state = pair.exchange(hold)
     stuck_at = state.q[-1]
     pair.device.faults.stuck_joints = (joint,)
     for _ in range(5):
-        _exchange(pair, hold)
+        pair.exchange(hold)
     frozen = pair.backend.state.q[-1]
     cmd = hold.copy()
     lim = pair.backend.limits
     cmd.q[-1] = np.clip(stuck_at + 0.2, lim.lower[-1], lim.upper[-1])
     for _ in range(round(0.3 / CYCLE_S)):
-        state = _exchange(pair, cmd)
+        state = pair.exchange(cmd)
     assert state.q[-1] == frozen
     assert not np.any(state.joint_fault[:-1])

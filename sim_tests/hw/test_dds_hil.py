@@ -13,6 +13,7 @@ import sys
 import textwrap
 import time
 from collections.abc import Callable, Iterator
+from contextlib import ExitStack
 
 import numpy as np
 import pytest
@@ -45,17 +46,13 @@ CYCLE_S = 0.002
 @pytest.fixture
 def open_pair() -> Iterator[Callable[..., SimPair]]:
     """Build pairs (closed at the end of the test, whatever happens)."""
-    pairs: list[SimPair] = []
+    with ExitStack() as pairs:
 
-    def make(**kwargs: object) -> SimPair:
-        kwargs.setdefault("plant", "joint_space")
-        pair = simulated_pair(**kwargs)
-        pairs.append(pair)
-        return pair
+        def make(**kwargs: object) -> SimPair:
+            kwargs.setdefault("plant", "joint_space")
+            return pairs.enter_context(simulated_pair(**kwargs))
 
-    yield make
-    for pair in pairs:
-        pair.close()
+        yield make
 
 
 @pytest.fixture
@@ -72,12 +69,6 @@ def session(open_pair: Callable[..., SimPair]) -> Iterator[Callable[[SimPair], D
     yield make
     for s in sessions:
         s.close()
-
-
-def exchange(pair: SimPair, cmd: JointCommand) -> RobotState:
-    pair.backend.write(cmd)
-    pair.advance(CYCLE_S)
-    return pair.backend.read()
 
 
 def read_until(pair: SimPair, predicate: Callable[[RobotState], bool], timeout_s: float) -> RobotState:
@@ -136,7 +127,7 @@ def test_exchange_with_the_mujoco_g1_and_the_bytes_on_rt_lowcmd(open_pair, sessi
     q0, tick0, t0 = state.q[knee], state.device_tick, time.monotonic()
     cmd.q[knee] = q0 + 0.3
     for _ in range(round(0.5 / CYCLE_S)):
-        state = exchange(pair, cmd)
+        state = pair.exchange(cmd)
     assert state.healthy
     assert state.q[knee] - q0 > 0.2  # followed the step
     # The robot's clock is in ms and advanced with the wall clock.
@@ -165,7 +156,7 @@ def test_the_waist_locked_variant_echoes_its_own_mode_machine(open_pair) -> None
     b.activate()
     state = read_until(pair, lambda s: s.healthy, 2.0)
     for _ in range(20):
-        exchange(pair, hold(pair, state))
+        pair.exchange(hold(pair, state))
     wait_for(lambda: pair.device.stats()["lowcmd_applied"] >= 10, 2.0)
     assert pair.device.stats()["last_lowcmd_mode_machine"] == 6
 
@@ -261,12 +252,12 @@ def test_a_tick_that_stops_advancing_is_stale_not_fresh(open_pair) -> None:
     cmd = hold(pair, state)
     pair.device.faults.stale = True
     time.sleep(0.02)
-    exchange(pair, cmd)  # consume whatever was fresh before the freeze
+    pair.exchange(cmd)  # consume whatever was fresh before the freeze
     seq, tick, stamp = b.state.seq, b.state.device_tick, b.state.joint_stamp.copy()
     stale_reads = b.health.stale_reads
     t0 = time.monotonic()
     while time.monotonic() - t0 < b.timing.stale_after_s + 0.05:
-        state = exchange(pair, cmd)
+        state = pair.exchange(cmd)
         assert state.seq == seq and state.device_tick == tick
         assert np.array_equal(state.joint_stamp, stamp)  # a repeated state does not renew the stamps
     assert np.all(state.joint_fault == JointFault.STALE)
@@ -296,7 +287,7 @@ def test_peer_death_reads_timeout_then_disconnected_and_a_new_peer_is_picked_up(
     state = read_until(pair, lambda s: s.healthy, 10.0)
     wait_for(lambda: b.lowcmd_subscribers == 1, 5.0)  # each direction's discovery matches on its own time
     for _ in range(20):
-        exchange(pair, cmd)
+        pair.exchange(cmd)
     wait_for(lambda: pair.device.stats()["lowcmd_applied"] > 0, 2.0)
 
 

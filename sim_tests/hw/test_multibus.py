@@ -23,10 +23,8 @@ from g1stack.hw_drivers import registry
 from g1stack.hw_drivers.backends import composite
 from g1stack.hw_drivers.backends.composite import CompositeBackend, g1_can_buses
 from g1stack.hw_drivers.selftest import moderate_gains
-from g1stack.hw_drivers.simulated.pair import SimPair
-from g1stack.hw_drivers.types import JointCommand, JointFault, RobotState
-
-CYCLE_S = 0.002
+from g1stack.hw_drivers.simulated.pair import CYCLE_S, SimPair
+from g1stack.hw_drivers.types import JointCommand, JointFault
 
 PAIRS: dict[str, Callable[[], SimPair]] = {
     "can_4_buses": lambda: composite.simulated_pair(parts=g1_can_buses(4)),
@@ -43,30 +41,13 @@ def active(request: pytest.FixtureRequest) -> Iterator[tuple[SimPair, JointComma
         b = pair.backend
         b.configure()
         b.activate()
-        state = _until(pair, JointCommand.damping(b.joint_names, 0.5), lambda s: s.healthy, 3.0)
+        state = pair.exchange_until(JointCommand.damping(b.joint_names, 0.5), lambda s: s.healthy, 3.0)
         hold = JointCommand.zeros(b.joint_names)
         hold.q[:] = state.q
         hold.kp[:], hold.kd[:] = moderate_gains(b.joint_names)
         yield pair, hold
     finally:
         pair.close()
-
-
-def _exchange(pair: SimPair, cmd: JointCommand) -> RobotState:
-    pair.backend.write(cmd)
-    pair.advance(CYCLE_S)
-    return pair.backend.read()
-
-
-def _until(pair: SimPair, cmd: JointCommand, predicate: Callable[[RobotState], bool], timeout_s: float) -> RobotState:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        state = _exchange(pair, cmd)
-        if predicate(state):
-            return state
-        if time.monotonic() > deadline:
-            faults = {n: JointFault(int(f)).name for n, f in zip(state.joint_names, state.joint_fault, strict=True)}
-            pytest.fail(f"not reached in {timeout_s} s: faults={faults}, last fault: {pair.backend.health.last_fault}")
 
 
 def _read_timeout_of_bus(pair: SimPair, bus: int) -> float:
@@ -97,7 +78,7 @@ def test_one_bus_cut_reports_exactly_its_joints_and_the_others_keep_cycling(
     parallel = not (isinstance(b, CompositeBackend) and not b.parallel)
 
     pair.device.faults.disconnected_buses = (1,)
-    state = _until(pair, hold, lambda s: bool(np.all(s.joint_fault[cut] == JointFault.DISCONNECTED)), 3.0)
+    state = pair.exchange_until(hold, lambda s: bool(np.all(s.joint_fault[cut] == JointFault.DISCONNECTED)), 3.0)
     assert label in b.bus_loss.last_event and "lost" in b.bus_loss.last_event
     assert all(j in b.bus_loss.last_event for j in cut_joints)
 
@@ -130,7 +111,7 @@ def test_one_bus_cut_reports_exactly_its_joints_and_the_others_keep_cycling(
     )
 
     pair.device.faults.disconnected_buses = ()
-    _until(pair, hold, lambda s: s.healthy, 3.0)
+    pair.exchange_until(hold, lambda s: s.healthy, 3.0)
     assert "answers again" in b.bus_loss.last_event and b.bus_loss.losses == 1
 
 
@@ -152,7 +133,7 @@ def test_a_modelled_wire_bounds_the_cycle_by_the_busiest_bus(setup: str) -> None
         b.configure()
         b.activate()
         cmd = JointCommand.damping(b.joint_names, 0.5)
-        _until(pair, cmd, lambda s: s.healthy, 3.0)
+        pair.exchange_until(cmd, lambda s: s.healthy, 3.0)
         times = []
         for _ in range(30):
             pair.advance(CYCLE_S)

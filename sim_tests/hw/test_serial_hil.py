@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import time
+from contextlib import ExitStack
 
 import numpy as np
 import pytest
@@ -24,12 +25,6 @@ from g1stack.hw_drivers.types import JointCommand, RobotState
 CYCLE_S = 0.002
 """The G1's 500 Hz command period, s."""
 ROBOT = g1_robot_spec()
-
-
-def _exchange(pair: SimPair, cmd: JointCommand) -> RobotState:
-    pair.backend.write(cmd)
-    pair.advance(CYCLE_S)
-    return pair.backend.read()
 
 
 def _activate_holding(pair: SimPair) -> JointCommand:
@@ -49,27 +44,19 @@ def _settle_and_step(pair: SimPair, step: float = 0.1) -> tuple[RobotState, np.n
     b = pair.backend
     cmd = _activate_holding(pair)
     for _ in range(round(0.2 / CYCLE_S)):
-        state = _exchange(pair, cmd)
+        state = pair.exchange(cmd)
     q0 = state.q.copy()
     sign = np.where(q0 + step < b.limits.upper - 0.05, 1.0, -1.0)
     cmd.q[:] = q0 + step * sign
     for _ in range(round(0.4 / CYCLE_S)):
-        state = _exchange(pair, cmd)
+        state = pair.exchange(cmd)
     return state, q0, cmd
 
 
 @pytest.fixture
 def pair_factory():
-    pairs: list[SimPair] = []
-
-    def make(**kwargs: object) -> SimPair:
-        pair = simulated_pair(**kwargs)
-        pairs.append(pair)
-        return pair
-
-    yield make
-    for pair in pairs:
-        pair.close()
+    with ExitStack() as pairs:
+        yield lambda **kwargs: pairs.enter_context(simulated_pair(**kwargs))
 
 
 def test_gains_reach_the_physics_through_the_gear_ratio(pair_factory) -> None:
@@ -114,7 +101,7 @@ def test_bus_cycle_of_a_full_port(pair_factory, record_property) -> None:
     cycles = 300
     before = b.port_stats()[0].cycles
     for _ in range(cycles):
-        _exchange(pair, cmd)
+        pair.exchange(cmd)
     stats = b.port_stats()[0]
     durations = b.cycle_durations(0)[-cycles:]
     median, p99 = float(np.median(durations)), float(np.percentile(durations, 99))
@@ -138,7 +125,7 @@ def test_two_ports_overlap_on_the_whole_robot(pair_factory, record_property) -> 
     overlapping, cycles = 0, 100
     t0 = time.perf_counter()
     for _ in range(cycles):
-        _exchange(pair, cmd)
+        pair.exchange(cmd)
         (s0, e0), (s1, e1) = b.last_cycle_window(0), b.last_cycle_window(1)
         overlapping += s0 < e1 and s1 < e0
     per_exchange = (time.perf_counter() - t0) / cycles

@@ -17,6 +17,8 @@ from g1stack.hw_drivers.codecs.crc import (
     crc32_unitree,
 )
 
+from .crc_reference import crc_msb_first
+
 # -- slow references, written from the algorithm descriptions ----------------------------------------------------
 
 
@@ -35,12 +37,7 @@ def sdk_crc32_core(words: tuple[int, ...]) -> int:
 
 def crc32_mpeg2_bitwise(data: bytes) -> int:
     """CRC-32/MPEG-2 (poly 0x04C11DB7, init 0xFFFFFFFF, no reflection, no xorout) over bytes, bit by bit."""
-    crc = 0xFFFFFFFF
-    for byte in data:
-        crc ^= byte << 24
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x04C11DB7) & 0xFFFFFFFF if crc & 0x80000000 else (crc << 1) & 0xFFFFFFFF
-    return crc
+    return crc_msb_first(data, width=32, poly=0x04C11DB7, init=0xFFFFFFFF)
 
 
 def crc16_kermit_bitwise(data: bytes) -> int:

@@ -19,17 +19,14 @@ from hypothesis import strategies as st
 from g1stack.hw_drivers.codecs import dynamixel as dx
 from g1stack.hw_drivers.codecs.frames import FrameError, FrameFault
 
+from .crc_reference import crc_msb_first
+
 H = bytes.fromhex
 
 
 def crc16_bitwise(data: bytes) -> int:
     """CRC-16/BUYPASS from its definition: poly 0x8005, init 0, MSB first, no reflection, no xorout."""
-    crc = 0
-    for byte in data:
-        crc ^= byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x8005) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-    return crc
+    return crc_msb_first(data, width=16, poly=0x8005, init=0)
 
 
 class CapturePort:
