@@ -28,7 +28,7 @@ import numpy as np
 
 from g1stack.deploy import kernels
 from g1stack.deploy.safety import SafetyConfig, SafetyVerdict, Trigger
-from g1stack.deploy.safety.verdict import _INDEX
+from g1stack.deploy.safety.triggers import fire
 from g1stack.hw_drivers.types import JointCommand, RobotState
 
 
@@ -99,7 +99,9 @@ class LoopMonitors:
         if c.writer_enabled and heartbeat > -math.inf:  # False for NaN too
             age_ms = (now - heartbeat) * 1e3
             if age_ms >= self._writer_ms:
-                self._fire(
+                fire(
+                    v,
+                    c,
                     Trigger.WRITER,
                     f"the command writer has not completed a cycle for {age_ms:.0f} ms (limit {self._writer_ms:g} ms):"
                     " it is wedged, nothing reaches the motors",
@@ -107,7 +109,9 @@ class LoopMonitors:
                     threshold=self._writer_ms,
                 )
         if c.overrun_enabled and self.late_count >= c.overrun_max_late:
-            self._fire(
+            fire(
+                v,
+                c,
                 Trigger.OVERRUN,
                 f"{self.late_count} of the last {c.overrun_window} policy ticks overran the "
                 f"{self.period_s * 1e3:.1f} ms period (limit {c.overrun_max_late})",
@@ -122,7 +126,9 @@ class LoopMonitors:
             elif self._frozen(state.q):  # (remembers q as the previous reading)
                 i = int(np.argmax(self.frozen_ticks))
                 ticks = int(self.frozen_ticks[i])
-                self._fire(
+                fire(
+                    v,
+                    c,
                     Trigger.FROZEN_ENCODER,
                     f"joint {self.joint_names[i]} reads {float(state.q[i]):.6f} rad unchanged for {ticks} states while "
                     f"commanded to {float(self._target[i]):.4f} rad (limit {c.frozen_encoder_ticks})",
@@ -158,13 +164,3 @@ class LoopMonitors:
         np.add(streak, 1, out=streak)
         np.multiply(streak, m, out=streak)  # a joint that moved, or is not commanded to, starts again from 0
         return int(np.maximum.reduce(streak)) >= self.config.frozen_encoder_ticks
-
-    def _fire(
-        self, trigger: Trigger, reason: str, *, joint: str = "", value: float = math.nan, threshold: float = math.nan
-    ) -> None:
-        v = self._verdict
-        action = self.config.action_of(trigger)
-        v.fired[_INDEX[trigger]] = True
-        if v.ok or action > v.action:
-            v.ok, v.trigger, v.action, v.reason = False, trigger, action, reason
-            v.joint, v.value, v.threshold = joint, float(value), float(threshold)

@@ -1,5 +1,6 @@
-"""The compiled safety stage: the screen (``SafetyLayer._clear``), the filter (``SafetyLayer.filter`` when nothing
-needs replacing or capping), and the two fused for the healthy RUN tick, reading a ``loop.PackedState`` buffer.
+"""The compiled safety stage: the screen (``NumpyScreen.clear``, deploy/safety/screen.py), the filter
+(``SafetyLayer.filter`` when nothing needs replacing or capping), and the two fused for the healthy RUN tick, reading
+a ``loop.PackedState`` buffer.
 
 Each returns a verdict the caller acts on, and writes nothing when it declines: ``deploy.safety`` then runs its
 numpy reference from the start (equal results: tests/deploy/test_kernels.py).
@@ -44,11 +45,11 @@ def safety_screen(
     cos_clear: float,
     action_limit: float,
 ) -> bool:
-    """SafetyLayer._clear in one call: True when no enabled trigger can fire this tick (see its docstring).
+    """``NumpyScreen.clear`` in one call: True when no enabled trigger can fire this tick (see its docstring).
 
     limits: (3, n) float64 rows joint-limit low, high, temperature limit. obs: (1, D) or (0, 0) (none); action:
     (1, A) float32/float64 or size 0 (none). stale_ok, bus_streak_ok, height_ok: the scalar tests, done by the
-    caller. action_limit: the limit in the action's precision (SafetyLayer._action_limit32 / 64).
+    caller. action_limit: the limit in the action's precision (``NumpyScreen.action_limit32`` / ``action_limit64``).
     """
     if (flags & SCREEN_STALE) and not stale_ok:
         return False

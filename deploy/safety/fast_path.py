@@ -128,7 +128,7 @@ class FastPath:
                 if self.config.temperature_enabled:
                     return False  # the exact check compares in the array's own precision
                 temperature = self._no_temperature  # not read: keeps the kernel's one compiled signature
-            counters, repeats = self._counters, self._stale_repeats_limit
+            counters = self._counters
             clear: bool = kernels.safety_screen(
                 state.q,
                 state.dq,
@@ -141,9 +141,7 @@ class FastPath:
                 action,
                 self._fused.screen_limits,
                 fast | kernels.SCREEN_IMU if state.has_imu else fast,
-                (now - state.timestamp) * 1e3 < self._stale_ms
-                and counters.seq_repeats < repeats
-                and counters.tick_repeats < repeats,
+                counters.fresh(state, now, self._stale_ms, self._stale_repeats_limit),
                 counters.unhealthy < self._bus_ticks_limit,
                 base_height is None or self._min_height is None or not base_height <= self._min_height,
                 self._fall_cos_clear,
@@ -202,16 +200,13 @@ class FastPath:
             return NOT_FUSED
         counters = self._counters
         counters.advance(state)
-        repeats = self._stale_repeats_limit
         code: int = kernels.safety_screen_filter(
             packed,
             obs,
             action,
             self._fused.array,
             flags | kernels.SCREEN_IMU if state.has_imu else flags,
-            (now - state.timestamp) * 1e3 < self._stale_ms
-            and counters.seq_repeats < repeats
-            and counters.tick_repeats < repeats,
+            counters.fresh(state, now, self._stale_ms, self._stale_repeats_limit),
             counters.unhealthy < self._bus_ticks_limit,
             self._fall_cos_clear,
             self._screen_action_limit,

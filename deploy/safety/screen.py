@@ -72,11 +72,7 @@ class NumpyScreen:
         now: the check's time.monotonic(), s. base_height: the pelvis height, m, or None (no height test).
         """
         c, counters = self.config, self._counters
-        if c.stale_enabled and not (
-            (now - state.timestamp) * 1e3 < c.stale_max_age_ms
-            and counters.seq_repeats < c.stale_max_repeats
-            and counters.tick_repeats < c.stale_max_repeats
-        ):
+        if c.stale_enabled and not counters.fresh(state, now, c.stale_max_age_ms, c.stale_max_repeats):
             return False
         # Bus: every joint OK (code 0, never an immediate fault: all bytes zero), the unhealthy streak short.
         if c.bus_enabled and (

@@ -52,6 +52,15 @@ class TickCounters:
             self.last_tick = tick
         self.unhealthy = 0 if state.healthy else self.unhealthy + 1
 
+    def fresh(self, state: RobotState, now: float, max_age_ms: float, max_repeats: int) -> bool:
+        """True when the stale trigger cannot fire: ``state`` younger than ``max_age_ms`` (ms; NaN fails) at ``now``
+        (time.monotonic(), s), and neither its seq nor its device tick repeated for ``max_repeats`` checks."""
+        return (
+            (now - state.timestamp) * 1e3 < max_age_ms
+            and self.seq_repeats < max_repeats
+            and self.tick_repeats < max_repeats
+        )
+
 
 def joint_limit_window(config: SafetyConfig, limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
     """(low, high): a measured q at or beyond them trips the joint-limit trigger (hard range ∓ margin), rad.
@@ -60,6 +69,26 @@ def joint_limit_window(config: SafetyConfig, limits: JointLimits) -> tuple[np.nd
     """
     lower, upper = np.asarray(limits.lower, dtype=np.float64), np.asarray(limits.upper, dtype=np.float64)
     return lower - config.joint_limit_margin, upper + config.joint_limit_margin
+
+
+def fire(
+    verdict: SafetyVerdict,
+    config: SafetyConfig,
+    trigger: Trigger,
+    reason: str,
+    *,
+    joint: str = "",
+    value: float = math.nan,
+    threshold: float = math.nan,
+) -> None:
+    """Mark ``trigger`` fired in ``verdict``, which reports it if it is the first, or more severe (by ``config``'s
+    action for it) than the one reported. The one way both the state triggers and the loop monitors fire."""
+    v = verdict
+    action = config.action_of(trigger)
+    v.fired[_INDEX[trigger]] = True
+    if v.ok or action > v.action:
+        v.ok, v.trigger, v.action, v.reason = False, trigger, action, reason
+        v.joint, v.value, v.threshold = joint, float(value), float(threshold)
 
 
 class TriggerChecks:
@@ -85,17 +114,6 @@ class TriggerChecks:
         self._obs_ok = np.zeros(0, dtype=bool)  # sized to the observation on first use
         self._act_ok = np.zeros(0, dtype=bool)
 
-    def fire(
-        self, trigger: Trigger, reason: str, *, joint: str = "", value: float = math.nan, threshold: float = math.nan
-    ) -> None:
-        """Mark ``trigger`` fired; the verdict reports it if it is the first, or more severe than the one reported."""
-        v = self._verdict
-        action = self.config.action_of(trigger)
-        v.fired[_INDEX[trigger]] = True
-        if v.ok or action > v.action:
-            v.ok, v.trigger, v.action, v.reason = False, trigger, action, reason
-            v.joint, v.value, v.threshold = joint, float(value), float(threshold)
-
     def _joint_name(self, mask: np.ndarray) -> tuple[int, str]:
         i = int(np.flatnonzero(mask)[0])
         return i, self.joint_names[i]
@@ -109,33 +127,29 @@ class TriggerChecks:
         base_height: float | None,
     ) -> None:
         """Every enabled trigger, exactly, in table order (fires into the verdict)."""
-        c, counters = self.config, self._counters
+        c, counters, v = self.config, self._counters, self._verdict
         seq, tick = state.seq, state.device_tick
         if c.nonfinite_enabled:
             self._check_nonfinite(state, obs, action)
         if c.stale_enabled:
             age_ms = (now - state.timestamp) * 1e3
             if not age_ms < c.stale_max_age_ms:  # NaN and −inf timestamps trip too
-                self.fire(
+                fire(
+                    v,
+                    c,
                     Trigger.STALE,
                     f"state is {age_ms:.1f} ms old (limit {c.stale_max_age_ms:g} ms)",
                     value=age_ms,
                     threshold=c.stale_max_age_ms,
                 )
-            elif counters.seq_repeats >= c.stale_max_repeats:
-                self.fire(
-                    Trigger.STALE,
-                    f"state seq {seq} has not advanced for {counters.seq_repeats} ticks",
-                    value=counters.seq_repeats,
-                    threshold=c.stale_max_repeats,
-                )
-            elif counters.tick_repeats >= c.stale_max_repeats:
-                self.fire(
-                    Trigger.STALE,
-                    f"device tick {tick} has not advanced for {counters.tick_repeats} ticks",
-                    value=counters.tick_repeats,
-                    threshold=c.stale_max_repeats,
-                )
+            else:
+                # Either counter at the limit: the seq first (its message names the value that stopped advancing).
+                for what, stuck, repeats in (("state seq", seq, counters.seq_repeats),
+                                             ("device tick", tick, counters.tick_repeats)):  # fmt: skip
+                    if repeats >= c.stale_max_repeats:
+                        fire(v, c, Trigger.STALE, f"{what} {stuck} has not advanced for {repeats} ticks", value=repeats,
+                             threshold=c.stale_max_repeats)  # fmt: skip
+                        break
         if c.bus_enabled:
             m = self._m[0]
             self._immediate.take(state.joint_fault, out=m, mode="clip")  # the method: np.take's wrapper costs µs
@@ -146,13 +160,15 @@ class TriggerChecks:
                 # Every joint with that fault (a lost bus: exactly its joints), so the reason says what is unusable.
                 same = [self.joint_names[k] for k in np.flatnonzero(state.joint_fault == code)]
                 more = f" ({len(same)} joints: {', '.join(same)})" if len(same) > 1 else ""
-                self.fire(Trigger.BUS, f"joint {name} reports {fault}{more}", joint=name, value=code)
+                fire(v, c, Trigger.BUS, f"joint {name} reports {fault}{more}", joint=name, value=code)
             elif counters.unhealthy >= c.bus_max_unhealthy_ticks:
                 bad = np.flatnonzero(state.joint_fault)
                 detail = ", ".join(
                     f"{self.joint_names[i]}={JointFault(int(state.joint_fault[i])).name}" for i in bad[:3]
                 )
-                self.fire(
+                fire(
+                    v,
+                    c,
                     Trigger.BUS,
                     f"state unhealthy for {counters.unhealthy} ticks ({detail or 'no fresh data'})",
                     value=counters.unhealthy,
@@ -163,8 +179,13 @@ class TriggerChecks:
             if np.count_nonzero(self._u32):
                 i, name = self._joint_name(self._u32 != 0)
                 bits = int(self._u32[i])
-                self.fire(
-                    Trigger.MOTOR_ERROR, f"joint {name} reports motor error bits 0x{bits:08x}", joint=name, value=bits
+                fire(
+                    v,
+                    c,
+                    Trigger.MOTOR_ERROR,
+                    f"joint {name} reports motor error bits 0x{bits:08x}",
+                    joint=name,
+                    value=bits,
                 )
         if c.temperature_enabled:
             m = self._m[0]
@@ -173,7 +194,9 @@ class TriggerChecks:
                 temps = np.where(m, state.temperature, -np.inf)
                 i = int(np.argmax(temps))
                 name, temp = self.joint_names[i], float(state.temperature[i])
-                self.fire(
+                fire(
+                    v,
+                    c,
                     Trigger.TEMPERATURE,
                     f"motor {name} at {temp:.1f} °C (limit {c.max_temperature_c:g} °C)",
                     joint=name,
@@ -189,7 +212,9 @@ class TriggerChecks:
                 i, name = self._joint_name(lo)
                 q = float(state.q[i])
                 a, b = float(self.limits.lower[i]), float(self.limits.upper[i])
-                self.fire(
+                fire(
+                    v,
+                    c,
                     Trigger.JOINT_LIMIT,
                     f"joint {name} at {q:.4f} rad, beyond [{a:g}, {b:g}] by the {c.joint_limit_margin:g} rad margin",
                     joint=name,
@@ -205,14 +230,18 @@ class TriggerChecks:
                     cos_tilt = min(1.0, max(-1.0, (w * w - x * x - y * y + z * z) / norm2))
                     tilt = math.acos(cos_tilt)
                     if tilt >= c.fall_max_tilt:
-                        self.fire(
+                        fire(
+                            v,
+                            c,
                             Trigger.FALL,
                             f"base tilted {math.degrees(tilt):.1f}° (limit {math.degrees(c.fall_max_tilt):.1f}°)",
                             value=tilt,
                             threshold=c.fall_max_tilt,
                         )
             if base_height is not None and c.fall_min_height is not None and base_height <= c.fall_min_height:
-                self.fire(
+                fire(
+                    v,
+                    c,
                     Trigger.FALL,
                     f"pelvis height {base_height:.3f} m (limit {c.fall_min_height:g} m)",
                     value=base_height,
@@ -221,7 +250,9 @@ class TriggerChecks:
         if c.action_limit_enabled and action is not None and action.size:
             peak = max(float(max_of(action, axis=None)), -float(np.minimum.reduce(action, axis=None)))
             if peak >= c.max_abs_action:  # NaN compares False: the nonfinite trigger's
-                self.fire(
+                fire(
+                    v,
+                    c,
                     Trigger.ACTION_LIMIT,
                     f"raw action reaches {peak:.4g} (limit {c.max_abs_action:g})",
                     value=peak,
@@ -229,7 +260,7 @@ class TriggerChecks:
                 )
 
     def _check_nonfinite(self, state: RobotState, obs: np.ndarray | None, action: np.ndarray | None) -> None:
-        m = self._m[0]
+        c, v, m = self.config, self._verdict, self._m[0]
         checks = [("q", state.q, m), ("dq", state.dq, m)]
         if state.has_imu:
             checks += [("imu_quat", state.imu_quat, self._quat_ok), ("imu_gyro", state.imu_gyro, self._gyro_ok)]
@@ -239,7 +270,7 @@ class TriggerChecks:
                 i = int(np.flatnonzero(~buf)[0])
                 name = self.joint_names[i] if buf is m else ""
                 where = f"state.{label} of {name}" if name else f"state.{label}[{i}]"
-                self.fire(Trigger.NONFINITE, f"{where} is {float(values[i])!r}", joint=name, value=float(values[i]))
+                fire(v, c, Trigger.NONFINITE, f"{where} is {float(values[i])!r}", joint=name, value=float(values[i]))
                 return
         for label, array, attr in (("observation", obs, "_obs_ok"), ("raw action", action, "_act_ok")):
             if array is None:
@@ -251,5 +282,5 @@ class TriggerChecks:
             np.isfinite(array, out=ok)
             if np.count_nonzero(ok) != ok.size:
                 i = int(np.flatnonzero(~ok.reshape(-1))[0])
-                self.fire(Trigger.NONFINITE, f"{label}[{i}] is {float(array.reshape(-1)[i])!r}")
+                fire(v, c, Trigger.NONFINITE, f"{label}[{i}] is {float(array.reshape(-1)[i])!r}")
                 return
