@@ -17,6 +17,8 @@ Every key is checked: an unknown key is an error naming where it is, never silen
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -71,6 +73,14 @@ class BackendProfile:
     """Where the profile came from (file path), for error messages."""
     robot: str = "g1_29dof"
     """The profile's robot variant (``robot:``); backends that check the variant on the bus default to it."""
+
+    @contextmanager
+    def naming_errors(self) -> Iterator[None]:
+        """Inside, a HardwareError (building the backend from this profile) is raised again led by ``source``."""
+        try:
+            yield
+        except HardwareError as exc:
+            raise HardwareError(f"{self.source}: {exc}") from None
 
 
 def parse_options(cls: type[T], raw: Any, where: str) -> T:

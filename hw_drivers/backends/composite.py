@@ -147,10 +147,8 @@ class CompositeBackend(HardwareBackend):
                 parts.append(open_backend(load_profile(source)))
             except HardwareError as exc:
                 raise HardwareError(f"{profile.source}: options.parts[{i}]: {exc}") from None
-        try:
+        with profile.naming_errors():
             return cls(parts, timing=profile.timing, parallel=parallel, bus_lost_after_s=float(lost))
-        except HardwareError as exc:
-            raise HardwareError(f"{profile.source}: {exc}") from None
 
     def buses(self) -> tuple[tuple[str, tuple[str, ...]], ...]:
         return tuple(bus for p in self.parts for bus in p.buses())

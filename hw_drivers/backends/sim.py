@@ -213,10 +213,8 @@ class SimBackend(HardwareBackend):
     @classmethod
     def from_profile(cls, profile: BackendProfile) -> SimBackend:
         config = parse_options(SimBackendConfig, profile.options, f"{profile.source}: options")
-        try:
+        with profile.naming_errors():
             return cls(profile.limits, config, timing=profile.timing)
-        except HardwareError as exc:
-            raise HardwareError(f"{profile.source}: {exc}") from None
 
     @property
     def plant(self) -> Plant | None:

@@ -116,10 +116,8 @@ class GoM8010Backend(HardwareBackend):
     @classmethod
     def from_profile(cls, profile: BackendProfile) -> GoM8010Backend:
         options = parse_options(GoM8010Options, profile.options, f"{profile.source}: options")
-        try:
+        with profile.naming_errors():
             return cls(profile.limits, options, timing=profile.timing)
-        except HardwareError as exc:
-            raise HardwareError(f"{profile.source}: {exc}") from None
 
     def buses(self) -> tuple[tuple[str, tuple[str, ...]], ...]:
         return tuple((f"serial:{p.device}", tuple(m.joint for m in p.motors)) for p in self.options.ports)
