@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from g1stack.contract.errors import G1StackError
+from g1stack.contract.errors import G1StackError, _FieldError
 
 
 class PolicyLoadError(G1StackError):
@@ -28,19 +28,12 @@ class PolicyLoadError(G1StackError):
         return (type(self), (self.path, self.reason))
 
 
-class DeployConfigError(G1StackError, ValueError):
-    """A deploy configuration dataclass was built with an invalid value. ``field`` names it (e.g. ``"fall_max_tilt"``).
+class DeployConfigError(_FieldError, ValueError):
+    """A deploy configuration dataclass was built with an invalid value. ``field`` names it (e.g. ``"fall_max_tilt"``),
+    ``message`` says what is wrong: the contract's field error (its message, its pickling), as ``SpecError`` is.
 
     A ValueError, so ``except ValueError`` still catches it.
     """
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}" if field else message)
-        self.field = field
-        self.message = message
-
-    def __reduce__(self) -> tuple[type, tuple[str, str]]:
-        return (type(self), (self.field, self.message))
 
 
 class PolicyTooSlow(G1StackError):

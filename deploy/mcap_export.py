@@ -52,11 +52,9 @@ no longer be checked against the other by reading one file.
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import math
-import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -216,44 +214,36 @@ def write_mcap_blackbox(path: str | Path, arrays: dict[str, np.ndarray], meta: d
     from mcap.well_known import MessageEncoding, SchemaEncoding
     from mcap.writer import CompressionType, Writer
 
+    from g1stack.deploy.telemetry import atomic_file
+
     path = Path(path)
     layout, carried = _layout(arrays)
     messages = sorted(_messages(arrays, meta, carried), key=lambda m: m[0])  # stable: rows keep their order
     counts = dict.fromkeys(TOPIC_SCHEMAS, 0)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            writer = Writer(f, compression=CompressionType.ZSTD)
-            writer.start(profile="", library="g1stack")
-            schema_ids: dict[str, int] = {}
-            channel_ids: dict[str, int] = {}
-            for topic, schema_name in TOPIC_SCHEMAS.items():
-                if schema_name not in schema_ids:
-                    schema = json.dumps(_schema(schema_name, arrays)).encode()
-                    schema_ids[schema_name] = writer.register_schema(schema_name, SchemaEncoding.JSONSchema, schema)
-                channel_ids[topic] = writer.register_channel(topic, MessageEncoding.JSON, schema_ids[schema_name])
-            for log_time, topic, sequence, message in messages:
-                data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
-                writer.add_message(channel_ids[topic], log_time, data, log_time, sequence=sequence)
-                counts[topic] += 1
-            attachment_time = messages[0][0] if messages else 0
-            for key in sorted(set(arrays) - set(carried)):
-                buffer = io.BytesIO()
-                np.save(buffer, arrays[key], allow_pickle=False)
-                writer.add_attachment(attachment_time, attachment_time, f"{ATTACHMENT_PREFIX}{key}.npy",
-                                      "application/x-npy", buffer.getvalue())  # fmt: skip
-            record = {"format_version": FORMAT_VERSION, "clock": CLOCK, "arrays": layout}
-            writer.add_metadata(LAYOUT_RECORD, {"json": json.dumps(record)})
-            writer.add_metadata(META_RECORD, {"json": json.dumps(meta)})
-            writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer.finish carries no annotations
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
+    with atomic_file(path) as f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="g1stack")
+        schema_ids: dict[str, int] = {}
+        channel_ids: dict[str, int] = {}
+        for topic, schema_name in TOPIC_SCHEMAS.items():
+            if schema_name not in schema_ids:
+                schema = json.dumps(_schema(schema_name, arrays)).encode()
+                schema_ids[schema_name] = writer.register_schema(schema_name, SchemaEncoding.JSONSchema, schema)
+            channel_ids[topic] = writer.register_channel(topic, MessageEncoding.JSON, schema_ids[schema_name])
+        for log_time, topic, sequence, message in messages:
+            data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+            writer.add_message(channel_ids[topic], log_time, data, log_time, sequence=sequence)
+            counts[topic] += 1
+        attachment_time = messages[0][0] if messages else 0
+        for key in sorted(set(arrays) - set(carried)):
+            buffer = io.BytesIO()
+            np.save(buffer, arrays[key], allow_pickle=False)
+            writer.add_attachment(attachment_time, attachment_time, f"{ATTACHMENT_PREFIX}{key}.npy",
+                                  "application/x-npy", buffer.getvalue())  # fmt: skip
+        record = {"format_version": FORMAT_VERSION, "clock": CLOCK, "arrays": layout}
+        writer.add_metadata(LAYOUT_RECORD, {"json": json.dumps(record)})
+        writer.add_metadata(META_RECORD, {"json": json.dumps(meta)})
+        writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer.finish carries no annotations
     return McapExport(path, counts, sorted(set(arrays) - set(carried)))
 
 

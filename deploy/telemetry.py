@@ -49,10 +49,10 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import ModuleType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 
@@ -333,15 +333,25 @@ class SessionLog:
 
 
 def write_npz(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any], *, durable: bool = True) -> Path:
-    """Write arrays plus ``meta`` (JSON, key ``meta_json``) atomically: a temp file beside it, fsynced (``durable``),
-    renamed over ``path``, the folder fsynced. On any failure (ENOSPC, EFBIG, …) the temp file is removed and the
-    error propagates: a full disk never leaves partial ``*.tmp.npz`` files behind."""
+    """Write arrays plus ``meta`` (JSON, key ``meta_json``) atomically (``atomic_file``): on any failure (ENOSPC,
+    EFBIG, …) the temp file is removed and the error propagates: a full disk never leaves partial ``*.tmp.npz``
+    files behind."""
+    with atomic_file(path, durable=durable) as f:
+        # numpy's stubs type **kwds beside the allow_pickle flag (no column is named so): the arrays as written
+        np.savez(f, meta_json=np.array(json.dumps(meta, default=_json_default)), **arrays)  # type: ignore[arg-type]
+    return path
+
+
+@contextlib.contextmanager
+def atomic_file(path: Path, *, durable: bool = True) -> Iterator[BinaryIO]:
+    """A binary file to write ``path`` through: a temp file beside it, fsynced (``durable``), renamed over ``path``
+    when the block ends, the folder fsynced (``durable``). A reader sees the old file or the whole new one. On any
+    failure in the block or the rename the temp file is removed and the error propagates."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "wb") as f:
-            # numpy's stubs type **kwds beside the allow_pickle flag (no column is named so): the arrays as written
-            np.savez(f, meta_json=np.array(json.dumps(meta, default=_json_default)), **arrays)  # type: ignore[arg-type]
+            yield f
             f.flush()
             if durable:
                 os.fsync(f.fileno())
@@ -352,7 +362,6 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any], *
         raise
     if durable:
         _fsync_dir(path.parent)
-    return path
 
 
 def _fsync_dir(folder: Path) -> None:
