@@ -46,6 +46,7 @@ import numpy as np
 
 from g1stack.contract.dataclass_io import json_float
 from g1stack.contract.timing_stats import median_p99
+from g1stack.train.run_log import read_rows
 
 GOAL_RATIO = 0.85
 """Env policy steps/s over bare physics steps/s that the issue asks for."""
@@ -442,7 +443,8 @@ def measure_scaling(
 
 
 def read_eval_log(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """The rows of an ``eval.jsonl`` (a last line cut short by a kill is ignored; any other bad line raises)."""
+    """The rows of an ``eval.jsonl`` (:func:`g1stack.train.run_log.read_rows`: a last line cut short by a kill is
+    ignored; any other bad line raises RunLogError, a G1StackError)."""
     from g1stack.contract.errors import G1StackError
 
     path = Path(path)
@@ -450,21 +452,7 @@ def read_eval_log(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
         raise G1StackError(
             f"{path}: no evaluation log; it is written during training by the evaluation callback (docs/train.md)"
         )
-    lines = path.read_text(encoding="utf-8").splitlines()
-    rows: list[dict[str, Any]] = []
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            if number == len(lines):
-                break  # torn by a kill while appending
-            raise G1StackError(f"{path}:{number}: not a JSON line") from None
-        if not isinstance(row, dict):
-            raise G1StackError(f"{path}:{number}: expected a JSON object, got {type(row).__name__}")
-        rows.append(row)
-    return rows
+    return read_rows(path)
 
 
 def time_to_criterion(

@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from g1stack.contract.dataclass_io import json_float
+from g1stack.train.run_log import read_rows
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -87,7 +88,7 @@ PANEL_SIZE_IN = (4.6, 3.2)
 
 
 def read_metrics(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """The rows of a metrics.jsonl file, in order.
+    """The rows of a metrics.jsonl file, in order (:func:`g1stack.train.run_log.read_rows`).
 
     Blank lines are skipped; a last line without its newline that does not parse (a run killed mid-append) is
     dropped. ValueError for a missing file, a malformed line elsewhere (with its number) or a non-object line.
@@ -95,22 +96,7 @@ def read_metrics(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"metrics file {path} does not exist; pass the run's metrics.jsonl")
-    text = path.read_text(encoding="utf-8")
-    lines = text.split("\n")
-    rows: list[dict[str, Any]] = []
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            if number == len(lines):  # the last line, with no newline after it: cut short by a kill
-                break
-            raise ValueError(f"{path}: line {number} is not valid JSON ({exc.msg}, column {exc.colno})") from None
-        if not isinstance(row, dict):
-            raise ValueError(f"{path}: line {number} must be a JSON object, got {type(row).__name__}")
-        rows.append(row)
-    return rows
+    return read_rows(path)
 
 
 @dataclass(frozen=True)

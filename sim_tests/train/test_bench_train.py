@@ -99,7 +99,7 @@ def test_the_eval_log_tolerates_a_torn_last_line_only(tmp_path: Path) -> None:
     path.write_text("\n".join(json.dumps(r) for r in ROWS[:2]) + '\n{"iteration": 3')
     assert [r["iteration"] for r in read_eval_log(path)] == [10, 20]
     path.write_text('{"iteration": 1}\nnot json\n{"iteration": 2}\n')
-    with pytest.raises(G1StackError, match=r"eval\.jsonl:2: not a JSON line"):
+    with pytest.raises(G1StackError, match=r"eval\.jsonl: line 2 is not valid JSON"):
         read_eval_log(path)
     with pytest.raises(G1StackError, match="no evaluation log"):
         read_eval_log(tmp_path / "missing.jsonl")

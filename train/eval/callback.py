@@ -4,7 +4,6 @@ iterations and appends one line per evaluation to ``<run>/eval.jsonl``."""
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -14,6 +13,7 @@ import numpy as np
 
 from g1stack.train.eval.errors import EvalError
 from g1stack.train.eval.metrics import eval_env_config, evaluate
+from g1stack.train.run_log import keep_rows_through
 
 if TYPE_CHECKING:
     from g1stack.train.env.tracking_env import TrackingEnv
@@ -56,7 +56,7 @@ class EvalCallback:
         self.is_main = bool(getattr(dist, "is_main", True))
         """Data-parallel runs: only rank 0 evaluates and writes (the other ranks wait for it at the next step)."""
         if self.is_main:
-            _drop_rows_after(self.path, int(getattr(runner, "iteration", 0)))
+            keep_rows_through(self.path, int(getattr(runner, "iteration", 0)))
 
     def __call__(self, iteration: int, row: Mapping[str, Any]) -> None:
         if iteration % self.every != 0 or not self.is_main:
@@ -108,20 +108,3 @@ class EvalCallback:
         if self.env is not None:
             self.env.close()
             self.env = None
-
-
-def _drop_rows_after(path: Path, iteration: int) -> None:
-    """Keep the rows of ``path`` up to ``iteration`` (a resumed run re-evaluates what follows); atomic rewrite."""
-    if not path.is_file():
-        return
-    kept = []
-    for text in path.read_text(encoding="utf-8").splitlines():
-        try:
-            row = json.loads(text)
-        except json.JSONDecodeError:
-            continue  # a line torn by a kill
-        if isinstance(row, dict) and isinstance(row.get("iteration"), int) and row["iteration"] <= iteration:
-            kept.append(text + "\n")
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("".join(kept), encoding="utf-8")
-    os.replace(tmp, path)

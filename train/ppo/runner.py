@@ -31,7 +31,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -57,6 +56,7 @@ from g1stack.train.ppo.networks import ActorCritic, PolicyConfig
 from g1stack.train.ppo.ppo import PPO, PPOConfig
 from g1stack.train.ppo.storage import RolloutStorage
 from g1stack.train.ppo.vec_env import VecEnv
+from g1stack.train.run_log import keep_rows_through
 
 CHECKPOINT_FORMAT = 1
 """Version of the checkpoint payload layout written by the runner."""
@@ -612,33 +612,9 @@ class OnPolicyRunner:
         self.resumed_from = path
         self._obs = self._critic_obs = None  # fresh episodes on the next learn()
         if self.dist.is_main:
-            self._truncate_metrics(self.iteration)
+            keep_rows_through(self.run_dir / METRICS_FILE, self.iteration)
         self.close()
         self._purge_step = self.iteration + 1
-
-    def _truncate_metrics(self, iteration: int) -> None:
-        """Keep only metrics rows up to ``iteration`` (dropping a line torn by the kill), rewritten atomically."""
-        path = self.run_dir / METRICS_FILE
-        if not path.is_file():
-            return
-        kept = []
-        for line in path.read_text(encoding="utf-8").splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(row, dict) and isinstance(row.get("iteration"), int) and row["iteration"] <= iteration:
-                kept.append(line + "\n")
-        fd, tmp = tempfile.mkstemp(prefix=f".{METRICS_FILE}.", suffix=".tmp", dir=self.run_dir)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.writelines(kept)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
 
 
 def policy_from_checkpoint(checkpoint: str | os.PathLike[str] | dict[str, Any]) -> ActorCritic:
