@@ -258,19 +258,10 @@ class DomainRandomizationConfig:
         return cls(**kwargs)
 
 
-_TERMS = (
-    "friction",
-    "body_mass_scale",
-    "torso_com_offset",
-    "kp_scale",
-    "kd_scale",
-    "effort_scale",
-    "action_latency_steps",
-    "joint_offset",
-    "obs_noise",
-    "push",
-)
-"""The switchable terms of DomainRandomizationConfig (its fields other than enabled and the geom/body choices)."""
+_SETTINGS = ("enabled", "friction_geoms", "com_body")
+"""The fields of DomainRandomizationConfig that are not terms: the master switch and the geom/body choices."""
+_TERMS = tuple(f.name for f in fields(DomainRandomizationConfig) if f.name not in _SETTINGS)
+"""The switchable terms of DomainRandomizationConfig: its other fields, in field order."""
 
 
 def _check_range(name: str, value: object) -> None:
