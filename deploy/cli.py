@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from g1stack.cli_format import HelpFormatter, add_command, add_json_flag, run_main
+from g1stack.cli_format import HelpFormatter, add_json_flag, run_main
 
 if TYPE_CHECKING:
     from g1stack.deploy.config import DeployConfig
@@ -46,10 +46,10 @@ def register(subparsers: _Subparsers) -> None:
 
 
 def _register_deploy(subparsers: _Subparsers) -> None:
-    deploy = add_command(
-        subparsers,
+    deploy = subparsers.add_parser(
         "deploy",
         help="run the deploy daemon: an ONNX policy on a backend, behind the safety layer",
+        formatter_class=HelpFormatter,
         description=(
             "Run the realtime controller: the policy loop at the policy's rate, a 500 Hz command writer, the\n"
             "safety layer, the PASSIVE/DAMP/STAND/RUN/ESTOP state machine, the control socket (`g1stack ctl`)\n"
@@ -145,10 +145,10 @@ class _ReportAction(argparse.Action):
 
 
 def _register_ctl(subparsers: _Subparsers) -> None:
-    ctl = add_command(
-        subparsers,
+    ctl = subparsers.add_parser(
         "ctl",
         help="control a running deploy daemon over its local socket",
+        formatter_class=HelpFormatter,
         description=(
             "Talk to the deploy daemon on its Unix socket (JSON lines, mode 0600; docs/deploy/daemon.md).\n"
             "Exit status 0 when the daemon accepted the request, 1 when it refused it, 2 when none is running.\n\n"
@@ -168,13 +168,14 @@ def _register_ctl(subparsers: _Subparsers) -> None:
         p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the reply (5)")
 
     for name, text in CTL_ACTIONS:
-        p = add_command(actions, name, help=text, description=f"{text}.\n\nexample:\n  g1stack ctl {name}")
+        p = actions.add_parser(name, help=text, formatter_class=HelpFormatter,
+                               description=f"{text}.\n\nexample:\n  g1stack ctl {name}")  # fmt: skip
         common(p)
         p.set_defaults(handler=_ctl, ctl_op=name)
-    lp = add_command(
-        actions,
+    lp = actions.add_parser(
         "load-policy",
         help="load and check a policy, then swap it in (only in DAMP or PASSIVE)",
+        formatter_class=HelpFormatter,
         description=(
             "Load an ONNX policy with its PolicySpec, run every contract check against the robot and backend,\n"
             "and swap it in. Refused (with the field that differs) unless the daemon is in DAMP or PASSIVE.\n\n"
@@ -184,10 +185,10 @@ def _register_ctl(subparsers: _Subparsers) -> None:
     lp.add_argument("path", help="the ONNX file (resolved here, so a relative path works)")
     common(lp)
     lp.set_defaults(handler=_ctl, ctl_op="load-policy")
-    sc = add_command(
-        actions,
+    sc = actions.add_parser(
         "set-command",
         help="set the velocity command of a policy that reads one",
+        formatter_class=HelpFormatter,
         description=(
             "Velocity command for policies with a velocity_command observation term: vx m/s, vy m/s, yaw rate\n"
             "rad/s, clipped to the profile's run.max_velocity. --motion is refused: a policy tracks the one\n"
@@ -207,10 +208,10 @@ def _register_ctl(subparsers: _Subparsers) -> None:
 
 
 def _register_log(subparsers: _Subparsers) -> None:
-    lg = add_command(
-        subparsers,
+    lg = subparsers.add_parser(
         "log",
         help="deploy session logs: summaries, plots, sim2sim renders, the 3D replay, MCAP for Foxglove",
+        formatter_class=HelpFormatter,
         description=(
             "Read a deploy session (its folder or a blackbox*.npz) back.\n\n"
             "examples:\n  g1stack log plot runs/deploy/20250101-120000-sim2sim -o out/plots\n"
@@ -219,10 +220,10 @@ def _register_log(subparsers: _Subparsers) -> None:
         ),
     )
     actions = lg.add_subparsers(dest="log_action", metavar="ACTION", required=True)
-    plot = add_command(
-        actions,
+    plot = actions.add_parser(
         "plot",
         help="PNG plots: joint tracking, commands vs limits, loop timing histogram, safety events",
+        formatter_class=HelpFormatter,
         description=(
             "Write joint_tracking.png, commands_vs_limits.png, loop_timing.png and safety_events.png from a\n"
             "session folder (its blackbox.npz, else the newest fault dump) or a blackbox*.npz. Needs matplotlib.\n\n"
@@ -235,10 +236,10 @@ def _register_log(subparsers: _Subparsers) -> None:
     plot.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the PNGs")
     plot.add_argument("--joints", nargs="+", metavar="JOINT", help="only these joints in the per-joint plots")
     plot.set_defaults(handler=_log_plot)
-    show = add_command(
-        actions,
+    show = actions.add_parser(
         "show",
         help="what a session recorded: time span, rows, modes, events (a killed session: from its journal)",
+        formatter_class=HelpFormatter,
         description=(
             "Summarise a session folder, a blackbox*.npz or a journal folder. A session without its final\n"
             "blackbox.npz (SIGKILL, OOM, power loss) is read from journal/, fsynced every second.\n\n"
@@ -248,10 +249,10 @@ def _register_log(subparsers: _Subparsers) -> None:
     show.add_argument("source", help="session folder, blackbox*.npz or journal folder")
     add_json_flag(show, "one JSON object on stdout")
     show.set_defaults(handler=_log_show)
-    export = add_command(
-        actions,
+    export = actions.add_parser(
         "export",
         help="the blackbox and events as MCAP for Foxglove (lossless: read back to the same arrays and meta)",
+        formatter_class=HelpFormatter,
         description=(
             "Write a session folder's blackbox (its blackbox.npz, else its journal, else the newest fault dump),\n"
             "a blackbox*.npz or a journal folder as MCAP: JSON messages with jsonschema schemas on /joint_states,\n"
@@ -270,10 +271,10 @@ def _register_log(subparsers: _Subparsers) -> None:
     export.add_argument("-o", "--output", metavar="OUT.mcap", help="file to write (default: beside the npz)")
     export.add_argument("--force", action="store_true", help="overwrite an existing output file")
     export.set_defaults(handler=_log_export)
-    render = add_command(
-        actions,
+    render = actions.add_parser(
         "render",
         help="replay a sim2sim report folder offscreen: PNG frames, contact sheet, GIF (MP4 with ffmpeg)",
+        formatter_class=HelpFormatter,
         description=(
             "Rebuild the robot's motion of a sim2sim report folder (`deploy --sim --duration S --report`: the\n"
             "simulator's pelvis.npz joined by time with the blackbox's joints) and render it offscreen into\n"
@@ -289,10 +290,10 @@ def _register_log(subparsers: _Subparsers) -> None:
     render.add_argument("--fps", type=float, default=10.0, help="frames per second of the replay (default 10)")
     add_json_flag(render, "print the result as JSON")
     render.set_defaults(handler=_log_render)
-    view = add_command(
-        actions,
+    view = actions.add_parser(
         "view",
         help="replay a session or an eval episode in the browser's 3D view, with a timeline",
+        formatter_class=HelpFormatter,
         description=(
             "Serve the 3D view (the same as `g1stack view`) of a recording at http://127.0.0.1:8080, with a\n"
             "timeline, play/pause and speed: a deploy session folder or blackbox*.npz (the measured robot, the\n"

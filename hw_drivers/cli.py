@@ -8,17 +8,17 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
-from g1stack.cli_format import add_command, add_json_flag
+from g1stack.cli_format import HelpFormatter, add_json_flag
 
 if TYPE_CHECKING:
     from g1stack.hw_drivers.types import BusHealth, RobotState
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    hw = add_command(
-        subparsers,
+    hw = subparsers.add_parser(
         "hw",
         help="hardware backends: list, self-test, monitor; set-up tools: find-port, scan, set-id/baud, calibrate",
+        formatter_class=HelpFormatter,
         description=(
             "Backends drive the robot's buses: sim (MuJoCo), unitree_dds (the G1's rt/lowcmd + rt/lowstate),\n"
             "can (MIT motors), serial (GO-M8010-6 on RS-485), dynamixel (X-series servos) and composite.\n"
@@ -35,15 +35,16 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     actions = hw.add_subparsers(dest="action", metavar="ACTION", required=True)
 
-    ls = add_command(actions, "list", help="backends and whether their extras are installed",
-                     description="List every backend, what it drives, and the pip extra it needs.")  # fmt: skip
+    ls = actions.add_parser("list", help="backends and whether their extras are installed",
+                            formatter_class=HelpFormatter,
+                            description="List every backend, what it drives, and the pip extra it needs.")  # fmt: skip
     add_json_flag(ls)
     ls.set_defaults(handler=_list)
 
-    st = add_command(
-        actions,
+    st = actions.add_parser(
         "selftest",
         help="open a backend against its simulated device and run a scripted exchange",
+        formatter_class=HelpFormatter,
         description=(
             "Configure and activate the backend against its simulated device, hold, run --duration (1 s) of a\n"
             "±0.05 rad sine on every joint at 500 Hz (round-trip times), inject dropped replies, corrupted frames\n"
@@ -59,10 +60,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_json_flag(st, "print the full JSON report")
     st.set_defaults(handler=_selftest)
 
-    mon = add_command(
-        actions,
+    mon = actions.add_parser(
         "monitor",
         help="live joint table from any backend (read-only: never enables a motor)",
+        formatter_class=HelpFormatter,
         description=(
             "Configure a backend (without activating it: nothing is commanded) and print its joint table —\n"
             "position, velocity, torque, temperature, fault — refreshed at --rate until Ctrl-C or --duration."

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from g1stack.cli_format import add_command
+from g1stack.cli_format import HelpFormatter
 
 TRANSPORTS = ("dds",)
 """Transports ``sim serve`` speaks. dds: Unitree's rt/lowstate + rt/lowcmd, the G1's low-level interface."""
@@ -26,10 +26,10 @@ def _transport(text: str) -> str:
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from g1stack.hw_drivers.simulated.dds_g1 import add_peer_arguments
 
-    sim = add_command(
-        subparsers,
+    sim = subparsers.add_parser(
         "sim",
         help="serve the simulated G1 on the robot's own transport (DDS), for sim2sim with the robot's profile",
+        formatter_class=HelpFormatter,
         description=(
             "The MuJoCo G1 as a robot on the network: run your robot profile against it before the robot.\n\n"
             "examples:\n"
@@ -39,10 +39,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         ),
     )
     actions = sim.add_subparsers(dest="action", metavar="ACTION", required=True)
-    serve = add_command(
-        actions,
+    serve = actions.add_parser(
         "serve",
         help="a simulated G1 publishing rt/lowstate and obeying rt/lowcmd, like the robot (Ctrl-C stops)",
+        formatter_class=HelpFormatter,
         description=(
             "Run the MuJoCo G1 — the same model, 5 ms physics steps and solver settings as the sim backend —\n"
             "in real time as a robot on DDS: it publishes LowState_ on rt/lowstate at 500 Hz (tick, pelvis IMU,\n"

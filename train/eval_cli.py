@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from g1stack.cli_format import add_command, add_json_flag
+from g1stack.cli_format import HelpFormatter, add_json_flag
 
 RANDOMIZATION_CHOICES = ("trained", "default", "none", "no_actuator_latency")
 """``--randomization``: ``trained`` (the run's own), then the presets of ``train.env.randomization.DR_PRESETS``
@@ -34,10 +34,10 @@ _ERROR_ROWS = (
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``eval`` to the g1stack command."""
-    p = add_command(
-        subparsers,
+    p = subparsers.add_parser(
         "eval",
         help="evaluate a trained tracking policy: success rate, tracking errors, optional sim2sim",
+        formatter_class=HelpFormatter,
         description=(
             "Evaluate an exported tracking policy (an ONNX file, or a run folder: its export/policy.onnx and\n"
             "config.yaml). Every episode starts at the clip's first frame without reset noise and runs until\n"

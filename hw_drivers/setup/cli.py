@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from g1stack.cli_format import add_command, add_json_flag
+from g1stack.cli_format import HelpFormatter, add_json_flag
 from g1stack.hw_drivers.types import HardwareError
 
 
@@ -24,10 +24,10 @@ def _end_progress() -> None:
 
 
 def register_actions(actions: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    fp = add_command(
-        actions,
+    fp = actions.add_parser(
         "find-port",
         help="which serial or CAN port a device is on: list, unplug it, list again",
+        formatter_class=HelpFormatter,
         description=(
             "List the serial ports (with their /dev/serial/by-id names) and CAN interfaces, ask you to unplug the\n"
             "device (or plug it in), list again and name the one port that changed. --list prints a listing;\n"
@@ -44,10 +44,10 @@ def register_actions(actions: argparse._SubParsersAction[argparse.ArgumentParser
     add_json_flag(fp)
     fp.set_defaults(handler=_find_port)
 
-    sc = add_command(
-        actions,
+    sc = actions.add_parser(
         "scan",
         help="the motor ids (and models) that answer on a bus",
+        formatter_class=HelpFormatter,
         description=(
             "dynamixel: a broadcast ping at each --baud (default: every Baud_Rate register rate), ids, models,\n"
             "firmware. gom8010: a BRAKE command to each id 0-14 (the motor stays passive), ids, mode, temperature.\n"
@@ -70,10 +70,10 @@ def register_actions(actions: argparse._SubParsersAction[argparse.ArgumentParser
     sc.set_defaults(handler=_scan)
 
     for name, what, item, example in _SET_COMMANDS:
-        p = add_command(
-            actions,
+        p = actions.add_parser(
             name,
             help=f"change a motor's {what} over its bus (Dynamixel{'; GO-M8010-6' if name == 'set-id' else ''})",
+            formatter_class=HelpFormatter,
             description=(
                 f"Dynamixel: ping the servo{', refuse a new id that already answers' if name == 'set-id' else ''}, "
                 f"turn its torque off, write\nits {item} EEPROM item and ping it again to confirm. "
@@ -97,10 +97,10 @@ def register_actions(actions: argparse._SubParsersAction[argparse.ArgumentParser
             p.add_argument("--new-baud", type=int, required=True, help="its new rate, baud")
         p.set_defaults(handler=_set_id if name == "set-id" else _set_baud)
 
-    cal = add_command(
-        actions,
+    cal = actions.add_parser(
         "calibrate",
         help="zero offsets and joint limits measured by moving each joint by hand, written into the profile",
+        formatter_class=HelpFormatter,
         description=(
             "Configure the profile's backend (never activated: every motor stays passive), then for each joint:\n"
             "hold it at its zero pose, press Enter; move it to both ends of its range, press Enter. The new\n"
