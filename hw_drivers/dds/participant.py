@@ -32,7 +32,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from typing import TypeVar
+from typing import ClassVar, TypeVar
 
 from cyclonedds._clayer import ddspy_take, ddspy_write
 from cyclonedds.core import Entity, GuardCondition, InstanceState, ReadCondition, SampleState, ViewState, WaitSet
@@ -239,14 +239,36 @@ class DdsSession:
         self.close()
 
 
-class RawWriter:
+class _Endpoint:
+    """What a raw writer and a raw reader share: how many endpoints of the other kind discovery has matched."""
+
+    _MATCHED_STATUS: ClassVar[str]
+    """The C library's ``dds_get_*_matched_status`` for this kind of endpoint."""
+
+    def __init__(self, ref: int, status: ctypes.Structure) -> None:
+        self._ref = ref
+        self._status = status
+
+    def matched(self) -> int:
+        """Endpoints currently matched with this one (the readers of a writer, the writers of a reader)."""
+        if getattr(_ddsc(), self._MATCHED_STATUS)(self._ref, ctypes.byref(self._status)) < 0:
+            return 0
+        return int(self._status.current_count)
+
+    def wait_for_match(self, timeout_s: float, count: int = 1) -> bool:
+        """Wait until ``count`` endpoints match (a writer's first samples are lost until discovery matches)."""
+        return _poll(lambda: self.matched() >= count, timeout_s)
+
+
+class RawWriter(_Endpoint):
     """Writes already-serialised CDR samples (header + payload, a multiple of 4 bytes) to one topic."""
 
+    _MATCHED_STATUS = "dds_get_publication_matched_status"
+
     def __init__(self, session: DdsSession, writer: DataWriter[IdlStruct]) -> None:
+        super().__init__(writer._ref, dds_c_t.publication_matched_status())
         self.session = session
         self.entity = writer
-        self._ref = writer._ref
-        self._status = dds_c_t.publication_matched_status()
 
     def write(self, sample: bytes | bytearray | memoryview) -> None:
         """Publish one sample; HardwareError if DDS refuses it."""
@@ -254,25 +276,16 @@ class RawWriter:
         if ret < 0:
             raise HardwareError(f"DDS write on {self.entity.topic.name} failed (return code {ret})")
 
-    def matched(self) -> int:
-        """Readers currently matched with this writer."""
-        if _ddsc().dds_get_publication_matched_status(self._ref, ctypes.byref(self._status)) < 0:
-            return 0
-        return int(self._status.current_count)
 
-    def wait_for_match(self, timeout_s: float, count: int = 1) -> bool:
-        """Wait until ``count`` readers match (a writer's first samples are lost until discovery matches)."""
-        return _poll(lambda: self.matched() >= count, timeout_s)
-
-
-class RawReader:
+class RawReader(_Endpoint):
     """Takes CDR samples (bytes, header included) from one topic; ``wait`` blocks until data or ``wake``."""
 
+    _MATCHED_STATUS = "dds_get_subscription_matched_status"
+
     def __init__(self, session: DdsSession, reader: DataReader[IdlStruct]) -> None:
+        super().__init__(reader._ref, dds_c_t.subscription_matched_status())
         self.session = session
         self.entity = reader
-        self._ref = reader._ref
-        self._status = dds_c_t.subscription_matched_status()
         participant = session.participant
         mask = SampleState.NotRead | ViewState.Any | InstanceState.Any
         self._condition = session._own(ReadCondition(reader, mask))
@@ -297,15 +310,6 @@ class RawReader:
     def wake(self) -> None:
         """Make a blocked :meth:`wait` return now (for shutting a reader thread down)."""
         self._guard.set(True)
-
-    def matched(self) -> int:
-        """Writers currently matched with this reader."""
-        if _ddsc().dds_get_subscription_matched_status(self._ref, ctypes.byref(self._status)) < 0:
-            return 0
-        return int(self._status.current_count)
-
-    def wait_for_match(self, timeout_s: float, count: int = 1) -> bool:
-        return _poll(lambda: self.matched() >= count, timeout_s)
 
 
 def _poll(predicate: Callable[[], bool], timeout_s: float, period_s: float = 0.002) -> bool:
