@@ -74,6 +74,17 @@ def add_variant_option(parser: argparse.ArgumentParser, variants: Sequence[str])
     parser.add_argument("--variant", choices=variants, default=variants[0], help="robot variant (default: %(default)s)")
 
 
+def add_mjcf_option(parser: argparse.ArgumentParser) -> None:
+    """``--mjcf``: the G1 model file to load instead of the one g1stack.assets.resolve_g1_mjcf finds."""
+    parser.add_argument("--mjcf", help="G1 MJCF (default: $G1STACK_MJCF, the user config, the installed model)")
+
+
+def add_model_options(parser: argparse.ArgumentParser, variants: Sequence[str]) -> None:
+    """The robot model a command loads: ``--mjcf`` and ``--variant``."""
+    add_mjcf_option(parser)
+    add_variant_option(parser, variants)
+
+
 def walk_commands(
     parser: argparse.ArgumentParser, path: tuple[str, ...] = ()
 ) -> Iterator[tuple[tuple[str, ...], argparse.ArgumentParser]]:

@@ -12,7 +12,7 @@ import os
 import platform
 import sys
 
-from g1stack.cli_format import add_command, add_json_flag, add_variant_option, positive_int
+from g1stack.cli_format import add_command, add_json_flag, add_model_options, add_variant_option, positive_int
 
 DEFAULT_RENDER_PATH = "out/g1_default_pose.png"
 
@@ -73,7 +73,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
               g1stack robot view --mjcf ~/models/my_g1.xml
         """,
     )
-    _model_arguments(view, variants)
+    add_model_options(view, variants)
     view.set_defaults(handler=_view)
 
     render = add_command(
@@ -90,16 +90,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument("-o", "--output", default=DEFAULT_RENDER_PATH, help="PNG file to write (default: %(default)s)")
     render.add_argument("--width", type=positive_int, default=640, help="image width, pixels (default: %(default)s)")
     render.add_argument("--height", type=positive_int, default=480, help="image height, pixels (default: %(default)s)")
-    _model_arguments(render, variants)
+    add_model_options(render, variants)
     render.set_defaults(handler=_render)
-
-
-def _model_arguments(parser: argparse.ArgumentParser, variants: tuple[str, ...]) -> None:
-    parser.add_argument(
-        "--mjcf",
-        help="G1 MJCF to load (default: $G1STACK_MJCF, the user config, then the installed official model)",
-    )
-    add_variant_option(parser, variants)
 
 
 # -- info ------------------------------------------------------------------------------------------------

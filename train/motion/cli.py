@@ -16,7 +16,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from g1stack.cli_format import add_command, add_json_flag, add_variant_option, positive_float, positive_int
+from g1stack.cli_format import (
+    add_command,
+    add_json_flag,
+    add_model_options,
+    positive_float,
+    positive_int,
+)
 
 if TYPE_CHECKING:
     from g1stack.contract.motion import MotionClip
@@ -101,7 +107,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     validate.add_argument("--ang-vel-tol", type=positive_float, help="also compare body angular velocities, rad/s")
     validate.add_argument("--no-fk", action="store_true", help="skip the forward-kinematics check")
     add_json_flag(validate)
-    _model_arguments(validate, variants)
+    add_model_options(validate, variants)
     validate.set_defaults(handler=_validate)
 
     imp = add_command(
@@ -150,7 +156,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--rot-tol", type=positive_float, help="--other-model: shared-body orientation tolerance, rad (default 0.05)"
     )
     imp.add_argument("--source", help="source text to record (default: file name, hash and format)")
-    _model_arguments(imp, variants)
+    add_model_options(imp, variants)
     imp.set_defaults(handler=_import)
 
     view = add_command(
@@ -168,7 +174,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     view.add_argument("clip", metavar="CLIP", help="motion file (.npz) or bundled motion name")
     view.add_argument("--speed", type=positive_float, default=1.0, help="playback speed factor (default 1)")
-    _model_arguments(view, variants)
+    add_model_options(view, variants)
     view.set_defaults(handler=_view)
 
     render = add_command(
@@ -190,7 +196,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument("--width", type=positive_int, default=320, help="width of one frame, px (default: 320)")
     render.add_argument("--height", type=positive_int, default=320, help="height of one frame, px (default: 320)")
     render.add_argument("--separate", action="store_true", help="one PNG per frame (<output stem>_NNN.png)")
-    _model_arguments(render, variants)
+    add_model_options(render, variants)
     render.set_defaults(handler=_render)
 
     from g1stack.train.retarget.cli import add_arguments as retarget_arguments
@@ -220,11 +226,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     retarget_arguments(retarget)
     retarget.set_defaults(handler=_retarget)
-
-
-def _model_arguments(parser: argparse.ArgumentParser, variants: tuple[str, ...]) -> None:
-    parser.add_argument("--mjcf", help="G1 MJCF (default: $G1STACK_MJCF, the user config, the installed model)")
-    add_variant_option(parser, variants)
 
 
 def _kinematics(args: argparse.Namespace) -> MotionKinematics:

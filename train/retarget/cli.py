@@ -15,7 +15,7 @@ import math
 import sys
 from pathlib import Path
 
-from g1stack.cli_format import positive_float
+from g1stack.cli_format import add_mjcf_option, positive_float
 
 FORMATS = ("bvh", "keypoints")
 _SUFFIX_FORMATS = {".bvh": "bvh", ".npz": "keypoints"}
@@ -52,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plots", action="store_true", help="skip the quality PNG")
     parser.add_argument("--render", action="store_true", help="also render side-by-side PNG frames (slow, GL)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--mjcf", help="G1 MJCF (default: $G1STACK_MJCF, the user config, the installed model)")
+    add_mjcf_option(parser)
 
 
 def run(args: argparse.Namespace) -> int:
