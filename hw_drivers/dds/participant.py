@@ -245,8 +245,12 @@ class _Endpoint:
     _MATCHED_STATUS: ClassVar[str]
     """The C library's ``dds_get_*_matched_status`` for this kind of endpoint."""
 
-    def __init__(self, ref: int, status: ctypes.Structure) -> None:
-        self._ref = ref
+    def __init__(
+        self, session: DdsSession, entity: DataWriter[IdlStruct] | DataReader[IdlStruct], status: ctypes.Structure
+    ) -> None:
+        self.session = session
+        self.entity = entity
+        self._ref = entity._ref
         self._status = status
 
     def matched(self) -> int:
@@ -266,9 +270,7 @@ class RawWriter(_Endpoint):
     _MATCHED_STATUS = "dds_get_publication_matched_status"
 
     def __init__(self, session: DdsSession, writer: DataWriter[IdlStruct]) -> None:
-        super().__init__(writer._ref, dds_c_t.publication_matched_status())
-        self.session = session
-        self.entity = writer
+        super().__init__(session, writer, dds_c_t.publication_matched_status())
 
     def write(self, sample: bytes | bytearray | memoryview) -> None:
         """Publish one sample; HardwareError if DDS refuses it."""
@@ -283,9 +285,7 @@ class RawReader(_Endpoint):
     _MATCHED_STATUS = "dds_get_subscription_matched_status"
 
     def __init__(self, session: DdsSession, reader: DataReader[IdlStruct]) -> None:
-        super().__init__(reader._ref, dds_c_t.subscription_matched_status())
-        self.session = session
-        self.entity = reader
+        super().__init__(session, reader, dds_c_t.subscription_matched_status())
         participant = session.participant
         mask = SampleState.NotRead | ViewState.Any | InstanceState.Any
         self._condition = session._own(ReadCondition(reader, mask))
