@@ -9,30 +9,22 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from g1stack.deploy.config import ControlConfig, default_sim_config, load_deploy_config
+from g1stack.deploy.config import ControlConfig, default_sim_config
 from g1stack.deploy.control_api import ControlError, request
 from g1stack.deploy.daemon import Daemon
 from g1stack.deploy.sim2sim import run_sim2sim
 from g1stack.deploy.state_machine import Mode
 from g1stack.deploy.telemetry import DAMPING_KINDS, CommandKind, load_log
-from g1stack.hw_drivers.codecs.wireless_remote import WirelessRemote, encode_wireless_remote, key_mask
+from tests.deploy.daemon_harness import damp_by_remote
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture
-def short_dir() -> Iterator[Path]:
-    """A folder with a short path: Unix socket paths must stay under 108 bytes (pytest's tmp_path may not)."""
-    with tempfile.TemporaryDirectory(prefix="g1s-") as folder:
-        yield Path(folder)
 
 
 @pytest.mark.slow
@@ -93,18 +85,10 @@ def test_sigterm_ends_a_daemon_process_with_the_damping_command(tmp_path: Path, 
 
 @pytest.mark.slow
 @pytest.mark.dds
-def test_the_same_daemon_drives_the_unitree_dds_simulated_g1(tmp_path: Path, short_dir: Path) -> None:
-    config = load_deploy_config(REPO / "configs" / "deploy" / "unitree_dds_pair.yaml")
-    config = config.replace(control=ControlConfig(socket=str(short_dir / "d.sock")))
-    daemon = Daemon(config, session_dir=tmp_path, console_log=False)
-    daemon.start()
+def test_the_same_daemon_drives_the_unitree_dds_simulated_g1(tmp_path: Path, dds_daemon: Callable[..., Daemon]) -> None:
+    daemon = dds_daemon()
     try:
         device = daemon.pair.device
-        deadline = time.monotonic() + 10.0
-        while daemon.mode is not Mode.RUN:
-            assert time.monotonic() < deadline, daemon.events
-            time.sleep(0.05)
-        time.sleep(2.0)
         status = request("status", socket_path=daemon.socket_path)
         assert status["state"] == "RUN" and status["backend"]["name"] == "unitree_dds"
         assert status["safety"]["events"] == 0, status["safety"]
@@ -114,12 +98,7 @@ def test_the_same_daemon_drives_the_unitree_dds_simulated_g1(tmp_path: Path, sho
         upper = {"q": limits.upper, "kp": limits.kp_max, "kd": limits.kd_max}
         assert device.received.within(lower, upper) == []
         # L2+B on the robot's remote, carried in LowState_.wireless_remote: DAMP.
-        raw = encode_wireless_remote(WirelessRemote(keys=key_mask("L2", "B"), lx=0.0, rx=0.0, ry=0.0, l2=1.0, ly=0.0))
-        device.set_wireless_remote(raw)
-        deadline = time.monotonic() + 3.0
-        while daemon.mode is not Mode.DAMP:
-            assert time.monotonic() < deadline, "the remote chord did not reach the daemon"
-            time.sleep(0.02)
+        damp_by_remote(daemon, device.set_wireless_remote)
         transition = [e for e in daemon.events if e["kind"] == "transition"][-1]
         assert transition["cause"] == "remote" and transition["op"] == "damp"
     finally:

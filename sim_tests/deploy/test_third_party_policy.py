@@ -22,6 +22,7 @@ from g1stack.deploy.policy_runtime import PolicyRuntime
 from g1stack.deploy.sim2sim import PelvisMonitor, _plant_of
 from g1stack.hw_drivers.types import RobotState
 from g1stack.presets import resolve_preset
+from tests.deploy.test_importers import assert_steps_as_reference
 
 pytestmark = pytest.mark.slow
 ROBOT = g1_robot_spec("g1_29dof")
@@ -51,11 +52,7 @@ def test_the_real_file_acts_as_holosoma_would(imported: Path, holosoma_reference
         quat = np.array([1.0, 0.0, 0.0, 0.0]) + rng.normal(0.0, 0.05, 4)
         state.imu_quat[:] = quat / np.linalg.norm(quat)
         state.imu_gyro[:] = rng.normal(0.0, 0.5, 3)
-        command = runtime.step(state, velocity_command=cmd)
-        obs, action, target = reference.step(state.q, state.dq, state.imu_quat, state.imu_gyro, cmd)
-        np.testing.assert_array_equal(runtime.obs[0], obs)
-        np.testing.assert_array_equal(runtime.raw_action[0], action)
-        np.testing.assert_array_equal(command.q, target)
+        assert_steps_as_reference(runtime, reference, state, cmd)
 
 
 def test_it_stands_20_s_and_walks_at_half_a_metre_per_second_through_the_daemon(imported: Path) -> None:

@@ -8,6 +8,7 @@ import dataclasses
 import json
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import onnx
@@ -104,6 +105,16 @@ def test_the_shipped_contract_imports_it_with_the_graph_unchanged(tmp_path: Path
     assert read_back.extra["imported_from"] == provenance
 
 
+def assert_steps_as_reference(runtime: PolicyRuntime, reference: Any, state: RobotState, cmd: np.ndarray) -> None:
+    """One tick of ``runtime`` and of the stack's own reference code (``reference.step``, e.g. ``holosoma_reference``)
+    on ``state`` and velocity command ``cmd``: the same observation, raw action and position target, bit for bit."""
+    command = runtime.step(state, velocity_command=cmd)
+    obs, action, target = reference.step(state.q, state.dq, state.imu_quat, state.imu_gyro, cmd)
+    np.testing.assert_array_equal(runtime.obs[0], obs)
+    np.testing.assert_array_equal(runtime.raw_action[0], action)
+    np.testing.assert_array_equal(command.q, target)
+
+
 def test_the_imported_policy_acts_bit_for_bit_as_holosoma_would(tmp_path: Path, holosoma_reference) -> None:
     source = _holosoma_export(tmp_path / "loco.onnx", seed=4)
     import_policy(source, stack="holosoma", contract=_contract(), out=tmp_path / "imported.onnx")
@@ -121,11 +132,7 @@ def test_the_imported_policy_acts_bit_for_bit_as_holosoma_would(tmp_path: Path, 
         quat = rng.normal(size=4)
         state.imu_quat[:] = quat / np.linalg.norm(quat)
         state.imu_gyro[:] = rng.normal(0.0, 1.0, 3)
-        command = runtime.step(state, velocity_command=cmd)
-        obs, action, target = reference.step(state.q, state.dq, state.imu_quat, state.imu_gyro, cmd)
-        np.testing.assert_array_equal(runtime.obs[0], obs)
-        np.testing.assert_array_equal(runtime.raw_action[0], action)
-        np.testing.assert_array_equal(command.q, target)
+        assert_steps_as_reference(runtime, reference, state, cmd)
 
 
 def test_a_contract_that_contradicts_the_file_is_refused(tmp_path: Path) -> None:
@@ -161,6 +168,20 @@ def test_holosoma_order_and_widths_are_checked(tmp_path: Path) -> None:
         import_policy(source, stack="holosoma", contract=contract, out=None)
 
 
+def assert_same_targets(first: Path, second: Path, *, seed: int, ticks: int) -> None:
+    """The two policy files, loaded for the G1, give the same position targets, bit for bit, on ``ticks`` random
+    states (q about the default pose, dq, drawn from ``seed``)."""
+    kwargs = {"backend_joint_names": ROBOT.joint_names, "backend_provides": PROVIDES, "robot": ROBOT}
+    runtimes = [PolicyRuntime.load(p, control_dt=0.02, **kwargs) for p in (first, second)]
+    state = RobotState.allocate(ROBOT.joint_names, has_imu=True)
+    rng = np.random.default_rng(seed)
+    for _ in range(ticks):
+        state.q[:] = ROBOT.default_pos + rng.normal(0.0, 0.1, 29)
+        state.dq[:] = rng.normal(0.0, 1.0, 29)
+        a, b = (r.step(state).q.copy() for r in runtimes)
+        np.testing.assert_array_equal(a, b)
+
+
 def test_our_own_policy_round_trips_through_the_yaml(tmp_path: Path) -> None:
     ours = tmp_path / "standing.onnx"
     spec = build_standing_policy(ROBOT, ours)
@@ -170,15 +191,7 @@ def test_our_own_policy_round_trips_through_the_yaml(tmp_path: Path) -> None:
     again = result.spec
     for field in ("robot", "obs", "action", "control_dt", "physics_dt", "onnx_input_name", "onnx_output_name"):
         assert getattr(again, field) == getattr(spec, field), field
-    kwargs = {"backend_joint_names": ROBOT.joint_names, "backend_provides": PROVIDES, "robot": ROBOT}
-    runtimes = [PolicyRuntime.load(p, control_dt=0.02, **kwargs) for p in (ours, tmp_path / "again.onnx")]
-    state = RobotState.allocate(ROBOT.joint_names, has_imu=True)
-    rng = np.random.default_rng(6)
-    for _ in range(5):
-        state.q[:] = ROBOT.default_pos + rng.normal(0.0, 0.1, 29)
-        state.dq[:] = rng.normal(0.0, 1.0, 29)
-        a, b = (r.step(state).q.copy() for r in runtimes)
-        np.testing.assert_array_equal(a, b)
+    assert_same_targets(ours, tmp_path / "again.onnx", seed=6, ticks=5)
 
 
 def test_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -296,15 +309,7 @@ def test_our_tracking_policy_round_trips_with_its_motion_file(tmp_path: Path) ->
     assert result.notes == (
         f"motion: copied {spec.motion.id}.npz (sha256 {spec.motion.sha256[:12]}…) beside the policy",
     )
-    kwargs = {"backend_joint_names": ROBOT.joint_names, "backend_provides": PROVIDES, "robot": ROBOT}
-    runtimes = [PolicyRuntime.load(p, control_dt=0.02, **kwargs) for p in (SQUAT, result.path)]
-    state = RobotState.allocate(ROBOT.joint_names, has_imu=True)
-    rng = np.random.default_rng(8)
-    for _ in range(30):
-        state.q[:] = ROBOT.default_pos + rng.normal(0.0, 0.1, 29)
-        state.dq[:] = rng.normal(0.0, 1.0, 29)
-        a, b = (r.step(state).q.copy() for r in runtimes)
-        np.testing.assert_array_equal(a, b)
+    assert_same_targets(SQUAT, result.path, seed=8, ticks=30)
     # A declared clip whose bytes are nowhere to be found: the import says where it must go.
     declared["motion"]["sha256"] = "0" * 64
     other = import_policy(SQUAT, stack="yaml", contract=declared, out=tmp_path / "elsewhere" / "p.onnx")

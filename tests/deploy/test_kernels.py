@@ -349,7 +349,7 @@ def test_install_codec_kernel_gives_every_codec_the_compiled_encode(monkeypatch:
 
 
 def test_the_daemon_installs_the_codec_kernel_at_start(monkeypatch: pytest.MonkeyPatch) -> None:
-    from .test_daemon_isolation import make_daemon
+    from .daemon_harness import make_daemon
     from .test_loop import FakeBackend
 
     monkeypatch.setattr(hg, "_ENCODE_KERNEL", None)

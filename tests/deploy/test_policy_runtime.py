@@ -656,26 +656,12 @@ def test_a_tracking_tick_allocates_nothing_that_stays(tmp_path: Path) -> None:
 
 def test_a_tick_allocates_nothing_that_stays(standing: Path) -> None:
     # tracemalloc sees Python objects and numpy array buffers, not onnxruntime's C++ arena (measured below by RSS).
-    runtime = load(standing)
-    safety = SafetyLayer(SafetyConfig(), JointLimits.from_robot_spec(G1), G1)
-    state = random_state(0)
-    gc.collect()
-    tracemalloc.start()
-    try:
-        # The first traced ticks refill CPython's tuple free list (≈115 KB of `.shape` tuples, handed back by a full
-        # gc.collect()): bounded, not a leak. Measure the steady state after them.
-        for _ in range(1000):
-            _tick(runtime, safety, state)
-        start, _ = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        for _ in range(1000):
-            _tick(runtime, safety, state)
-        current, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
+    # The first traced ticks refill CPython's tuple free list (≈115 KB of `.shape` tuples, handed back by a full
+    # gc.collect()): bounded, not a leak; _traced_growth measures the steady state after them.
+    retained, peak = _traced_growth(load(standing))
     # Measured: growth 0 B; peak ≈ 1.3 KB above start (one tick's transient tuples, numpy scalars and floats).
-    assert current - start < 1024, f"{current - start} bytes stayed after 1000 ticks"
-    assert peak - start < 8 * 1024, f"peak {peak - start} bytes above the start"
+    assert retained < 1024, f"{retained} bytes stayed after 1000 ticks"
+    assert peak < 8 * 1024, f"peak {peak} bytes above the start"
 
 
 def _rss_bytes() -> int:

@@ -17,25 +17,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from g1stack.deploy.config import (
-    ControlConfig,
-    DeployConfig,
-    HardwareConfig,
-    LoopConfig,
-    PolicyConfig,
-    RunConfig,
-    StandConfig,
-    StartupConfig,
-    TelemetryConfig,
-)
 from g1stack.deploy.control_api import MAX_CLIENTS, request
-from g1stack.deploy.daemon import Daemon, DaemonError
+from g1stack.deploy.daemon import DaemonError
 from g1stack.deploy.safety import TRIGGERS, Trigger
 from g1stack.deploy.state_machine import Mode
 from g1stack.deploy.telemetry import CommandKind
 from g1stack.hw_drivers.types import RobotState
+from tests.deploy.daemon_harness import make_daemon, wait_for
+from tests.deploy.test_loop import FakeBackend
 
-from .test_loop import FakeBackend
+pytestmark = pytest.mark.slow  # the whole daemon in real time: seconds a test
 
 
 class WedgingBackend(FakeBackend):
@@ -62,33 +53,11 @@ class WedgingBackend(FakeBackend):
         super()._write(cmd)
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.005)
-
-
 @pytest.fixture
 def folder() -> Iterator[Path]:
     path = Path(tempfile.mkdtemp(prefix="g1s-iso-"))  # short: the socket path must stay < 108 bytes
     yield path
     shutil.rmtree(path, ignore_errors=True)
-
-
-def make_daemon(folder: Path, backend: FakeBackend, **loop: object) -> Daemon:
-    config = DeployConfig(
-        hardware=HardwareConfig(simulated="sim"),  # not built: the test's backend is driven instead
-        policy=PolicyConfig(builtin="standing"),
-        loop=LoopConfig(**loop),  # type: ignore[arg-type]
-        stand=StandConfig(duration_s=0.1),
-        run=RunConfig(blend_s=0.1),
-        control=ControlConfig(socket=str(folder / "d.sock")),
-        telemetry=TelemetryConfig(session_root=str(folder)),
-        startup=StartupConfig(state="run"),
-    )
-    return Daemon(config, session_dir=folder / "session", backend=backend, console_log=False)
 
 
 def test_a_short_wedge_is_reported_and_status_says_so(folder: Path) -> None:
@@ -232,7 +201,7 @@ ORPHAN_SCRIPT = textwrap.dedent(
     import sys, time
     sys.path.insert(0, {root!r})
     from pathlib import Path
-    from tests.deploy.test_daemon_isolation import make_daemon
+    from tests.deploy.daemon_harness import make_daemon
     from tests.deploy.test_loop import FakeBackend
     daemon = make_daemon(Path({folder!r}), FakeBackend(), writer_process=True).start()
     print(daemon._writer_process._process.pid, flush=True)

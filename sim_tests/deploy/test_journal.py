@@ -25,9 +25,10 @@ from g1stack.deploy.daemon import DaemonError
 from g1stack.deploy.journal import BlackboxJournal, read_journal
 from g1stack.deploy.state_machine import Mode
 from g1stack.deploy.telemetry import Blackbox, WriterLog, load_log
+from tests.deploy.daemon_harness import make_daemon, wait_for
+from tests.deploy.test_loop import FakeBackend
 
-from .test_daemon_isolation import make_daemon, wait_for
-from .test_loop import FakeBackend
+pytestmark = pytest.mark.slow  # the whole daemon in real time: seconds a test
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -69,7 +70,7 @@ SCRIPT = textwrap.dedent(
     import sys, time
     sys.path.insert(0, {root!r})
     from pathlib import Path
-    from tests.deploy.test_daemon_isolation import make_daemon
+    from tests.deploy.daemon_harness import make_daemon
     from tests.deploy.test_loop import FakeBackend
     daemon = make_daemon(Path({folder!r}), FakeBackend()).start()
     print("started", flush=True)
@@ -119,7 +120,7 @@ FSIZE_SCRIPT = textwrap.dedent(
     from pathlib import Path
     from g1stack.deploy.journal import BlackboxJournal
     from g1stack.deploy.telemetry import Blackbox, WriterLog
-    from tests.deploy.test_journal import fill
+    from sim_tests.deploy.test_journal import fill
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG instead of killing us
     folder = Path({folder!r})
     bb, wl = Blackbox(4096, 29, 93, 29), WriterLog(40960)
