@@ -274,28 +274,15 @@ class GoM8010Bus:
             return
         rx = port.rx
         rx += data
+        decode: Callable[[bytes], go.GoCommand | go.GoBootFrame]
         while True:
             start = rx.find(go.COMMAND_HEAD)
             boot_at = rx.find(go.BOOT_HEAD)
-            if boot_at >= 0 and (start < 0 or boot_at < start):
-                if boot_at:
-                    self.bad_frames += 1
-                    del rx[:boot_at]
-                if len(rx) < go.BOOT_FRAME_SIZE:
-                    return
-                frame = bytes(rx[: go.BOOT_FRAME_SIZE])
-                try:
-                    boot = go.decode_boot_frame(frame)
-                except FrameError:
-                    self.bad_frames += 1
-                    del rx[:1]
-                    continue
-                del rx[: go.BOOT_FRAME_SIZE]
-                if self._record_raw:
-                    self.raw_rx.append((port.index, frame))
-                self._on_boot_frame(port, boot, frame)
-                continue
-            if start < 0:
+            if boot_at >= 0 and (start < 0 or boot_at < start):  # a bootloader frame comes first
+                start, size, decode = boot_at, go.BOOT_FRAME_SIZE, go.decode_boot_frame
+            elif start >= 0:
+                size, decode = go.COMMAND_SIZE, go.decode_command
+            else:
                 if rx:
                     self.bad_frames += 1
                 # keep a trailing 0xFE: it may be the first byte of the next header
@@ -304,19 +291,22 @@ class GoM8010Bus:
             if start:
                 self.bad_frames += 1
                 del rx[:start]
-            if len(rx) < go.COMMAND_SIZE:
+            if len(rx) < size:
                 return
-            frame = bytes(rx[: go.COMMAND_SIZE])
+            frame = bytes(rx[:size])
             try:
-                cmd = go.decode_command(frame)
+                decoded = decode(frame)
             except FrameError:
                 self.bad_frames += 1
                 del rx[:1]  # resynchronise on the next header
                 continue
-            del rx[: go.COMMAND_SIZE]
+            del rx[:size]
             if self._record_raw:
                 self.raw_rx.append((port.index, frame))
-            self._on_command(port, cmd)
+            if isinstance(decoded, go.GoBootFrame):
+                self._on_boot_frame(port, decoded, frame)
+            else:
+                self._on_command(port, decoded)
 
     def _on_command(self, port: _Port, cmd: go.GoCommand) -> None:
         if cmd.motor_id == go.BROADCAST_ID:
