@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from g1stack.cli_format import HelpFormatter, add_json_flag, run_main
+from g1stack.cli_format import HelpFormatter, add_json_flag, command_errors, run_main
 
 if TYPE_CHECKING:
     from g1stack.deploy.config import DeployConfig
@@ -490,13 +490,10 @@ def _log_show(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from g1stack.contract.errors import G1StackError
     from g1stack.deploy.telemetry import load_log
 
-    try:
+    with command_errors("log show", FileNotFoundError, ValueError, OSError):
         arrays, meta = load_log(args.source)
-    except (FileNotFoundError, ValueError, OSError) as exc:
-        raise G1StackError(f"log show: {exc}") from None
     t = arrays.get("t", np.zeros(0))
     names = meta.get("mode_names", {})
     modes = arrays.get("mode", np.zeros(0, dtype=np.int8))
@@ -535,10 +532,8 @@ def _log_render(args: argparse.Namespace) -> int:
         raise G1StackError(f"log render: {args.source}: no such folder (a sim2sim report folder: deploy --report)")
     from g1stack.sim.replay import render_sim2sim  # mujoco: only when a render is asked for
 
-    try:
+    with command_errors("log render", FileNotFoundError, ValueError):  # a RenderError is a G1StackError already
         result = render_sim2sim(args.source, args.output, fps_out=args.fps)
-    except (FileNotFoundError, ValueError) as exc:  # a RenderError is a G1StackError already
-        raise G1StackError(f"log render: {exc}") from None
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -552,13 +547,10 @@ def _log_render(args: argparse.Namespace) -> int:
 
 
 def _log_plot(args: argparse.Namespace) -> int:
-    from g1stack.contract.errors import G1StackError
     from g1stack.deploy.telemetry import plot_log
 
-    try:
+    with command_errors("log plot", FileNotFoundError, ValueError):
         paths = plot_log(args.source, args.output, joints=args.joints)
-    except (FileNotFoundError, ValueError) as exc:
-        raise G1StackError(f"log plot: {exc}") from None
     for p in paths:
         print(p)
     return 0

@@ -7,6 +7,7 @@ error handling from here, never from g1stack.cli, so no area imports the module 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
@@ -94,6 +95,16 @@ def walk_commands(
         if isinstance(action, argparse._SubParsersAction):
             for name, sub in action.choices.items():
                 yield from walk_commands(sub, (*path, name))
+
+
+@contextlib.contextmanager
+def command_errors(command: str, *errors: type[Exception]) -> Iterator[None]:
+    """Re-raise any of ``errors`` from the block as a G1StackError ``"{command}: {exc}"`` (one line on stderr, exit
+    status 2, no traceback: see run_main)."""
+    try:
+        yield
+    except errors as exc:
+        raise G1StackError(f"{command}: {exc}") from None
 
 
 def run_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:

@@ -10,6 +10,8 @@ import os
 import sys
 from pathlib import Path
 
+from g1stack.cli_format import add_command, command_errors
+
 DEFAULT_PORT = 8080
 LOOPBACK = "127.0.0.1"
 
@@ -36,8 +38,6 @@ def add_server_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import add_command
-
     p = add_command(
         subparsers,
         "view",
@@ -130,16 +130,12 @@ def serve_replay(
 ) -> int:
     """Serve the replay view of ``source`` (see :func:`~g1stack.sim.view.replay_sources.load_recording`) until
     Ctrl-C or ``duration_s``."""
-    from g1stack.contract.errors import G1StackError
-
     require_viser()
     from g1stack.sim.view.app import ViewApp
     from g1stack.sim.view.replay_sources import RecordingError, load_recording
 
-    try:
+    with command_errors("log view", RecordingError, ValueError, OSError):
         recording = load_recording(source)
-    except (RecordingError, ValueError, OSError) as exc:
-        raise G1StackError(f"log view: {exc}") from None
     _check_host(host)
     app = ViewApp(
         recording, live=False, model=_model("g1_29dof"), host=host, port=port,
