@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from g1stack.cli_format import HelpFormatter, add_json_flag, command_errors, run_main
+from g1stack.cli_format import HelpFormatter, add_json_flag, command_errors, resolve_profile_option, run_main
 
 if TYPE_CHECKING:
     from g1stack.deploy.config import DeployConfig
@@ -333,7 +333,11 @@ def _deploy(args: argparse.Namespace) -> int:
     sim = args.backend == "sim"
     from g1stack.presets import resolve_policy
 
-    config = default_sim_config(hold=args.hold or "none") if sim else load_deploy_config(_deploy_profile(args.profile))
+    config = (
+        default_sim_config(hold=args.hold or "none")
+        if sim
+        else load_deploy_config(resolve_profile_option("deploy", args.profile, "deploy --profile"))
+    )
     if args.policy:
         policy = resolve_policy(Path(args.policy).expanduser())
         config = config.replace(policy=PolicyConfig(path=str(policy.resolve())))
@@ -366,23 +370,6 @@ def _deploy(args: argparse.Namespace) -> int:
                 view.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
                 view.kill()
-
-
-def _deploy_profile(name_or_path: str) -> Path:
-    """The deploy profile's file; a hardware profile (a file, or a name under configs/hw/) is refused saying so."""
-    from g1stack.presets import PresetNotFound, check_profile_kind, resolve_preset
-
-    try:
-        path = resolve_preset("deploy", name_or_path)
-    except PresetNotFound as exc:
-        try:
-            hw = resolve_preset("hw", name_or_path)
-        except PresetNotFound:
-            raise exc from None
-        check_profile_kind(hw, "deploy", "deploy --profile")  # raises: the name is a hardware profile's
-        raise
-    check_profile_kind(path, "deploy", "deploy --profile")
-    return path
 
 
 def _start_view(config: DeployConfig, port: int = 8080) -> subprocess.Popen[bytes]:

@@ -1,4 +1,5 @@
-"""What every area's command-line module shares: a leaf module (the stdlib and g1stack.errors, imports no area).
+"""What every area's command-line module shares: a leaf module (the stdlib, g1stack.errors and, inside one function,
+g1stack.presets: leaves too; it imports no area).
 
 g1stack/cli.py mounts the areas; the areas take their help formatter, their shared options and the entry point's
 error handling from here, never from g1stack.cli, so no area imports the module that imports it.
@@ -13,6 +14,7 @@ import os
 import sys
 import textwrap
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 from g1stack.errors import G1StackError
@@ -95,6 +97,24 @@ def walk_commands(
         if isinstance(action, argparse._SubParsersAction):
             for name, sub in action.choices.items():
                 yield from walk_commands(sub, (*path, name))
+
+
+def resolve_profile_option(kind: str, name_or_path: str, command: str) -> Path:
+    """The file of the ``kind`` profile (``"deploy"`` or ``"hw"``) that ``command``'s --profile names: a path, or a
+    name under configs/KIND/. A file or name of the other kind is refused saying so (check_profile_kind)."""
+    from g1stack.presets import PresetNotFound, check_profile_kind, resolve_preset
+
+    try:
+        path = resolve_preset(kind, name_or_path)
+    except PresetNotFound as exc:
+        try:  # the other kind's name: say it is the other kind
+            other = resolve_preset("hw" if kind == "deploy" else "deploy", name_or_path)
+        except PresetNotFound:
+            raise exc from None
+        check_profile_kind(other, kind, command)  # raises
+        raise
+    check_profile_kind(path, kind, command)
+    return path
 
 
 @contextlib.contextmanager

@@ -8,7 +8,7 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
-from g1stack.cli_format import HelpFormatter, add_json_flag
+from g1stack.cli_format import HelpFormatter, add_json_flag, resolve_profile_option
 
 if TYPE_CHECKING:
     from g1stack.hw_drivers.types import BusHealth, RobotState
@@ -145,19 +145,7 @@ def _monitor(args: argparse.Namespace) -> int:
         raise HardwareError("hw monitor: --rate must be > 0")
     pair = registry.simulated_pair(args.simulated) if args.simulated else None
     if pair is None:
-        from g1stack.presets import PresetNotFound, check_profile_kind, resolve_preset
-
-        try:
-            path = resolve_preset("hw", args.profile)
-        except PresetNotFound as exc:
-            try:  # a deploy profile's name: say it is the other kind
-                path = resolve_preset("deploy", args.profile)
-            except PresetNotFound:
-                raise exc from None
-            check_profile_kind(path, "hw", "hw monitor --profile")
-            raise
-        check_profile_kind(path, "hw", "hw monitor --profile")
-        backend = registry.open_backend(path)
+        backend = registry.open_backend(resolve_profile_option("hw", args.profile, "hw monitor --profile"))
     else:
         backend = pair.backend
     period = 1.0 / args.rate
