@@ -27,9 +27,10 @@ changes it, so ``set-baud`` is refused (:func:`gom8010_unsupported`).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -87,6 +88,16 @@ def _write1(packets: _Packets, handler: _Port, servo_id: int, address: int, valu
         raise HardwareError(f"dynamixel: writing {what} to servo {servo_id} failed: {reason}")
 
 
+@contextlib.contextmanager
+def _dynamixel_bus(port: str, baudrate: int) -> Iterator[tuple[_Packets, _Port]]:
+    """The SDK's (packet handler, port handler) on ``port`` at ``baudrate``; the port is closed on leaving."""
+    handler, packets = open_dynamixel(port, baudrate)
+    try:
+        yield packets, handler
+    finally:
+        handler.closePort()
+
+
 def _present(packets: _Packets, handler: _Port, port: str, servo_id: int, baudrate: int) -> int:
     number = _ping(packets, handler, servo_id)
     if number is None:
@@ -103,8 +114,7 @@ def dynamixel_set_id(port: str, baudrate: int, servo_id: int, new_id: int) -> Ch
         raise HardwareError(f"dynamixel: id {new_id} outside 0–{MAX_ID} (253–255 are reserved; 254 is broadcast)")
     if new_id == servo_id:
         raise HardwareError(f"dynamixel: the servo already has id {new_id}; nothing to do")
-    handler, packets = open_dynamixel(port, baudrate)
-    try:
+    with _dynamixel_bus(port, baudrate) as (packets, handler):
         number = _present(packets, handler, port, servo_id, baudrate)
         taken = _ping(packets, handler, new_id)
         if taken is not None:
@@ -116,8 +126,6 @@ def dynamixel_set_id(port: str, baudrate: int, servo_id: int, new_id: int) -> Ch
         _write1(packets, handler, servo_id, ADDR_ID, new_id, f"ID = {new_id}")
         if _ping(packets, handler, new_id) != number:
             raise HardwareError(f"dynamixel: wrote ID = {new_id} to servo {servo_id}, but nothing answers at {new_id}")
-    finally:
-        handler.closePort()
     return Change(port, dynamixel_model_name(number), f"id {servo_id}", f"id {new_id}")
 
 
@@ -128,23 +136,17 @@ def dynamixel_set_baud(port: str, baudrate: int, servo_id: int, new_baudrate: in
         raise HardwareError(f"dynamixel: {new_baudrate} baud has no Baud_Rate code; X-series rates: {rates}")
     if new_baudrate == baudrate:
         raise HardwareError(f"dynamixel: the servo already talks at {baudrate} baud; nothing to do")
-    handler, packets = open_dynamixel(port, baudrate)
-    try:
+    with _dynamixel_bus(port, baudrate) as (packets, handler):
         number = _present(packets, handler, port, servo_id, baudrate)
         _write1(packets, handler, servo_id, ADDR_TORQUE_ENABLE, 0, "Torque_Enable = 0")
         code = BAUD_CODE[new_baudrate]
         _write1(packets, handler, servo_id, ADDR_BAUD_RATE, code, f"Baud_Rate = {code} ({new_baudrate} baud)")
-    finally:
-        handler.closePort()
-    handler, packets = open_dynamixel(port, new_baudrate)
-    try:
+    with _dynamixel_bus(port, new_baudrate) as (packets, handler):
         if _ping(packets, handler, servo_id) != number:
             raise HardwareError(
                 f"dynamixel: wrote Baud_Rate = {code} to servo {servo_id}, but it does not answer at {new_baudrate} "
                 "baud; scan every rate to find it (`g1stack hw scan --bus dynamixel`)"
             )
-    finally:
-        handler.closePort()
     return Change(port, dynamixel_model_name(number), f"{baudrate} baud", f"{new_baudrate} baud")
 
 
