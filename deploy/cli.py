@@ -20,7 +20,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from g1stack.cli_format import HelpFormatter, add_json_flag, command_errors, resolve_profile_option, run_main
+from g1stack.cli_format import (
+    HelpFormatter,
+    add_json_flag,
+    add_view_options,
+    command_errors,
+    resolve_profile_option,
+    run_main,
+)
 
 if TYPE_CHECKING:
     from g1stack.deploy.config import DeployConfig
@@ -117,13 +124,11 @@ def _register_deploy(subparsers: _Subparsers) -> None:
     deploy.add_argument("--no-control", action="store_true", help="do not open the control socket")
     deploy.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO (a note says if refused)")
     deploy.add_argument("--quiet", action="store_true", help="session log to the file only, not the console")
-    deploy.add_argument(
-        "--view",
-        action="store_true",
-        help="also serve the live 3D view (`g1stack view`, its own process, on 127.0.0.1) of this daemon; needs the "
-        "view extra and mujoco on this machine",
+    add_view_options(
+        deploy,
+        "also serve the live 3D view (`g1stack view`, its own process, on 127.0.0.1) of this daemon; needs the view "
+        "extra and mujoco on this machine",
     )
-    deploy.add_argument("--view-port", type=int, default=8080, metavar="N", help="--view's port (default 8080)")
     deploy.set_defaults(handler=_deploy)
 
 

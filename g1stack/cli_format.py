@@ -77,6 +77,12 @@ def add_variant_option(parser: argparse.ArgumentParser, variants: Sequence[str])
     parser.add_argument("--variant", choices=variants, default=variants[0], help="robot variant (default: %(default)s)")
 
 
+def add_view_options(parser: argparse.ArgumentParser, help: str) -> None:
+    """``--view`` (``help`` says what the 3D view in the browser shows) and ``--view-port``, the page's port."""
+    parser.add_argument("--view", action="store_true", help=help)
+    parser.add_argument("--view-port", type=int, default=8080, metavar="N", help="--view's port (default 8080)")
+
+
 def add_mjcf_option(parser: argparse.ArgumentParser) -> None:
     """``--mjcf``: the G1 model file to load instead of the one g1stack.assets.resolve_g1_mjcf finds."""
     parser.add_argument("--mjcf", help="G1 MJCF (default: $G1STACK_MJCF, the user config, the installed model)")

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from g1stack.cli_format import HelpFormatter, add_json_flag
+from g1stack.cli_format import HelpFormatter, add_json_flag, add_view_options
 
 RANDOMIZATION_CHOICES = ("trained", "default", "none", "no_actuator_latency")
 """``--randomization``: ``trained`` (the run's own), then the presets of ``train.env.randomization.DR_PRESETS``
@@ -123,13 +123,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "sim backend under this command schedule (start s: vx, vy m/s, yaw rate rad/s; default "
         "'0:0,0,0;5:0.5,0,0;15:0,0,0': stand 5 s, walk 10 s at 0.5 m/s, stand)",
     )
-    p.add_argument(
-        "--view",
-        action="store_true",
-        help="watch env 0's episode in the browser's 3D view (http://127.0.0.1:8080) while it runs, then replay it "
-        "there with a timeline until Ctrl-C; the episode is saved as DIR/episode.npz (`g1stack log view` opens it)",
+    add_view_options(
+        p,
+        "watch env 0's episode in the browser's 3D view (http://127.0.0.1:8080) while it runs, then replay it there "
+        "with a timeline until Ctrl-C; the episode is saved as DIR/episode.npz (`g1stack log view` opens it)",
     )
-    p.add_argument("--view-port", type=int, default=8080, metavar="N", help="--view's port (default 8080)")
     p.add_argument(
         "--view-for", type=float, metavar="S", help="--view: serve the replay S seconds, then exit (default: Ctrl-C)"
     )
