@@ -539,7 +539,7 @@ def _log_render(args: argparse.Namespace) -> int:
 
 
 def _log_plot(args: argparse.Namespace) -> int:
-    from g1stack.deploy.telemetry import plot_log
+    from g1stack.deploy.log_plots import plot_log
 
     with command_errors("log plot", FileNotFoundError, ValueError):
         paths = plot_log(args.source, args.output, joints=args.joints)

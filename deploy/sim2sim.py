@@ -170,7 +170,7 @@ def run_sim2sim(
         report["pelvis_samples"] = str(monitor.save(out / PELVIS_FILE, start if math.isfinite(start) else monitor.t[0]))
     if plots:
         try:
-            from g1stack.deploy.telemetry import plot_log
+            from g1stack.deploy.log_plots import plot_log
 
             report["plots"] = [str(p) for p in plot_log(out, out / "plots")]
         except Exception as exc:  # missing matplotlib must not lose the report

@@ -10,15 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from g1stack.deploy.log_plots import PLOTS, plot_log
 from g1stack.deploy.telemetry import (
-    PLOTS,
     Blackbox,
     SessionLog,
     TelemetryWorker,
     WriterLog,
     find_blackbox,
     load_log,
-    plot_log,
     stats_us,
     write_npz,
 )
