@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from g1stack.errors import G1StackError  # the base lives in a leaf module: the root's asset cache raises it too
 
-__all__ = ["ContractMismatch", "G1StackError", "JointMapError", "MetadataError", "SpecError"]
+__all__ = ["ContractMismatch", "FieldError", "G1StackError", "JointMapError", "MetadataError", "SpecError"]
 
 
-class _FieldError(G1StackError):
-    """An error about one field: ``field`` is its dotted path, ``message`` what is wrong with it."""
+class FieldError(G1StackError):
+    """An error about one field: ``field`` is its dotted path, ``message`` what is wrong with it (the base other areas
+    derive their field errors from, e.g. deploy's ``DeployConfigError``)."""
 
     def __init__(self, field: str, message: str) -> None:
         super().__init__(f"{field}: {message}" if field else message)
@@ -20,21 +21,21 @@ class _FieldError(G1StackError):
         return (type(self), (self.field, self.message))
 
 
-class ContractMismatch(_FieldError):
+class ContractMismatch(FieldError):
     """A policy's contract does not match the robot, backend or deploy settings it is about to drive.
 
     ``field`` is the dotted path of the first differing field (e.g. ``"robot.joint_names"``).
     """
 
 
-class MetadataError(_FieldError):
+class MetadataError(FieldError):
     """Policy metadata cannot be read: malformed JSON, missing key, wrong type, unsupported version.
 
     ``field`` is the dotted path of the offending key (``""`` when the document itself is malformed).
     """
 
 
-class SpecError(_FieldError, ValueError):
+class SpecError(FieldError, ValueError):
     """A contract dataclass was built with an invalid value (wrong type, out of range, inconsistent).
 
     ``field`` is the dotted path of the offending field relative to the object being built (e.g. ``"size"`` for an

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from g1stack.contract.errors import G1StackError, _FieldError
+from g1stack.contract.errors import FieldError, G1StackError
 
 
 class PolicyLoadError(G1StackError):
@@ -28,7 +28,7 @@ class PolicyLoadError(G1StackError):
         return (type(self), (self.path, self.reason))
 
 
-class DeployConfigError(_FieldError, ValueError):
+class DeployConfigError(FieldError, ValueError):
     """A deploy configuration dataclass was built with an invalid value. ``field`` names it (e.g. ``"fall_max_tilt"``),
     ``message`` says what is wrong: the contract's field error (its message, its pickling), as ``SpecError`` is.
 
