@@ -58,8 +58,10 @@ def test_view_replies_carry_exactly_the_blackbox_rows_since_the_last_call(daemon
         assert reply["base"]["pos"][2] > 1.0 and len(reply["base"]["quat"]) == 4
         # A view that fell behind gets the newest MAX_ROWS rows, not the backlog.
         time.sleep(MAX_ROWS * daemon.period_s + 0.5)
+        committed_before = bb.count
         behind = client.call("view", since=reply["next"])
-        assert behind["count"] == MAX_ROWS and behind["next"] == bb.count
+        committed_after = bb.count  # the tick may commit a row while the reply is on its way
+        assert behind["count"] == MAX_ROWS and committed_before <= behind["next"] <= committed_after
         info = client.call("view-info")
         assert info["joint_names"] == list(daemon.backend.joint_names) and info["period_s"] == daemon.period_s
         assert info["reference"] is None  # the builtin standing policy tracks no clip
