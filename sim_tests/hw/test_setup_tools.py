@@ -599,8 +599,10 @@ def test_calibrate_can_motor_offsets(can_motors, tmp_path) -> None:
         for m in can_motors.notes["motors"]
     )
     path = tmp_path / "can.yaml"
+    # 50 ms to answer: the simulated motors' thread shares two cores with the rest of the suite, and what is
+    # tested here is the offsets, not the bus timing (15 ms missed the first reply now and then under load).
     path.write_text(
-        f"backend: can\njoints: [{', '.join(CAN_JOINTS)}]\ntiming: {{read_timeout_s: 0.015}}\noptions:\n"
+        f"backend: can\njoints: [{', '.join(CAN_JOINTS)}]\ntiming: {{read_timeout_s: 0.05}}\noptions:\n"
         f"  interface: virtual\n  channel: {can_motors.notes['channel']}\n  motors:\n{rows}\n"
     )
     zero = {"left_knee_joint": 0.5, "left_ankle_pitch_joint": -0.1, "left_wrist_pitch_joint": 0.05}
