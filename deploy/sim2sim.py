@@ -32,7 +32,6 @@ import dataclasses
 import json
 import logging
 import math
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -44,6 +43,7 @@ from g1stack.deploy.config import DeployConfig
 from g1stack.deploy.daemon import Daemon
 from g1stack.deploy.state_machine import Mode
 from g1stack.deploy.telemetry import load_log, stats_us
+from g1stack.sampler import SamplerThread
 
 log = logging.getLogger(__name__)
 
@@ -67,12 +67,12 @@ PELVIS_FILE = "pelvis.npz"
 """The pelvis samples in the report folder (see the module docstring)."""
 
 
-class PelvisMonitor:
+class PelvisMonitor(SamplerThread):
     """Samples the simulator's pelvis pose at ``rate_hz`` on its own thread (report only; never fed back)."""
 
     def __init__(self, plant: Any, rate_hz: float = 50.0) -> None:
+        super().__init__(1.0 / rate_hz, "sim2sim-monitor")
         self.plant = plant
-        self.period = 1.0 / rate_hz
         self.t: list[float] = []
         """Sample times, s, ``time.monotonic()`` (the daemon's clock)."""
         self.height: list[float] = []
@@ -83,30 +83,20 @@ class PelvisMonitor:
         """Pelvis position, m, world. Each shape (3,)."""
         self.quat: list[np.ndarray] = []
         """Pelvis orientation, w, x, y, z, body → world. Each shape (4,)."""
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="sim2sim-monitor", daemon=True)
 
-    def start(self) -> PelvisMonitor:
-        self._thread.start()
-        return self
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.period):
-            try:
-                pos, quat = self.plant.pelvis_pose()
-            except Exception:  # the plant went away at shutdown
-                return
-            now = time.monotonic()
-            # Appended value lists first, time last: a reader that sees len(t) samples sees them all complete.
-            self.pos.append(np.asarray(pos, dtype=np.float64))
-            self.quat.append(np.asarray(quat, dtype=np.float64))
-            self.height.append(float(pos[2]))
-            self.tilt.append(float(tilt_deg(quat)))
-            self.t.append(now)
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
+    def sample(self) -> bool:
+        try:
+            pos, quat = self.plant.pelvis_pose()
+        except Exception:  # the plant went away at shutdown
+            return False
+        now = time.monotonic()
+        # Appended value lists first, time last: a reader that sees len(t) samples sees them all complete.
+        self.pos.append(np.asarray(pos, dtype=np.float64))
+        self.quat.append(np.asarray(quat, dtype=np.float64))
+        self.height.append(float(pos[2]))
+        self.tilt.append(float(tilt_deg(quat)))
+        self.t.append(now)
+        return True
 
     def save(self, path: str | Path, start_time: float) -> Path:
         """Write the samples to ``path`` (npz): ``t`` (s since ``start_time``, a monotonic time), ``pos`` (T, 3) m,

@@ -23,6 +23,7 @@ LEAVES = (
     "g1stack.version",
     "g1stack.errors",
     "g1stack.cli_format",
+    "g1stack.sampler",
     "g1stack.user_config",
     "g1stack.presets",
     "g1stack.assets",

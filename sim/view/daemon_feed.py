@@ -9,12 +9,12 @@ policy tick or the command writer. A daemon that is not there yet, or goes away,
 from __future__ import annotations
 
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from g1stack.sampler import SamplerThread
 from g1stack.sim.view.recording import Recording, ViewEvent
 
 
@@ -39,7 +39,7 @@ def event_text(event: dict[str, Any]) -> tuple[str, str]:
     return kind, text
 
 
-class DaemonFeed:
+class DaemonFeed(SamplerThread):
     """Polls the daemon at ``socket_path`` (None: the default socket) into :attr:`recording` (made at the first
     ``view-info``: its joints are the daemon's backend joints). :attr:`status` says what it is doing, for the view."""
 
@@ -48,8 +48,8 @@ class DaemonFeed:
 
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        super().__init__(1.0 / float(rate_hz), "view-daemon-feed")
         self.client = ControlClient(socket_path, timeout=2.0)
-        self.period_s = 1.0 / float(rate_hz)
         self.capacity = int(capacity)
         self.recording: Recording | None = None
         self.info: dict[str, Any] | None = None
@@ -64,31 +64,22 @@ class DaemonFeed:
         self._sha: str | None = None
         self._next = -1
         self._events_seen = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="view-daemon-feed", daemon=True)
 
-    def start(self) -> DaemonFeed:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+    def stop(self, timeout_s: float = 2.0) -> None:
+        super().stop(timeout_s)
         self.client.close()
 
-    def _run(self) -> None:
+    def sample(self) -> bool:
+        """One poll; a daemon that does not answer is retried after 0.5 s, for as long as the feed runs."""
         from g1stack.deploy.control_api import ControlError
 
-        while not self._stop.is_set():
-            started = time.monotonic()
-            try:
-                self.poll_once()
-            except ControlError as exc:
-                self.status = f"waiting for the daemon: {exc}"
-                self.client.close()
-                self._stop.wait(0.5)
-                continue
-            self._stop.wait(max(0.0, self.period_s - (time.monotonic() - started)))
+        try:
+            self.poll_once()
+        except ControlError as exc:
+            self.status = f"waiting for the daemon: {exc}"
+            self.client.close()
+            self._stop.wait(0.5)
+        return True
 
     def _load_info(self) -> None:
         info = self.client.call("view-info")

@@ -2,41 +2,34 @@
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 
 from g1stack.hw_drivers.simulated.dds_g1.peer import G1Peer
+from g1stack.sampler import SamplerThread
 
 
-class PelvisRecorder:
+class PelvisRecorder(SamplerThread):
     """Samples the simulator's pelvis at ``rate_hz`` (privileged; for sim2sim reports) and saves an npz."""
 
     def __init__(self, peer: G1Peer, path: str, rate_hz: float = 50.0) -> None:
-        self.peer, self.path, self.period = peer, path, 1.0 / rate_hz
+        super().__init__(1.0 / rate_hz, "dds-g1-pelvis")
+        self.peer, self.path = peer, path
         self.t: list[float] = []
         self.pos: list[list[float]] = []
         self.quat: list[list[float]] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="dds-g1-pelvis", daemon=True)
 
-    def start(self) -> PelvisRecorder:
-        self._thread.start()
-        return self
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.period):
-            pelvis = self.peer.pelvis()
-            if pelvis["pos"] is None:
-                return
-            self.pos.append(pelvis["pos"])
-            self.quat.append(pelvis["quat"])
-            self.t.append(self.peer.plant.time)
+    def sample(self) -> bool:
+        pelvis = self.peer.pelvis()
+        if pelvis["pos"] is None:
+            return False
+        self.pos.append(pelvis["pos"])
+        self.quat.append(pelvis["quat"])
+        self.t.append(self.peer.plant.time)
+        return True
 
     def stop_and_save(self) -> dict[str, float]:
         """Stop sampling, write ``t`` (s, simulated), ``pos`` (T, 3) m, ``quat`` (T, 4) w,x,y,z; return a summary."""
-        self._stop.set()
-        self._thread.join(timeout=1.0)
+        self.stop()
         n = len(self.t)
         pos = np.asarray(self.pos[:n], dtype=np.float64).reshape(n, 3)
         quat = np.asarray(self.quat[:n], dtype=np.float64).reshape(n, 4)
