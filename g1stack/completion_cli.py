@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 import sys
 
+from g1stack.cli_format import add_command, walk_commands
+
 SHELLS = ("bash", "zsh")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from g1stack.cli_format import add_command
-
     p = add_command(
         subparsers,
         "completion",
@@ -50,17 +50,14 @@ def command_table(parser: argparse.ArgumentParser) -> dict[str, tuple[list[str],
 def _walk(parser: argparse.ArgumentParser) -> dict[str, tuple[list[str], list[str], list[str], dict[str, list[str]]]]:
     """Path → (subcommands, visible options, choices of its positional arguments, option → its choices)."""
     table: dict[str, tuple[list[str], list[str], list[str], dict[str, list[str]]]] = {}
-
-    def walk(p: argparse.ArgumentParser, path: str) -> None:
+    for path, p in walk_commands(parser):
         subs: list[str] = []
         options: list[str] = []
         arguments: list[str] = []
         values: dict[str, list[str]] = {}
         for action in p._actions:
             if isinstance(action, argparse._SubParsersAction):
-                for name, sub in action.choices.items():
-                    subs.append(name)
-                    walk(sub, f"{path} {name}")
+                subs += list(action.choices)
             elif action.help is argparse.SUPPRESS:
                 continue
             elif action.option_strings:
@@ -70,9 +67,7 @@ def _walk(parser: argparse.ArgumentParser) -> dict[str, tuple[list[str], list[st
                         values[option] = [str(c) for c in action.choices]
             elif action.choices:
                 arguments += [str(c) for c in action.choices]
-        table[path] = (subs, options, arguments, values)
-
-    walk(parser, parser.prog)
+        table[" ".join((parser.prog, *path))] = (subs, options, arguments, values)
     return table
 
 
